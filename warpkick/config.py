@@ -1,0 +1,302 @@
+"""Every knob of warpkick in typed dataclasses: one config per stage, printable, saved in checkpoints.
+
+`stage_config(name, device)` returns the defaults for a stage; the CLI (tyro) overrides any field,
+e.g. `--sim.nworld 8192 --task.episode-length-s 20`. Values the paper gives are the defaults; where
+it is silent the default says so in its comment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import Literal
+
+StageName = Literal["chase", "kick"]
+STAGES: tuple[str, ...] = ("chase", "kick")
+
+
+@dataclasses.dataclass
+class SimConfig:
+    nworld: int = 4096
+    """Parallel worlds (environments)."""
+    dt: float = 0.002
+    """Physics timestep [s] (Booster Gym: 2 ms)."""
+    substeps: int = 10
+    """Physics steps per 50 Hz control step (dt x substeps = 0.02 s)."""
+    solver_iterations: int = 4
+    ls_iterations: int = 8
+    nconmax: int = 32
+    """Contacts allocated per world (the buffer is shared by all worlds; overflow is an error)."""
+    njmax: int = 128
+    """Constraint rows allocated per world; a world that needs more is reported and reset."""
+    device: str = "auto"
+    """Warp/torch device: 'auto' (cuda if present, else cpu), 'cpu', 'cuda', 'cuda:1', ..."""
+    graph: bool = True
+    """On CUDA, capture the whole env step once as a CUDA graph and replay it."""
+
+    @property
+    def control_dt(self) -> float:
+        return self.dt * self.substeps
+
+
+@dataclasses.dataclass
+class SceneConfig:
+    field_length: float = 14.0
+    """RoboCup Adult-Size field, x extent [m]; goals on the end lines at x = +-field_length/2."""
+    field_width: float = 9.0
+    goal_width: float = 2.6
+    """Clear opening between the posts [m]."""
+    goal_height: float = 1.8
+    post_radius: float = 0.05
+    ball_radius: float = 0.11
+    """RoboCup size 5."""
+    ball_mass: float = 0.43
+    ball_friction: float = 0.6
+    """Sliding friction of the ball on the floor and the robot."""
+    ball_rolling_friction: float = 0.002
+    """Rolling friction [m] of the ball on the floor: a kicked ball slows down as on artificial turf."""
+    foot_friction: float = 1.0
+    """Sliding friction of feet on the floor (Booster Gym's terrain friction)."""
+
+    @property
+    def goal_x(self) -> float:
+        return 0.5 * self.field_length
+
+
+@dataclasses.dataclass
+class ControlConfig:
+    action_scale: float = 1.0
+    """q_target = q_default + action_scale * action [rad] (Booster Gym: 1)."""
+    action_clip: float = 1.0
+    """Actions are clipped to +-action_clip before scaling (Booster Gym: 1)."""
+    delay_substeps: tuple[int, int] = (0, 4)
+    """Per-world actuation delay, in physics substeps, drawn uniformly at each reset (max < substeps)."""
+
+
+@dataclasses.dataclass
+class RandomizationConfig:
+    """Per-world domain randomization (Booster Gym's ranges unless noted)."""
+
+    enabled: bool = True
+    kp_scale: tuple[float, float] = (0.95, 1.05)
+    kd_scale: tuple[float, float] = (0.95, 1.05)
+    joint_friction: tuple[float, float] = (0.0, 0.3)
+    """Coulomb joint friction [N m]; narrower than Booster Gym's Isaac value, which is not in N m."""
+    trunk_mass_scale: tuple[float, float] = (0.8, 1.2)
+    link_mass_scale: tuple[float, float] = (0.98, 1.02)
+    trunk_com_offset: tuple[float, float] = (-0.05, 0.05)
+    """Per-axis CoM shift [m] of the trunk (Booster Gym: +-0.1; halved so that standing stays feasible)."""
+    link_com_offset: tuple[float, float] = (-0.005, 0.005)
+    foot_friction_scale: tuple[float, float] = (0.5, 1.5)
+    ball_mass_scale: tuple[float, float] = (0.8, 1.2)
+    ball_friction_scale: tuple[float, float] = (0.7, 1.3)
+    push_interval_s: float = 5.0
+    """A push (force + torque on the trunk) starts every push_interval_s, per world phase-shifted."""
+    push_duration_s: float = 1.0
+    push_force_std: float = 10.0
+    """N, per horizontal axis."""
+    push_torque_std: float = 2.0
+    """N m, per axis."""
+    init_joint_pos_std: float = 0.05
+    init_base_lin_vel_std: float = 0.1
+
+
+@dataclasses.dataclass
+class PerceptionConfig:
+    """What the student sees of the ball and goal (paper: Noise Modeling)."""
+
+    hfov_deg: float = 110.0
+    vfov_deg: float = 70.0
+    ball_rate_hz: float = 10.0
+    ball_period_jitter: int = 1
+    """Each ball update comes +-this many control steps from the nominal 10 Hz tick."""
+    c_vel: float = 10.0
+    """Noise std grows by |v_head| / c_vel [m per m/s]; the paper gives no value."""
+    c_min: float = 0.02
+    """Noise std floor [m]; the paper gives no value."""
+    max_range: float = 12.0
+    """Beyond this distance [m] the detector sees no ball."""
+
+
+@dataclasses.dataclass
+class TaskConfig:
+    """The chase / kick task layout (paper: Environment Design)."""
+
+    episode_length_s: float = 20.0
+    ball_region_x: tuple[float, float] = (-1.5, 6.5)
+    ball_region_y: tuple[float, float] = (-4.0, 4.0)
+    robot_annulus: tuple[float, float] = (0.5, 4.0)
+    """Robot start distance from the ball [m]: 0.5-4 for chase, 0.5-2 for kick."""
+    replace_annulus: tuple[float, float] = (0.5, 2.0)
+    """A ball that leaves the field is re-placed this far from its episode start position."""
+    ball_push_interval_s: float = 0.0
+    """Every this many seconds the ball gets a random velocity kick (kick: 4 s); 0 disables."""
+    ball_push_speed: float = 0.1
+    """Per-axis U[-v, v] velocity of the ball push [m/s]."""
+    lin_speed: tuple[float, float] = (0.4, 1.0)
+    """|v^x| of the chase command [m/s], drawn per episode."""
+    yaw_rate: tuple[float, float] = (0.5, 1.0)
+    """omega^z of the chase command [rad/s], drawn per episode."""
+    yaw_deadband: float = 0.1
+    """|theta| below this [rad] commands no turn (0 = the paper's plain sign(theta))."""
+    gait_frequency: tuple[float, float] = (1.2, 2.0)
+    """Gait cycle frequency [Hz], drawn per episode (Booster Gym: 1-2)."""
+    tracking_sigma: float = 0.25
+    base_height_target: float = 0.68
+    swing_period: float = 0.2
+    feet_distance_ref: float = 0.2
+    terminate_height: float = 0.45
+    """An episode ends when the trunk drops below this [m] (a fall)."""
+    only_positive_rewards: bool = True
+    """Clip the per-step total reward at zero (Booster Gym); task and regularization sums stay raw."""
+    reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Overrides of the reward table's weights for this stage, by term name."""
+
+
+@dataclasses.dataclass
+class PPOConfig:
+    """rsl_rl's PPO defaults, as Booster Gym uses them unless noted."""
+
+    actor_hidden: tuple[int, ...] = (512, 256, 128)
+    critic_hidden: tuple[int, ...] = (512, 256, 128)
+    init_noise_std: float = 0.135
+    """Booster Gym's initial log-std of -2: with the paper's action-rate weight (-1 per unit^2) a larger
+    exploration noise makes every step's reward negative and, clipped at zero, uninformative."""
+    learning_rate: float = 1e-3
+    schedule: Literal["adaptive", "fixed"] = "adaptive"
+    desired_kl: float = 0.01
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip_param: float = 0.2
+    value_loss_coef: float = 1.0
+    use_clipped_value_loss: bool = True
+    entropy_coef: float = 0.005
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    max_grad_norm: float = 1.0
+    normalize_advantage: bool = True
+    normalize_observations: bool = True
+
+
+@dataclasses.dataclass
+class RunnerConfig:
+    iterations: int = 1500
+    steps_per_env: int = 24
+    """Rollout length per iteration."""
+    save_interval: int = 50
+    log_dir: str = "runs"
+    run_name: str = ""
+    """Subfolder of log_dir; default: '<stage>-<timestamp>'."""
+    max_minutes: float = 0.0
+    """Stop (and checkpoint) after this wall-clock budget; 0 = no limit."""
+    seed: int = 1
+    resume: str = ""
+    """Checkpoint to continue from (same stage): weights, optimizer, normalizer, iteration."""
+    init: str = ""
+    """Checkpoint whose policy warm-starts this stage (kick from a chase teacher)."""
+    log_interval: int = 1
+    """Print a progress line every this many iterations."""
+
+
+@dataclasses.dataclass
+class StageConfig:
+    stage: StageName = "chase"
+    sim: SimConfig = dataclasses.field(default_factory=SimConfig)
+    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
+    control: ControlConfig = dataclasses.field(default_factory=ControlConfig)
+    randomization: RandomizationConfig = dataclasses.field(default_factory=RandomizationConfig)
+    perception: PerceptionConfig = dataclasses.field(default_factory=PerceptionConfig)
+    task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
+    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    runner: RunnerConfig = dataclasses.field(default_factory=RunnerConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "StageConfig":
+        return _from_dict(cls, data)
+
+
+def _from_dict(cls, data):
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        value = data[f.name]
+        if dataclasses.is_dataclass(f.default_factory if f.default_factory is not dataclasses.MISSING else None):
+            value = _from_dict(f.default_factory, value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def stage_config(stage: str, device: str = "cuda") -> StageConfig:
+    """The default config of a stage, full size on CUDA, a small one that finishes in minutes on a CPU."""
+    if stage not in STAGES:
+        raise ValueError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
+    cfg = StageConfig(stage=stage)
+    if stage == "kick":
+        cfg.task.robot_annulus = (0.5, 2.0)
+        cfg.task.ball_push_interval_s = 4.0
+        cfg.runner.iterations = 3000
+    if not device.startswith("cuda"):
+        cfg.sim.nworld = 32
+        cfg.runner.iterations = 10
+        cfg.runner.save_interval = 5
+    return cfg
+
+
+def validate(cfg: StageConfig) -> None:
+    """Refuse values that would silently corrupt a run, with what to do instead."""
+    problems = []
+    sim = cfg.sim
+    if sim.nworld < 1:
+        problems.append(f"sim.nworld must be >= 1, got {sim.nworld}")
+    if sim.dt <= 0 or sim.substeps < 1:
+        problems.append(f"sim.dt must be > 0 and sim.substeps >= 1, got {sim.dt} and {sim.substeps}")
+    if not 0.0 < sim.control_dt <= 0.1:
+        problems.append(f"control period dt*substeps = {sim.control_dt:.4f} s is outside (0, 0.1]")
+    lo, hi = cfg.control.delay_substeps
+    if not 0 <= lo <= hi < sim.substeps:
+        problems.append(f"control.delay_substeps {cfg.control.delay_substeps} must satisfy 0 <= lo <= hi < substeps")
+    if cfg.control.action_scale <= 0 or cfg.control.action_clip <= 0:
+        problems.append("control.action_scale and control.action_clip must be > 0")
+    for name in ("ball_region_x", "ball_region_y", "robot_annulus", "replace_annulus", "lin_speed", "yaw_rate",
+                 "gait_frequency"):
+        a, b = getattr(cfg.task, name)
+        if a > b:
+            problems.append(f"task.{name} = ({a}, {b}) has min > max")
+    half_l, half_w = cfg.scene.field_length / 2, cfg.scene.field_width / 2
+    (x0, x1), (y0, y1) = cfg.task.ball_region_x, cfg.task.ball_region_y
+    if x0 < -half_l or x1 > half_l or y0 < -half_w or y1 > half_w:
+        problems.append(f"task ball region x {cfg.task.ball_region_x}, y {cfg.task.ball_region_y} leaves the "
+                        f"{cfg.scene.field_length} x {cfg.scene.field_width} m field")
+    if cfg.task.robot_annulus[0] < cfg.scene.ball_radius + 0.3:
+        problems.append("task.robot_annulus inner radius must keep the robot clear of the ball (>= r_ball + 0.3 m)")
+    if cfg.task.episode_length_s <= 0:
+        problems.append("task.episode_length_s must be > 0")
+    if not 0 < cfg.perception.hfov_deg < 180 or not 0 < cfg.perception.vfov_deg < 180:
+        problems.append("perception fields of view must be in (0, 180) degrees")
+    if cfg.perception.c_vel <= 0 or cfg.perception.c_min < 0:
+        problems.append("perception.c_vel must be > 0 and perception.c_min >= 0")
+    if not 0 < cfg.perception.ball_rate_hz <= 1.0 / sim.control_dt:
+        problems.append(f"perception.ball_rate_hz must be in (0, {1.0 / sim.control_dt:.0f}]")
+    ppo = cfg.ppo
+    if not 0 < ppo.gamma <= 1 or not 0 <= ppo.lam <= 1:
+        problems.append("ppo.gamma must be in (0, 1] and ppo.lam in [0, 1]")
+    batch = sim.nworld * cfg.runner.steps_per_env
+    if ppo.num_mini_batches < 1 or batch % ppo.num_mini_batches:
+        problems.append(f"nworld * steps_per_env = {batch} must divide into ppo.num_mini_batches = {ppo.num_mini_batches}")
+    for value, name in ((ppo.learning_rate, "learning_rate"), (ppo.init_noise_std, "init_noise_std")):
+        if not math.isfinite(value) or value <= 0:
+            problems.append(f"ppo.{name} must be a positive number, got {value}")
+    if cfg.runner.iterations < 1 or cfg.runner.steps_per_env < 1:
+        problems.append("runner.iterations and runner.steps_per_env must be >= 1")
+    if problems:
+        raise ValueError("invalid config:\n  - " + "\n  - ".join(problems))

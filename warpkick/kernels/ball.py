@@ -1,0 +1,179 @@
+"""Ball logic (paper: Directional Kicking, Environment Design).
+
+- `sample_placement`: at reset the ball is uniform in the ball region and the robot uniform (by area)
+  in an annulus around it, with a uniform heading.
+- `replace_out_of_field`: a ball whose centre leaves the field is put back, at rest, in an annulus
+  around its episode start position, inside the field and clear of the robot; the episode goes on.
+- `ball_push`: every `interval` control steps (and only then) the ball's velocity gets a U[-v, v]
+  kick per horizontal axis.
+- `detect_goals`: the ball scores when its centre crosses x = goal_x + r (the whole ball over the goal
+  line) between the posts and under the crossbar.
+"""
+
+import warp as wp
+
+from warpkick.kernels.geometry import PI
+from warpkick.kernels.random import (
+    STREAM_BALL_PUSH,
+    STREAM_BALL_REPLACE,
+    STREAM_PLACEMENT,
+    rng_key,
+    uniform,
+    uniform_range,
+)
+
+REPLACE_CANDIDATES = 16
+
+
+@wp.func
+def annulus_point(key: wp.uint32, index: int, center: wp.vec2, r_min: float, r_max: float) -> wp.vec2:
+    """Uniform by area in the annulus r_min <= |p - center| <= r_max (draws index, index + 1)."""
+    r = wp.sqrt(uniform_range(key, index, r_min * r_min, r_max * r_max))
+    phi = uniform_range(key, index + 1, -PI, PI)
+    return center + r * wp.vec2(wp.cos(phi), wp.sin(phi))
+
+
+@wp.func
+def inside_field(p: wp.vec2, half_length: float, half_width: float) -> bool:
+    return wp.abs(p[0]) <= half_length and wp.abs(p[1]) <= half_width
+
+
+@wp.kernel
+def sample_placement(
+    # In:
+    seed: int,
+    counter: wp.array(dtype=int),
+    reset: wp.array(dtype=bool),
+    ball_region_x: wp.vec2,
+    ball_region_y: wp.vec2,
+    robot_annulus: wp.vec2,
+    # Out:
+    ball_origin: wp.array(dtype=wp.vec2),
+    robot_xy: wp.array(dtype=wp.vec2),
+    robot_yaw: wp.array(dtype=float),
+):
+    w = wp.tid()
+    if not reset[w]:
+        return
+    key = rng_key(seed, STREAM_PLACEMENT, counter[0], w)
+    ball = wp.vec2(uniform_range(key, 0, ball_region_x[0], ball_region_x[1]),
+                   uniform_range(key, 1, ball_region_y[0], ball_region_y[1]))
+    ball_origin[w] = ball
+    robot_xy[w] = annulus_point(key, 2, ball, robot_annulus[0], robot_annulus[1])
+    robot_yaw[w] = uniform_range(key, 4, -PI, PI)
+
+
+@wp.kernel
+def replace_out_of_field(
+    # Model:
+    ball_qposadr: int,
+    ball_dofadr: int,
+    ball_radius: float,
+    # In:
+    seed: int,
+    counter: wp.array(dtype=int),
+    half_length: float,
+    half_width: float,
+    replace_annulus: wp.vec2,
+    robot_clearance: float,
+    ball_origin: wp.array(dtype=wp.vec2),
+    base_pos: wp.array(dtype=wp.vec3),
+    # In/Out:
+    qpos: wp.array2d(dtype=float),
+    qvel: wp.array2d(dtype=float),
+    ball_pos: wp.array(dtype=wp.vec3),
+    ball_vel: wp.array(dtype=wp.vec3),
+    # Out:
+    replaced: wp.array(dtype=int),
+):
+    w = wp.tid()
+    p = ball_pos[w]
+    replaced[w] = 0
+    if inside_field(wp.vec2(p[0], p[1]), half_length, half_width):
+        return
+    key = rng_key(seed, STREAM_BALL_REPLACE, counter[0], w)
+    origin = ball_origin[w]
+    robot = wp.vec2(base_pos[w][0], base_pos[w][1])
+    # fallback: the annulus' inner edge on the side of the field centre, inside the (convex) field
+    to_center = -origin
+    if wp.length(to_center) < 1.0e-3:
+        to_center = wp.vec2(1.0, 0.0)
+    target = origin + replace_annulus[0] * wp.normalize(to_center)
+    found = int(0)
+    for i in range(REPLACE_CANDIDATES):
+        if found == 0:
+            c = annulus_point(key, 2 * i, origin, replace_annulus[0], replace_annulus[1])
+            if inside_field(c, half_length, half_width) and wp.length(c - robot) >= robot_clearance:
+                target = c
+                found = 1
+    a = ball_qposadr
+    qpos[w, a + 0] = target[0]
+    qpos[w, a + 1] = target[1]
+    qpos[w, a + 2] = ball_radius
+    qpos[w, a + 3] = 1.0
+    qpos[w, a + 4] = 0.0
+    qpos[w, a + 5] = 0.0
+    qpos[w, a + 6] = 0.0
+    for k in range(6):
+        qvel[w, ball_dofadr + k] = 0.0
+    ball_pos[w] = wp.vec3(target[0], target[1], ball_radius)
+    ball_vel[w] = wp.vec3(0.0)
+    replaced[w] = 1
+
+
+@wp.kernel
+def ball_push(
+    # Model:
+    ball_dofadr: int,
+    # In:
+    seed: int,
+    counter: wp.array(dtype=int),
+    episode_step: wp.array(dtype=int),
+    interval_steps: int,
+    max_speed: float,
+    # In/Out:
+    qvel: wp.array2d(dtype=float),
+    ball_vel: wp.array(dtype=wp.vec3),
+    # Out:
+    pushed: wp.array(dtype=int),
+):
+    """Adds U[-v, v] per horizontal axis to the ball's velocity at steps k * interval, k >= 1."""
+    w = wp.tid()
+    t = episode_step[w]
+    pushed[w] = 0
+    if interval_steps <= 0 or t <= 0 or t % interval_steps != 0:
+        return
+    key = rng_key(seed, STREAM_BALL_PUSH, counter[0], w)
+    dv = wp.vec3(uniform_range(key, 0, -max_speed, max_speed), uniform_range(key, 1, -max_speed, max_speed), 0.0)
+    qvel[w, ball_dofadr + 0] = qvel[w, ball_dofadr + 0] + dv[0]
+    qvel[w, ball_dofadr + 1] = qvel[w, ball_dofadr + 1] + dv[1]
+    ball_vel[w] = ball_vel[w] + dv
+    pushed[w] = 1
+
+
+@wp.kernel
+def detect_goals(
+    # In:
+    ball_pos_prev: wp.array(dtype=wp.vec3),
+    ball_pos: wp.array(dtype=wp.vec3),
+    goal_x: float,
+    goal_half_width: float,
+    goal_height: float,
+    ball_radius: float,
+    # Out:
+    scored: wp.array(dtype=int),
+    goals: wp.array(dtype=int),
+):
+    w = wp.tid()
+    line = goal_x + ball_radius
+    a = ball_pos_prev[w]
+    b = ball_pos[w]
+    hit = int(0)
+    if a[0] < line and b[0] >= line:
+        # where the centre crosses the line
+        s = (line - a[0]) / wp.max(b[0] - a[0], 1.0e-9)
+        c = a + s * (b - a)
+        if wp.abs(c[1]) < goal_half_width and c[2] < goal_height:
+            hit = 1
+    scored[w] = hit
+    goals[w] = goals[w] + hit

@@ -1,0 +1,72 @@
+"""The state a world restarts from: robot at its placement, near the default pose; ball at rest."""
+
+import warp as wp
+
+from warpkick.kernels.geometry import quat_from_yaw
+from warpkick.kernels.random import STREAM_INIT_STATE, normal, rng_key
+from warpkick.kernels.types import NUM_JOINTS, vecj
+
+
+@wp.kernel
+def write_reset_state(
+    # Model:
+    joint_qposadr: wp.array(dtype=int),
+    joint_dofadr: wp.array(dtype=int),
+    ball_qposadr: int,
+    ball_dofadr: int,
+    default_joint_pos: vecj,
+    joint_lower: vecj,
+    joint_upper: vecj,
+    standing_height: float,
+    ball_radius: float,
+    # In:
+    seed: int,
+    counter: wp.array(dtype=int),
+    reset: wp.array(dtype=bool),
+    robot_xy: wp.array(dtype=wp.vec2),
+    robot_yaw: wp.array(dtype=float),
+    ball_xy: wp.array(dtype=wp.vec2),
+    joint_pos_std: float,
+    base_lin_vel_std: float,
+    # Out:
+    qpos: wp.array2d(dtype=float),
+    qvel: wp.array2d(dtype=float),
+):
+    """Joints at the default pose + N(0, std) (within range), horizontal base velocity N(0, std)."""
+    w = wp.tid()
+    if not reset[w]:
+        return
+    key = rng_key(seed, STREAM_INIT_STATE, counter[0], w)
+    xy = robot_xy[w]
+    q = quat_from_yaw(robot_yaw[w])
+    qpos[w, 0] = xy[0]
+    qpos[w, 1] = xy[1]
+    qpos[w, 2] = standing_height
+    for k in range(4):
+        qpos[w, 3 + k] = q[k]
+    for k in range(6):
+        qvel[w, k] = 0.0
+    qvel[w, 0] = base_lin_vel_std * normal(key, NUM_JOINTS)
+    qvel[w, 1] = base_lin_vel_std * normal(key, NUM_JOINTS + 1)
+    for j in range(NUM_JOINTS):
+        qj = default_joint_pos[j] + joint_pos_std * normal(key, j)
+        qpos[w, joint_qposadr[j]] = wp.clamp(qj, joint_lower[j], joint_upper[j])
+        qvel[w, joint_dofadr[j]] = 0.0
+    b = ball_xy[w]
+    qpos[w, ball_qposadr + 0] = b[0]
+    qpos[w, ball_qposadr + 1] = b[1]
+    qpos[w, ball_qposadr + 2] = ball_radius
+    qpos[w, ball_qposadr + 3] = 1.0
+    qpos[w, ball_qposadr + 4] = 0.0
+    qpos[w, ball_qposadr + 5] = 0.0
+    qpos[w, ball_qposadr + 6] = 0.0
+    for k in range(6):
+        qvel[w, ball_dofadr + k] = 0.0
+
+
+@wp.kernel
+def copy_masked_rows(mask: wp.array(dtype=bool), src: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
+    """dst[w] = src[w] for the worlds in the mask."""
+    w, i = wp.tid()
+    if mask[w]:
+        dst[w, i] = src[w, i]

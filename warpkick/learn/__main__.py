@@ -1,0 +1,51 @@
+"""Train a stage: `python -m warpkick.learn --stage chase` (then `--stage kick --runner.init CKPT`).
+
+Every field of `warpkick.config.StageConfig` is an option (`--help` lists them with their docs), e.g.
+`--sim.nworld 8192 --runner.max-minutes 20 --task.reward-weights ball_velocity 5.0`. The device is
+CUDA when there is one, else the CPU with a small configuration that finishes in minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import tyro
+
+from warpkick.config import STAGES, StageConfig, stage_config
+from warpkick.learn.checkpoint import CheckpointError
+
+LATER_STAGES = ("distill", "adapt")
+
+
+def parse_config(argv: list[str]) -> StageConfig:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--stage", default="chase")
+    pre.add_argument("--sim.device", dest="device", default="auto")
+    known, _ = pre.parse_known_args(argv)
+    if known.stage in LATER_STAGES:
+        raise SystemExit(f"stage {known.stage!r} is not implemented yet; available: {', '.join(STAGES)}")
+    if known.stage not in STAGES:
+        raise SystemExit(f"unknown stage {known.stage!r}; available: {', '.join(STAGES)}")
+    from warpkick.sim.core import resolve_device
+
+    defaults = stage_config(known.stage, resolve_device(known.device))
+    return tyro.cli(StageConfig, default=defaults, args=argv, description=__doc__)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    cfg = parse_config(argv)
+    from warpkick.learn.runner import Runner
+
+    try:
+        runner = Runner(cfg)
+    except (CheckpointError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    runner.learn()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""Checkpoints: written atomically, checked on load against the stage and shapes that will use them."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+import torch
+
+FORMAT = "warpkick-checkpoint/1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used for what was asked (missing, wrong stage, wrong shapes)."""
+
+
+def current_commit() -> str:
+    """The code's commit: $WARPKICK_COMMIT (set where the checkout has no .git), else git, else 'unknown'."""
+    if os.environ.get("WARPKICK_COMMIT"):
+        return os.environ["WARPKICK_COMMIT"]
+    here = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True,
+                                timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+        return commit + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> None:
+    """Write to a temporary file beside `path`, then rename: a crash never leaves a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": FORMAT, **payload}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:  # noqa: BLE001 - any unreadable file gets the same clear message
+        raise CheckpointError(f"{path} is not a readable torch checkpoint ({type(e).__name__}: {e})") from e
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a warpkick checkpoint (expected format {FORMAT!r})")
+    return ckpt
+
+
+def check_compatible(ckpt: dict, path: str | Path, *, stages: tuple[str, ...], purpose: str,
+                     shapes: dict[str, int]) -> None:
+    """Refuse a checkpoint from another stage or with other observation/action sizes."""
+    if ckpt["stage"] not in stages:
+        raise CheckpointError(
+            f"{path} is a {ckpt['stage']!r} checkpoint; {purpose} needs one from stage {' or '.join(map(repr, stages))}")
+    for key, expected in shapes.items():
+        got = ckpt["shapes"].get(key)
+        if got != expected:
+            raise CheckpointError(f"{path} has {key} = {got}, but {purpose} needs {expected}: it was trained with a "
+                                  "different observation/action layout and cannot be loaded")

@@ -1,0 +1,76 @@
+"""Networks: the teacher actor-critic (MLPs on the privileged state) and the empirical normalizer."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+
+def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation: type[nn.Module] = nn.ELU) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    dims = (in_dim, *hidden)
+    for a, b in zip(dims[:-1], dims[1:]):
+        layers += [nn.Linear(a, b), activation()]
+    layers.append(nn.Linear(dims[-1], out_dim))
+    return nn.Sequential(*layers)
+
+
+class EmpiricalNormalization(nn.Module):
+    """Running mean / variance of observations (rsl_rl's), updated while training, frozen in eval()."""
+
+    def __init__(self, dim: int, eps: float = 1e-2, until: int | None = None):
+        super().__init__()
+        self.eps = eps
+        self.until = until
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.zeros((), dtype=torch.long))
+
+    @property
+    def std(self) -> torch.Tensor:
+        return torch.sqrt(self.var + self.eps * self.eps)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.training:
+            self.update(x)
+        return (x - self.mean) / self.std
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        if self.until is not None and int(self.count) >= self.until:
+            return
+        n = x.shape[0]
+        total = self.count + n
+        rate = n / total
+        batch_mean = x.mean(0)
+        batch_var = x.var(0, unbiased=False)
+        delta = batch_mean - self.mean
+        self.mean += rate * delta
+        self.var += rate * (batch_var - self.var + delta * (batch_mean - self.mean))
+        self.count.copy_(total)
+
+
+class ActorCritic(nn.Module):
+    """Gaussian policy with a state-independent learned std; separate critic MLP."""
+
+    def __init__(self, num_obs: int, num_critic_obs: int, num_actions: int, actor_hidden: tuple[int, ...],
+                 critic_hidden: tuple[int, ...], init_noise_std: float):
+        super().__init__()
+        self.actor = mlp(num_obs, actor_hidden, num_actions)
+        self.critic = mlp(num_critic_obs, critic_hidden, 1)
+        self.log_std = nn.Parameter(torch.full((num_actions,), float(torch.log(torch.tensor(init_noise_std)))))
+
+    def distribution(self, obs: torch.Tensor) -> Normal:
+        mean = self.actor(obs)
+        return Normal(mean, self.log_std.exp().expand_as(mean))
+
+    def act_inference(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.actor(obs)
+
+    def evaluate(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(critic_obs).squeeze(-1)
+
+    @property
+    def action_std(self) -> torch.Tensor:
+        return self.log_std.exp()

@@ -1,0 +1,113 @@
+"""PPO (Schulman et al. 2017) as rsl_rl implements it, reading top to bottom.
+
+act -> (env step) -> process_env_step, for `steps_per_env` steps; then compute_returns and update.
+Time-outs are bootstrapped (r += gamma * V(s) on a time-out, rsl_rl's approximation), advantages are
+normalized, the surrogate and the value loss are clipped, the learning rate follows the KL between the
+old and new policy, gradients are clipped by norm.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch import nn
+
+from warpkick.config import PPOConfig
+from warpkick.learn.modules import ActorCritic
+from warpkick.learn.storage import RolloutStorage
+
+
+def gaussian_kl(mu_old: torch.Tensor, std_old: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """KL(old || new) of diagonal Gaussians, summed over action dimensions."""
+    return torch.sum(torch.log(std / std_old) + (std_old.square() + (mu_old - mu).square()) / (2.0 * std.square())
+                     - 0.5, dim=-1)
+
+
+def adapt_learning_rate(lr: float, kl: float, desired_kl: float) -> float:
+    """rsl_rl's rule: /1.5 when KL > 2 x target, x1.5 when KL < target / 2, kept in [1e-5, 1e-2]."""
+    if kl > 2.0 * desired_kl:
+        return max(1e-5, lr / 1.5)
+    if 0.0 < kl < 0.5 * desired_kl:
+        return min(1e-2, lr * 1.5)
+    return lr
+
+
+def surrogate_loss(advantages, log_prob, old_log_prob, clip: float) -> torch.Tensor:
+    ratio = torch.exp(log_prob - old_log_prob)
+    return torch.max(-advantages * ratio, -advantages * torch.clamp(ratio, 1.0 - clip, 1.0 + clip)).mean()
+
+
+def value_loss(values, old_values, returns, clip: float, clipped: bool) -> torch.Tensor:
+    if not clipped:
+        return (returns - values).square().mean()
+    values_clipped = old_values + (values - old_values).clamp(-clip, clip)
+    return torch.max((values - returns).square(), (values_clipped - returns).square()).mean()
+
+
+@dataclasses.dataclass
+class UpdateStats:
+    surrogate: float
+    value: float
+    entropy: float
+    kl: float
+    learning_rate: float
+    action_std: float
+
+
+class PPO:
+    def __init__(self, policy: ActorCritic, cfg: PPOConfig, storage: RolloutStorage):
+        self.policy = policy
+        self.cfg = cfg
+        self.storage = storage
+        self.learning_rate = cfg.learning_rate
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
+        self._pending: tuple | None = None
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
+        dist = self.policy.distribution(obs)
+        actions = dist.sample()
+        values = self.policy.evaluate(critic_obs)
+        self._pending = (obs, critic_obs, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev, values)
+        return actions
+
+    @torch.no_grad()
+    def process_env_step(self, rewards: torch.Tensor, dones: torch.Tensor, time_outs: torch.Tensor) -> None:
+        obs, critic_obs, actions, log_prob, mean, std, values = self._pending
+        rewards = rewards + self.cfg.gamma * values * time_outs.float()
+        self.storage.add(obs, critic_obs, actions, log_prob, mean, std, values, rewards, dones.float())
+        self._pending = None
+
+    @torch.no_grad()
+    def compute_returns(self, last_critic_obs: torch.Tensor) -> None:
+        last_values = self.policy.evaluate(last_critic_obs)
+        self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam, self.cfg.normalize_advantage)
+
+    def update(self) -> UpdateStats:
+        cfg = self.cfg
+        totals = torch.zeros(4, device=self.storage.obs.device)
+        n = 0
+        for batch in self.storage.minibatches(cfg.num_mini_batches, cfg.num_learning_epochs):
+            dist = self.policy.distribution(batch["obs"])
+            log_prob = dist.log_prob(batch["actions"]).sum(-1)
+            values = self.policy.evaluate(batch["critic_obs"])
+            entropy = dist.entropy().sum(-1).mean()
+            kl = gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean()
+            if cfg.schedule == "adaptive":
+                # one host read per minibatch, as in rsl_rl: the rule needs the number
+                self.learning_rate = adapt_learning_rate(self.learning_rate, float(kl.detach()), cfg.desired_kl)
+                for group in self.optimizer.param_groups:
+                    group["lr"] = self.learning_rate
+            surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], cfg.clip_param)
+            v_loss = value_loss(values, batch["values"], batch["returns"], cfg.clip_param, cfg.use_clipped_value_loss)
+            loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+            self.optimizer.step()
+            totals += torch.stack([surrogate.detach(), v_loss.detach(), entropy.detach(), kl.detach()])
+            n += 1
+        self.storage.clear()
+        s, v, e, k = (totals / n).tolist()
+        return UpdateStats(s, v, e, k, self.learning_rate, float(self.policy.action_std.mean()))

@@ -58,11 +58,18 @@ def main() -> None:
     ap.add_argument("--dt", type=float, default=0.002)
     ap.add_argument("--substeps", type=int, default=10)
     ap.add_argument("--probe", default=".gpu/probe/mjwarp_ceiling_probe.py")
+    ap.add_argument("--raw-from", default="", help="reuse the raw ceiling of an env_throughput.py --out JSON "
+                    "from the same host and call instead of running the probe again")
     ap.add_argument("--out", default="")
     args = ap.parse_args()
     wp.config.quiet = True
     gpu = torch.cuda.get_device_name(0)
-    ceiling = raw_ceiling(args.probe, args.nworld, args.dt, args.substeps) if args.probe else {}
+    if args.raw_from:
+        with open(args.raw_from) as f:
+            ceiling = {r["nworld"]: r["raw_env_steps_per_s"] for r in json.load(f)["rows"]
+                       if r["dt"] == args.dt and r["substeps"] == args.substeps}
+    else:
+        ceiling = raw_ceiling(args.probe, args.nworld, args.dt, args.substeps) if args.probe else {}
     rows = []
     for n in args.nworld:
         row = bench(n, args.iterations, args.dt, args.substeps)

@@ -1,7 +1,7 @@
 """Ball logic (paper: Directional Kicking, Environment Design).
 
 - `sample_placement`: at reset the ball is uniform in the ball region and the robot uniform (by area)
-  in an annulus around it, with a uniform heading.
+  in an annulus around it, with a uniform heading (or either is given, for the evaluations).
 - `replace_out_of_field`: a ball whose centre leaves the field is put back, at rest, in an annulus
   around its episode start position, inside the field and clear of the robot; the episode goes on.
 - `ball_push`: every `interval` control steps (and only then) the ball's velocity gets a U[-v, v]
@@ -18,7 +18,6 @@ from warpkick.kernels.random import (
     STREAM_BALL_REPLACE,
     STREAM_PLACEMENT,
     rng_key,
-    uniform,
     uniform_range,
 )
 
@@ -38,6 +37,11 @@ def inside_field(p: wp.vec2, half_length: float, half_width: float) -> bool:
     return wp.abs(p[0]) <= half_length and wp.abs(p[1]) <= half_width
 
 
+PLACE_RANDOM = 0
+PLACE_FIXED_BALL = 1  # ball at fixed_ball[w], robot random around it (the evaluation grid)
+PLACE_FIXED = 2  # ball at fixed_ball[w], robot at fixed_robot[w] = (x, y, yaw) (the real-world protocol)
+
+
 @wp.kernel
 def sample_placement(
     # In:
@@ -47,6 +51,9 @@ def sample_placement(
     ball_region_x: wp.vec2,
     ball_region_y: wp.vec2,
     robot_annulus: wp.vec2,
+    placement_mode: wp.array(dtype=int),
+    fixed_ball: wp.array(dtype=wp.vec2),
+    fixed_robot: wp.array(dtype=wp.vec3),
     # Out:
     ball_origin: wp.array(dtype=wp.vec2),
     robot_xy: wp.array(dtype=wp.vec2),
@@ -58,9 +65,16 @@ def sample_placement(
     key = rng_key(seed, STREAM_PLACEMENT, counter[0], w)
     ball = wp.vec2(uniform_range(key, 0, ball_region_x[0], ball_region_x[1]),
                    uniform_range(key, 1, ball_region_y[0], ball_region_y[1]))
+    mode = placement_mode[0]
+    if mode != PLACE_RANDOM:
+        ball = fixed_ball[w]
     ball_origin[w] = ball
     robot_xy[w] = annulus_point(key, 2, ball, robot_annulus[0], robot_annulus[1])
     robot_yaw[w] = uniform_range(key, 4, -PI, PI)
+    if mode == PLACE_FIXED:
+        r = fixed_robot[w]
+        robot_xy[w] = wp.vec2(r[0], r[1])
+        robot_yaw[w] = r[2]
 
 
 @wp.kernel

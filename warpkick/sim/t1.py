@@ -251,8 +251,10 @@ def _foot_visual(body: mujoco.MjsBody) -> None:
                   pos=[0.01, 0.0, -0.02], contype=0, conaffinity=0, group=2, rgba=(0.2, 0.2, 0.2, 1.0), density=0.0)
 
 
-def t1_spec() -> mujoco.MjSpec:
+def t1_spec(fixed_base: bool = False) -> mujoco.MjSpec:
     """A free-floating T1 with 23 PD-driven joints, as an `MjSpec` to compose into a scene.
+
+    `fixed_base` bolts the trunk to the world at 1.2 m instead (a test stand: no free joint).
 
     Actuators are plain motors whose control is the joint torque (computed by the Warp PD kernel every
     physics substep), with `ctrlrange` = the effort limit. The trunk carries an IMU site; the head a
@@ -265,14 +267,15 @@ def t1_spec() -> mujoco.MjSpec:
     bodies: dict[str, mujoco.MjsBody] = {}
     for link in LINKS:
         parent = spec.worldbody if link.parent is None else bodies[link.parent]
-        pos = (0.0, 0.0, 0.7) if link.parent is None else link.pos
+        pos = (0.0, 0.0, 1.2 if fixed_base else 0.7) if link.parent is None else link.pos
         body = parent.add_body(name=link.name, pos=pos, quat=rpy_to_quat(link.rpy))
         body.explicitinertial = True
         body.mass = link.inertial.mass
         body.ipos = link.inertial.com
         body.fullinertia = link.inertial.inertia
         if link.joint is None:
-            body.add_freejoint(name="root")
+            if not fixed_base:
+                body.add_freejoint(name="root")
         else:
             j = link.joint
             body.add_joint(name=j.name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=j.axis, range=j.range,

@@ -62,6 +62,9 @@ class StrikerTask:
             self.ball_origin = wp.zeros(n, dtype=wp.vec2)
             self.robot_xy = wp.zeros(n, dtype=wp.vec2)
             self.robot_yaw = zf()
+            self.placement_mode = wp.full(1, ball.PLACE_RANDOM, dtype=int)
+            self.fixed_ball = wp.zeros(n, dtype=wp.vec2)
+            self.fixed_robot = wp.zeros(n, dtype=wp.vec3)
             self.lin_speed, self.yaw_rate, self.gait_frequency, self.gait_phase = zf(), zf(), zf(), zf()
             self.gait_obs = wp.zeros(n, dtype=wp.vec2)
             self.target_lin_vel_world = wp.zeros(n, dtype=wp.vec2)
@@ -104,6 +107,14 @@ class StrikerTask:
         p.left_shoulder_pitch = t1.JOINT_NAMES.index(t1.SHOULDER_PITCH[0])
         p.right_shoulder_pitch = t1.JOINT_NAMES.index(t1.SHOULDER_PITCH[1])
         return p
+
+    def fix_placements(self, ball_xy, robot_pose=None) -> None:
+        """Every following reset puts world w's ball at ball_xy[w] and, if given, the robot at
+        robot_pose[w] = (x, y, yaw); otherwise the robot is drawn around the ball as in training."""
+        self.fixed_ball.assign(wp.array(ball_xy, dtype=wp.vec2, device=self.device))
+        if robot_pose is not None:
+            self.fixed_robot.assign(wp.array(robot_pose, dtype=wp.vec3, device=self.device))
+        self.placement_mode.fill_(ball.PLACE_FIXED if robot_pose is not None else ball.PLACE_FIXED_BALL)
 
     def set_reward_weights(self, weights: dict[str, float]) -> None:
         """Change reward weights (per second) in place; a captured graph sees the new values."""
@@ -186,7 +197,7 @@ class StrikerTask:
         r = cfg.randomization
         self._launch(ball.sample_placement, [
             core.seed, core.counter, mask, wp.vec2(*cfg.task.ball_region_x), wp.vec2(*cfg.task.ball_region_y),
-            wp.vec2(*cfg.task.robot_annulus),
+            wp.vec2(*cfg.task.robot_annulus), self.placement_mode, self.fixed_ball, self.fixed_robot,
         ], [self.ball_origin, self.robot_xy, self.robot_yaw])
         self._launch(reset_kernels.write_reset_state, [
             core.joint_qposadr, core.joint_dofadr, ix.ball_qposadr, ix.ball_dofadr, core.default_joint_pos,

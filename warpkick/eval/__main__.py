@@ -1,0 +1,75 @@
+"""Evaluate checkpoints: `python -m warpkick.eval --checkpoint runs/kick/checkpoint.pt [--compare B.pt ...]`.
+
+Writes metrics.json (per position and overall, with the checkpoint, its config and commit),
+heatmaps.png (grid protocol), summary.md (side by side with the paper's tables) and optionally a GIF.
+Small runs for a CPU: `--grid-step 4 --trials 2`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import tyro
+
+from warpkick.eval import metrics, report
+from warpkick.eval.protocol import EvalConfig, run_trials
+from warpkick.learn.checkpoint import CheckpointError, current_commit
+
+
+def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, dict]:
+    raw = run_trials(path, cfg, record_worlds)
+    trials, stage_cfg = raw["trials"], raw["stage_cfg"]
+    per_trial = metrics.per_trial(raw["record"], stage_cfg.sim.control_dt)
+    positions = metrics.by_position(per_trial, trials.position, len(trials.positions))
+    for p, xy in zip(positions, trials.positions):
+        p["ball"] = [float(xy[0]), float(xy[1])]
+    ckpt = raw["ckpt"]
+    result = {
+        "checkpoint": str(path), "stage": ckpt["stage"], "protocol": cfg.protocol,
+        "checkpoint_commit": ckpt.get("commit"), "checkpoint_iteration": ckpt.get("iteration"),
+        "checkpoint_env_steps": ckpt.get("env_steps"), "eval_commit": current_commit(), "device": raw["device"],
+        "config": dataclasses.asdict(cfg), "stage_config": stage_cfg.to_dict(), "overall": metrics.summarize(per_trial),
+        "positions": positions, "grid_shape": trials.grid_shape, "simulated_steps": raw["steps"],
+        "wall_time_s": raw["wall_time_s"], "bad_world_steps": raw["bad_world_steps"],
+    }
+    return result, raw
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg = tyro.cli(EvalConfig, args=sys.argv[1:] if argv is None else argv, description=__doc__)
+    if not cfg.checkpoint:
+        print("error: give --checkpoint PATH", file=sys.stderr)
+        return 2
+    paths = [cfg.checkpoint, *cfg.compare]
+    out = Path(cfg.out) if cfg.out else Path(cfg.checkpoint).resolve().parent / f"eval-{cfg.protocol}"
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    try:
+        for i, path in enumerate(paths):
+            result, raw = evaluate(cfg, path, record_worlds=cfg.video if i == 0 else 0)
+            results.append(result)
+            name = "metrics.json" if i == 0 else f"metrics-{Path(path).stem}-{i}.json"
+            report.write_metrics(out / name, result)
+            if result["grid_shape"] is not None:
+                sc = raw["stage_cfg"].scene
+                report.plot_heatmaps(out / ("heatmaps.png" if i == 0 else f"heatmaps-{i}.png"), result, sc.goal_x,
+                                     sc.goal_width)
+            if i == 0 and cfg.video:
+                print(report.render_gif(out / "trials.gif", raw["mjm"], raw["qpos_frames"]))
+            o = result["overall"]
+            print(f"{path}: success {o['success_rate']:.3f}, kick accuracy {o['kick_accuracy']:.3f}, "
+                  f"max ball vel {o['max_ball_velocity']:.2f} m/s, energy {o['energy_j_per_s']:.1f} J/s, "
+                  f"falls {o['fall_rate']:.3f}, reach<=10s {o['reach_10s']:.3f} ({o['trials']} trials, "
+                  f"{result['wall_time_s']:.1f} s)", flush=True)
+    except (CheckpointError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    (out / "summary.md").write_text(report.summary_markdown(results))
+    print(f"wrote {out}/summary.md, metrics.json" + (", heatmaps.png" if results[0]["grid_shape"] else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

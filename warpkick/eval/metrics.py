@@ -1,0 +1,75 @@
+"""Metrics of the evaluation, per trial, per ball position and overall.
+
+- success rate: trials whose ball crossed the goal line between the posts
+- kick accuracy: mean cosine between the post-kick ball velocity and the ball->goal direction, over the
+  trials with a kick
+- max ball velocity: mean over trials of the trial's peak ball speed (`peak_ball_velocity`: the
+  largest of all)
+- energy cost: mean over trials of the mechanical joint power [J/s] while within 0.5 m of the ball
+- max angular velocity: mean over trials of the trial's peak base angular speed
+- falls: fraction of trials that ended in a fall; reach_10s: fraction that came within 0.5 m of the
+  ball inside 10 s (the chase criterion)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from warpkick.kernels import evaluation as col
+
+# the paper's numbers, for the summary tables (Tables "Comparison between N-P3O and PPO" and
+# "Evaluation of student policies"; energy of the teacher from the latter)
+PAPER_ROWS = {
+    "paper: student after adaptation (N-P3O)": {"success_rate": 0.795, "kick_accuracy": 0.956, "energy_j_per_s": 110.8,
+                                                "max_ball_velocity": 1.05, "max_angular_velocity": 2.13},
+    "paper: student before adaptation": {"success_rate": 0.523, "kick_accuracy": 0.807, "energy_j_per_s": 256.2},
+    "paper: teacher (w/o sensor noise)": {"success_rate": 0.811, "kick_accuracy": 0.954, "energy_j_per_s": 240.1},
+    "paper: PPO-1.0": {"success_rate": 0.648, "max_ball_velocity": 1.41, "max_angular_velocity": 3.21,
+                       "energy_j_per_s": 255.8},
+    "paper: PPO-1.5": {"success_rate": 0.434, "max_ball_velocity": 1.21, "max_angular_velocity": 2.86,
+                       "energy_j_per_s": 185.7},
+}
+METRICS = ("success_rate", "kick_accuracy", "kick_rate", "max_ball_velocity", "peak_ball_velocity",
+           "max_angular_velocity", "energy_j_per_s", "fall_rate", "reach_10s", "mean_reach_time_s")
+
+
+def per_trial(record: np.ndarray, control_dt: float) -> dict[str, np.ndarray]:
+    kicked = record[:, col.KICKED] > 0
+    near = record[:, col.NEAR_STEPS]
+    reach = record[:, col.REACH_STEP]
+    reach_time = np.where(reach >= 0, reach * control_dt, np.nan)
+    return {
+        "success": record[:, col.SUCCESS] > 0,
+        "kicked": kicked,
+        "kick_cos": np.where(kicked, record[:, col.KICK_COS], np.nan),
+        "max_ball_speed": record[:, col.MAX_BALL_SPEED],
+        "max_ang_speed": record[:, col.MAX_ANG_SPEED],
+        "energy_j_per_s": np.where(near > 0, record[:, col.ENERGY_J] / np.maximum(near * control_dt, 1e-9), np.nan),
+        "fell": record[:, col.FELL] > 0,
+        "reach_time_s": reach_time,
+    }
+
+
+def _nanmean(x: np.ndarray) -> float:
+    return float(np.nanmean(x)) if np.isfinite(x).any() else float("nan")
+
+
+def summarize(t: dict[str, np.ndarray]) -> dict[str, float]:
+    reach = t["reach_time_s"]
+    return {
+        "trials": int(len(t["success"])),
+        "success_rate": float(t["success"].mean()),
+        "kick_accuracy": _nanmean(t["kick_cos"]),
+        "kick_rate": float(t["kicked"].mean()),
+        "max_ball_velocity": float(t["max_ball_speed"].mean()),
+        "peak_ball_velocity": float(t["max_ball_speed"].max()),
+        "max_angular_velocity": float(t["max_ang_speed"].mean()),
+        "energy_j_per_s": _nanmean(t["energy_j_per_s"]),
+        "fall_rate": float(t["fell"].mean()),
+        "reach_10s": float(np.mean(np.nan_to_num(reach, nan=np.inf) <= 10.0)),
+        "mean_reach_time_s": _nanmean(reach),
+    }
+
+
+def by_position(t: dict[str, np.ndarray], position: np.ndarray, npos: int) -> list[dict[str, float]]:
+    return [summarize({k: v[position == p] for k, v in t.items()}) for p in range(npos)]

@@ -1,0 +1,178 @@
+"""The evaluation protocols (paper: Evaluations), every trial a world of one batched env.
+
+- `grid`: the ball at each point of a 9 x 9 grid over [-1.5, 6.5] x [-4, 4] (1 m steps), `trials`
+  random robot starts per point (0.5-2 m from the ball, any heading), as in the kick task.
+- `real`: the paper's five real-world ball positions (given relative to the goal centre), the robot
+  6.5 m in front of the goal facing it, 3 trials each.
+- `chase`: the chase task's own starts (ball anywhere in the ball region, robot 0.5-4 m away, any
+  heading); what counts is reaching within 0.5 m of the ball inside 10 s, and falls.
+
+A trial ends at its first fall, when the ball leaves the field, or after `episode_s` (no pushes, no
+ball disturbances; the robot's dynamics are nominal unless `randomize`). A fixed seed gives the same
+trials. The policy acts deterministically (the Gaussian's mean).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Literal
+
+import numpy as np
+import torch
+import warp as wp
+
+from warpkick.config import StageConfig
+from warpkick.kernels import evaluation
+from warpkick.learn.checkpoint import CheckpointError, check_compatible, load_checkpoint
+from warpkick.learn.runner import build_policy
+from warpkick.sim.core import resolve_device
+from warpkick.sim.env import StrikerEnv
+
+# the paper's Table "real-world experiments": (distance in front of the goal centre, lateral offset)
+REAL_WORLD_BALLS = ((4.5, 0.0), (3.5, 1.8), (3.5, -1.8), (6.0, 2.5), (6.0, -2.5))
+REAL_WORLD_ROBOT_DISTANCE = 6.5
+EVALUABLE_STAGES = ("chase", "kick")
+
+
+@dataclasses.dataclass
+class EvalConfig:
+    checkpoint: str = ""
+    """The checkpoint to evaluate."""
+    compare: tuple[str, ...] = ()
+    """More checkpoints evaluated with the same trials and put side by side in summary.md."""
+    protocol: Literal["grid", "real", "chase"] = "grid"
+    grid_x: tuple[float, float] = (-1.5, 6.5)
+    grid_y: tuple[float, float] = (-4.0, 4.0)
+    grid_step: float = 1.0
+    trials: int = 50
+    """Trials per ball position (grid), or in all (chase); the real-world protocol uses 3."""
+    episode_s: float = 20.0
+    """Time limit of a trial [s] (chase: 10 s, the criterion's horizon)."""
+    seed: int = 0
+    noisy_perception: bool = False
+    """Evaluate with the student's noisy perception (needs a student checkpoint)."""
+    randomize: bool = False
+    """Domain-randomize the robot's dynamics as in training (pushes stay off)."""
+    device: str = "auto"
+    out: str = ""
+    """Output folder; default: eval-<protocol> beside the (first) checkpoint."""
+    kick_speed: float = 0.5
+    """Ball speed [m/s] that marks a kick when reached within `touch_window` steps of a touch."""
+    touch_window: int = 10
+    near_distance: float = 0.5
+    """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
+    video: int = 0
+    """Render this many trials of the (first) checkpoint to a GIF (MuJoCo offscreen)."""
+
+
+@dataclasses.dataclass
+class Trials:
+    """Where each trial starts: per world, the ball (and for `real` the robot pose)."""
+
+    ball_xy: np.ndarray  # (n, 2)
+    robot_pose: np.ndarray | None  # (n, 3) x, y, yaw, or None: drawn around the ball
+    position: np.ndarray  # (n,) index of the ball position
+    positions: np.ndarray  # (npos, 2)
+    grid_shape: tuple[int, int] | None  # (nx, ny) for the grid
+
+
+def grid_points(lo: float, hi: float, step: float) -> np.ndarray:
+    n = int(round((hi - lo) / step)) + 1
+    return lo + step * np.arange(n)
+
+
+def make_trials(cfg: EvalConfig, stage_cfg: StageConfig) -> Trials:
+    half_l, half_w = stage_cfg.scene.field_length / 2, stage_cfg.scene.field_width / 2
+    if cfg.trials < 1:
+        raise ValueError("trials must be >= 1")
+    if cfg.protocol == "grid":
+        (x0, x1), (y0, y1) = cfg.grid_x, cfg.grid_y
+        if cfg.grid_step <= 0 or x0 > x1 or y0 > y1:
+            raise ValueError(f"grid x {cfg.grid_x}, y {cfg.grid_y}, step {cfg.grid_step} is not a valid grid")
+        if x0 < -half_l or x1 > half_l or y0 < -half_w or y1 > half_w:
+            raise ValueError(f"grid x {cfg.grid_x}, y {cfg.grid_y} leaves the {stage_cfg.scene.field_length} x "
+                             f"{stage_cfg.scene.field_width} m field (x in +-{half_l}, y in +-{half_w})")
+        xs, ys = grid_points(x0, x1, cfg.grid_step), grid_points(y0, y1, cfg.grid_step)
+        positions = np.array([(x, y) for x in xs for y in ys], dtype=np.float32)
+        position = np.repeat(np.arange(len(positions)), cfg.trials)
+        return Trials(positions[position], None, position, positions, (len(xs), len(ys)))
+    if cfg.protocol == "real":
+        goal_x = stage_cfg.scene.goal_x
+        positions = np.array([(goal_x - d, y) for d, y in REAL_WORLD_BALLS], dtype=np.float32)
+        position = np.repeat(np.arange(len(positions)), 3)
+        robot = np.tile(np.array([goal_x - REAL_WORLD_ROBOT_DISTANCE, 0.0, 0.0], np.float32), (len(position), 1))
+        return Trials(positions[position], robot, position, positions, None)
+    position = np.zeros(cfg.trials, dtype=np.int64)
+    return Trials(np.zeros((cfg.trials, 2), np.float32), None, position, np.zeros((1, 2), np.float32), None)
+
+
+def eval_stage_config(cfg: EvalConfig, ckpt: dict, nworld: int) -> StageConfig:
+    """The checkpoint's own training config (same dt, gains, action scale), set up for evaluation."""
+    stage_cfg = StageConfig.from_dict(ckpt["config"])
+    stage_cfg.sim.nworld = nworld
+    stage_cfg.sim.device = resolve_device(cfg.device)
+    stage_cfg.runner.seed = cfg.seed
+    stage_cfg.task.episode_length_s = cfg.episode_s + 1.0  # trials end by themselves; no time-out resets
+    stage_cfg.task.ball_push_interval_s = 0.0
+    stage_cfg.randomization.enabled = cfg.randomize
+    stage_cfg.randomization.push_interval_s = 0.0
+    if cfg.protocol == "chase":
+        stage_cfg.task.robot_annulus = (0.5, 4.0)
+    else:
+        stage_cfg.task.robot_annulus = (0.5, 2.0)
+    return stage_cfg
+
+
+def load_policy(path: str, cfg: EvalConfig, device: torch.device):
+    ckpt = load_checkpoint(path, device)
+    if cfg.noisy_perception:
+        raise CheckpointError(f"{path} is a {ckpt['stage']!r} teacher, which observes the true ball and goal; "
+                              "--noisy-perception needs a student checkpoint (stages distill / adapt)")
+    from warpkick.kernels.observations import TEACHER_DIM
+
+    check_compatible(ckpt, path, stages=EVALUABLE_STAGES, purpose="the evaluation",
+                     shapes={"num_obs": TEACHER_DIM, "num_actions": 23})
+    stage_cfg = StageConfig.from_dict(ckpt["config"])
+    policy, normalizer = build_policy(stage_cfg, ckpt["shapes"]["num_obs"], ckpt["shapes"]["num_actions"])
+    policy.load_state_dict(ckpt["policy"])
+    normalizer.load_state_dict(ckpt["normalizer"])
+    return ckpt, policy.to(device).eval(), normalizer.to(device).eval()
+
+
+def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
+    """Evaluate one checkpoint; returns the per-trial record and what is needed to report it."""
+    device = torch.device(resolve_device(cfg.device))
+    ckpt, policy, normalizer = load_policy(path, cfg, device)
+    stage_cfg = StageConfig.from_dict(ckpt["config"])
+    trials = make_trials(cfg, stage_cfg)
+    n = len(trials.position)
+    stage_cfg = eval_stage_config(cfg, ckpt, n)
+    env = StrikerEnv(stage_cfg)
+    if cfg.protocol != "chase":
+        env.task.fix_placements(trials.ball_xy, trials.robot_pose)
+    obs = env.reset()
+    record = wp.zeros((n, evaluation.NUM_COLUMNS), dtype=float, device=env.device)
+    wp.launch(evaluation.start_trials, dim=n, outputs=[record], device=env.device)
+    horizon = env.core.steps(cfg.episode_s)
+    ball_start = env.task.ball_pos.numpy()[:, :2].copy()
+    qpos_frames = []
+    t0 = time.time()
+    with torch.no_grad():
+        for step in range(1, horizon + 1):
+            obs, _, _, _ = env.step(policy.act_inference(normalizer(obs)))
+            wp.launch(evaluation.accumulate_trials, dim=n, device=env.device, inputs=[
+                env.task.ball_pos, env.task.ball_vel, env.task.base_pos, env.task.base_ang_vel_base,
+                env.core.power_abs, env.core.ball_robot_count, env.task.scored, env.task.replaced, env.task.done,
+                env.task.time_out, env.task.goal_pos, step, stage_cfg.sim.control_dt, cfg.kick_speed,
+                cfg.touch_window, cfg.near_distance,
+            ], outputs=[record])
+            if record_worlds:
+                qpos_frames.append(env.core.data.qpos.numpy()[:record_worlds].copy())
+            if step % 50 == 0 and not record.numpy()[:, evaluation.ACTIVE].any():
+                break
+    wall = time.time() - t0
+    health, _ = env.core.read_health()
+    return {"record": record.numpy().copy(), "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,
+            "steps": step, "wall_time_s": wall, "ball_start": ball_start, "bad_world_steps": health,
+            "qpos_frames": np.array(qpos_frames), "mjm": env.core.mjm, "device": str(device)}

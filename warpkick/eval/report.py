@@ -1,0 +1,110 @@
+"""What an evaluation writes: metrics.json, the paper's four heatmaps, summary.md, optionally a GIF."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from warpkick.eval.metrics import PAPER_ROWS
+
+HEATMAPS = (("success_rate", "success rate", (0.0, 1.0)), ("kick_accuracy", "kick accuracy", (0.0, 1.0)),
+            ("max_ball_velocity", "max ball velocity [m/s]", None), ("energy_j_per_s", "energy cost [J/s]", None))
+
+
+def write_metrics(path: Path, result: dict) -> None:
+    path.write_text(json.dumps(result, indent=1, default=float))
+
+
+def plot_heatmaps(path: Path, result: dict, goal_x: float, goal_width: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    nx, ny = result["grid_shape"]
+    xs = np.array([p["ball"][0] for p in result["positions"]]).reshape(nx, ny)
+    ys = np.array([p["ball"][1] for p in result["positions"]]).reshape(nx, ny)
+    step = float(xs[1, 0] - xs[0, 0]) if nx > 1 else 1.0
+    fig, axes = plt.subplots(1, 4, figsize=(19, 4.6), constrained_layout=True)
+    for ax, (key, title, limits) in zip(axes, HEATMAPS):
+        values = np.array([p[key] for p in result["positions"]], dtype=float).reshape(nx, ny)
+        extent = (xs.min() - step / 2, xs.max() + step / 2, ys.min() - step / 2, ys.max() + step / 2)
+        im = ax.imshow(values.T, origin="lower", extent=extent, cmap="viridis",
+                       vmin=None if limits is None else limits[0], vmax=None if limits is None else limits[1])
+        for i in range(nx):
+            for j in range(ny):
+                if np.isfinite(values[i, j]):
+                    ax.text(xs[i, j], ys[i, j], f"{values[i, j]:.2f}" if values[i, j] < 10 else f"{values[i, j]:.0f}",
+                            ha="center", va="center", fontsize=6, color="w")
+        # the goal: its mouth on the goal line, shaded toward the grid as a trapezoid
+        half = goal_width / 2
+        ax.add_patch(Polygon([(goal_x, -half), (goal_x, half), (goal_x - 0.6, half + 0.4), (goal_x - 0.6, -half - 0.4)],
+                             closed=True, color="red", alpha=0.25))
+        ax.plot([goal_x, goal_x], [-half, half], color="red", lw=3)
+        ax.set_xlim(extent[0], max(extent[1], goal_x + 0.3))
+        ax.set_title(f"{title}: {result['overall'][key]:.3g}")
+        ax.set_xlabel("ball x [m] (goal at +x)")
+        ax.set_ylabel("ball y [m]")
+        fig.colorbar(im, ax=ax, shrink=0.8)
+    fig.suptitle(f"{Path(result['checkpoint']).name} ({result['stage']}), {result['protocol']} protocol, "
+                 f"{result['overall']['trials']} trials")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def summary_markdown(results: list[dict]) -> str:
+    cols = [("success_rate", "Succ."), ("kick_accuracy", "Kick acc."), ("max_ball_velocity", "Max ball vel. [m/s]"),
+            ("max_angular_velocity", "Max ang. vel. [rad/s]"), ("energy_j_per_s", "Energy [J/s]"),
+            ("fall_rate", "Falls"), ("reach_10s", "Reach 0.5 m in 10 s")]
+    lines = ["| Policy | " + " | ".join(c for _, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+
+    def cell(key, value):
+        if value is None or (isinstance(value, float) and not np.isfinite(value)):
+            return "-"
+        if key in ("success_rate", "fall_rate", "reach_10s"):
+            return f"{100 * value:.1f} %"
+        return f"{value:.3f}" if key == "kick_accuracy" else f"{value:.2f}"
+
+    for r in results:
+        o = r["overall"]
+        lines.append(f"| {Path(r['checkpoint']).name} ({r['stage']}) | " + " | ".join(cell(k, o.get(k)) for k, _ in cols)
+                     + " |")
+    for name, row in PAPER_ROWS.items():
+        lines.append(f"| {name} | " + " | ".join(cell(k, row.get(k)) for k, _ in cols) + " |")
+    head = results[0]
+    trials = head["overall"]["trials"]
+    return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
+            f"noisy perception {'on' if head['config']['noisy_perception'] else 'off'}, "
+            f"device {head['device']}.\n\n" + "\n".join(lines) + "\n\n"
+            "Max ball / angular velocity: mean over trials of each trial's peak. Energy: mean mechanical joint "
+            "power while the robot is within 0.5 m of the ball. Paper rows are copied from its tables for "
+            "comparison.\n")
+
+
+def render_gif(path: Path, mjm, qpos_frames: np.ndarray, stride: int = 2) -> str:
+    """Offscreen MuJoCo rendering (EGL on a GPU host, OSMesa on a CPU); returns a note on failure."""
+    import mujoco
+    from PIL import Image
+
+    try:
+        renderer = mujoco.Renderer(mjm, height=360, width=640)
+    except Exception as e:  # noqa: BLE001 - no GL context here: say so and carry on
+        return f"no video: MuJoCo could not open an offscreen GL context ({e}); set MUJOCO_GL=egl or osmesa"
+    data = mujoco.MjData(mjm)
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    camera.trackbodyid = mjm.body("Trunk").id
+    camera.distance, camera.elevation, camera.azimuth = 4.0, -25.0, 135.0
+    frames = []
+    for world in range(qpos_frames.shape[1]):
+        for q in qpos_frames[::stride, world]:
+            data.qpos[:] = q
+            mujoco.mj_forward(mjm, data)
+            renderer.update_scene(data, camera)
+            frames.append(Image.fromarray(renderer.render()))
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=40 * stride, loop=0)
+    return f"video: {path}"
+

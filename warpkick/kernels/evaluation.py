@@ -1,0 +1,99 @@
+"""Per-trial evaluation metrics, accumulated on the device after every env step (paper: Evaluations).
+
+A trial is one world from its reset until the first of: the ball leaves the field (scored or not),
+a fall, or the time limit. While it is active, each step updates:
+
+- success: the ball crossed the goal line between the posts (the `scored` flag of the ball logic)
+- kick: the first step the ball moves at >= `kick_speed` within `touch_window` steps of a robot
+  touch; its velocity direction then gives the kick accuracy cos(v_ball, goal - ball)
+- max ball speed, max base angular speed (|w| in the base frame)
+- energy: mechanical joint power (substep mean of sum |tau qdot|, W = J/s) summed over the steps with
+  the robot within `near_distance` of the ball, and the number of those steps
+- reach: the first step the robot is within `near_distance` of the ball (the chase metric)
+"""
+
+import warp as wp
+
+# columns of the per-trial record
+ACTIVE = 0
+SUCCESS = 1
+KICKED = 2
+KICK_COS = 3
+MAX_BALL_SPEED = 4
+MAX_ANG_SPEED = 5
+ENERGY_J = 6
+NEAR_STEPS = 7
+FELL = 8
+REACH_STEP = 9
+LAST_TOUCH_STEP = 10
+STEPS = 11
+NUM_COLUMNS = 12
+
+
+@wp.kernel
+def accumulate_trials(
+    # In: the env state after a step (before it is read again)
+    ball_pos: wp.array(dtype=wp.vec3),
+    ball_vel: wp.array(dtype=wp.vec3),
+    base_pos: wp.array(dtype=wp.vec3),
+    base_ang_vel_base: wp.array(dtype=wp.vec3),
+    power_abs: wp.array(dtype=float),
+    ball_robot_count: wp.array(dtype=int),
+    scored: wp.array(dtype=int),
+    replaced: wp.array(dtype=int),
+    done: wp.array(dtype=bool),
+    time_out: wp.array(dtype=bool),
+    goal_pos: wp.vec2,
+    step: int,
+    control_dt: float,
+    kick_speed: float,
+    touch_window: int,
+    near_distance: float,
+    # In/Out:
+    record: wp.array2d(dtype=float),
+):
+    w = wp.tid()
+    if record[w, ACTIVE] == 0.0:
+        return
+    if done[w]:
+        # the world fell (or timed out) and has already been reset: its state is a new episode's
+        record[w, ACTIVE] = 0.0
+        if not time_out[w]:
+            record[w, FELL] = 1.0
+        return
+    record[w, STEPS] = record[w, STEPS] + 1.0
+    if ball_robot_count[w] > 0:
+        record[w, LAST_TOUCH_STEP] = float(step)
+    if scored[w] != 0:
+        record[w, SUCCESS] = 1.0
+    if replaced[w] != 0:
+        # out of the field (a goal or a miss): the ball was re-placed, the trial is over
+        record[w, ACTIVE] = 0.0
+        return
+    v = ball_vel[w]
+    speed_xy = wp.length(wp.vec2(v[0], v[1]))
+    record[w, MAX_BALL_SPEED] = wp.max(record[w, MAX_BALL_SPEED], wp.length(v))
+    record[w, MAX_ANG_SPEED] = wp.max(record[w, MAX_ANG_SPEED], wp.length(base_ang_vel_base[w]))
+    touched_recently = record[w, LAST_TOUCH_STEP] >= 0.0 and float(step) - record[w, LAST_TOUCH_STEP] <= float(
+        touch_window)
+    if record[w, KICKED] == 0.0 and touched_recently and speed_xy >= kick_speed:
+        p = ball_pos[w]
+        to_goal = goal_pos - wp.vec2(p[0], p[1])
+        record[w, KICKED] = 1.0
+        record[w, KICK_COS] = wp.dot(wp.vec2(v[0], v[1]), to_goal) / (speed_xy * wp.max(wp.length(to_goal), 1e-6))
+    d = ball_pos[w] - base_pos[w]
+    if wp.length(wp.vec2(d[0], d[1])) < near_distance:
+        record[w, ENERGY_J] = record[w, ENERGY_J] + power_abs[w] * control_dt
+        record[w, NEAR_STEPS] = record[w, NEAR_STEPS] + 1.0
+        if record[w, REACH_STEP] < 0.0:
+            record[w, REACH_STEP] = float(step)
+
+
+@wp.kernel
+def start_trials(record: wp.array2d(dtype=float)):
+    w = wp.tid()
+    for k in range(NUM_COLUMNS):
+        record[w, k] = 0.0
+    record[w, ACTIVE] = 1.0
+    record[w, REACH_STEP] = -1.0
+    record[w, LAST_TOUCH_STEP] = -1.0

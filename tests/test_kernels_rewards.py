@@ -1,0 +1,181 @@
+"""Every reward term against its NumPy formula; sums, weights, gradients and the single table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+import reference as ref
+from kernel_utils import arr, launch, vec_arr, vj
+from warpkick.kernels import rewards
+from warpkick.kernels.types import NUM_JOINTS
+from warpkick.sim import t1
+
+N = 48
+DT = 0.02
+PARAMS = dict(control_dt=DT, tracking_sigma=0.25, base_height_target=0.68, swing_period=0.2, feet_distance_ref=0.2,
+              max_ball_speed_reward=6.0, default_joint_pos=t1.DEFAULT_JOINT_POS.astype(np.float64),
+              joint_lower=t1.JOINT_RANGE[:, 0].astype(np.float64), joint_upper=t1.JOINT_RANGE[:, 1].astype(np.float64),
+              effort_limit=t1.EFFORT_LIMIT.astype(np.float64),
+              upper_body_mask=np.array([float(n in t1.UPPER_BODY_JOINTS) for n in t1.JOINT_NAMES]),
+              left_shoulder_pitch=t1.JOINT_NAMES.index("Left_Shoulder_Pitch"),
+              right_shoulder_pitch=t1.JOINT_NAMES.index("Right_Shoulder_Pitch"), goal_pos=np.array([7.0, 0.0]))
+
+# inputs of compute_rewards in kernel order (name, kind): kind = vec dims, 'f' float, 'i' int, 'i2' (n, 2) int
+INPUTS = [("target_lin_vel_world", 2), ("target_yaw_rate", "f"), ("base_pos", 3), ("base_quat", 4),
+          ("base_lin_vel_world", 3), ("base_lin_vel_world_prev", 3), ("base_ang_vel_world", 3),
+          ("base_ang_vel_world_prev", 3), ("base_lin_vel_base", 3), ("base_ang_vel_base", 3), ("gravity_base", 3),
+          ("joint_pos", NUM_JOINTS), ("joint_vel", NUM_JOINTS), ("joint_vel_prev", NUM_JOINTS),
+          ("torque_in", NUM_JOINTS), ("action", NUM_JOINTS), ("action_prev", NUM_JOINTS), ("foot_contact_count", "i2"),
+          ("feet_pos", (2, 3)), ("feet_vel", (2, 3)), ("feet_yaw_in", 2), ("feet_roll_in", 2), ("collision_count", "i"),
+          ("gait_phase", "f"), ("gait_frequency", "f"), ("ball_in_fov", "f"), ("ball_pos", 3), ("ball_vel", 3)]
+
+
+def random_state(seed: int) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    s = {}
+    for name, kind in INPUTS:
+        if kind == "f":
+            s[name] = rng.uniform(-1, 1, N)
+        elif kind == "i":
+            s[name] = rng.integers(0, 4, N)
+        elif kind == "i2":
+            s[name] = rng.integers(0, 3, (N, 2))
+        elif isinstance(kind, tuple):
+            s[name] = rng.normal(size=(N, *kind))
+        else:
+            s[name] = rng.normal(size=(N, kind))
+    s["base_quat"] = ref.random_quat(rng, N)
+    s["base_pos"][:, 2] = rng.uniform(0.4, 0.8, N)
+    s["gait_phase"] = rng.uniform(0, 1, N)
+    s["gait_frequency"] = np.where(rng.uniform(size=N) < 0.2, 0.0, rng.uniform(1, 2, N))
+    s["ball_in_fov"] = (rng.uniform(size=N) < 0.5).astype(float)
+    s["torque_in"] = rng.uniform(-1.5, 1.5, (N, NUM_JOINTS)) * t1.EFFORT_LIMIT
+    s["joint_pos"] = t1.DEFAULT_JOINT_POS + rng.normal(scale=1.0, size=(N, NUM_JOINTS))
+    s["feet_yaw_in"] = rng.uniform(-np.pi, np.pi, (N, 2))
+    s["ball_vel"] *= 4.0
+    return s
+
+
+def to_warp(s: dict, requires_grad: bool = False) -> list:
+    out = []
+    for name, kind in INPUTS:
+        x = s[name]
+        if kind == "f":
+            out.append(arr(x, float, requires_grad))
+        elif kind == "i":
+            out.append(arr(x, int))
+        elif kind == "i2":
+            out.append(wp.array(x.astype(np.int32), dtype=int, device="cpu"))
+        else:
+            out.append(vec_arr(x, requires_grad))
+    return out
+
+
+def params_struct() -> rewards.RewardParams:
+    p = rewards.RewardParams()
+    for k, v in PARAMS.items():
+        if k == "goal_pos":
+            continue
+        setattr(p, k, vj(v) if isinstance(v, np.ndarray) else v)
+    return p
+
+
+def run(s: dict, weights: np.ndarray, only_positive: int, requires_grad=False):
+    inputs = to_warp(s, requires_grad)
+    outs = [wp.zeros((N, rewards.NUM_TERMS), dtype=float, requires_grad=requires_grad)] + [
+        wp.zeros(N, dtype=float, requires_grad=requires_grad) for _ in range(3)]
+    wp.launch(rewards.compute_rewards, dim=N, device="cpu",
+              inputs=[*inputs, wp.vec2(7.0, 0.0), params_struct(), arr(weights), only_positive], outputs=outs)
+    return inputs, outs
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_every_term_equals_its_formula(seed):
+    s = random_state(seed)
+    weights = rewards.step_weights("kick", DT)
+    _, (terms, task, regu, total) = run(s, weights, 0)
+    expected = ref.reward_terms(s, PARAMS)
+    got = terms.numpy()
+    for i, name in enumerate(rewards.TERM_NAMES):
+        np.testing.assert_allclose(got[:, i], expected[name], rtol=2e-4, atol=1e-4 * max(1.0, np.abs(expected[name]).max()),
+                                   err_msg=name)
+    is_task = np.array([t.group == "task" for t in rewards.REWARD_TABLE])
+    np.testing.assert_allclose(task.numpy(), got[:, is_task] @ weights[is_task], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(regu.numpy(), got[:, ~is_task] @ weights[~is_task], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(total.numpy(), task.numpy() + regu.numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_only_positive_clips_the_total_not_the_parts():
+    s = random_state(3)
+    _, (_, task, regu, total) = run(s, rewards.step_weights("chase", DT), 1)
+    raw = task.numpy() + regu.numpy()
+    assert np.any(raw < 0)
+    np.testing.assert_allclose(total.numpy(), np.maximum(raw, 0.0), atol=1e-6)
+
+
+def test_weights_are_the_papers_scaled_by_dt_and_overridable():
+    chase = dict(zip(rewards.TERM_NAMES, rewards.step_weights("chase", DT) / DT))
+    kick = dict(zip(rewards.TERM_NAMES, rewards.step_weights("kick", DT) / DT))
+    assert chase["chase_lin_vel"] == pytest.approx(2.0) and kick["chase_lin_vel"] == pytest.approx(0.5)
+    assert chase["feet_swing"] == pytest.approx(3.0) and kick["feet_swing"] == 0.0
+    assert chase["ball_velocity"] == 0.0 and kick["ball_velocity"] == pytest.approx(4.0)
+    assert chase["feet_yaw"] == pytest.approx(-1.0) and kick["feet_yaw"] == 0.0
+    assert chase["base_height"] == pytest.approx(-20.0) and chase["torque"] == pytest.approx(-2e-4)
+    over = dict(zip(rewards.TERM_NAMES, rewards.step_weights("kick", DT, {"ball_velocity": 5.0}) / DT))
+    assert over["ball_velocity"] == pytest.approx(5.0) and over["survival"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="unknown reward terms"):
+        rewards.step_weights("kick", DT, {"ball_speed": 1.0})
+    assert len(rewards.REWARD_TABLE) == 25 and "| `ball_velocity` | task | 0 | 4 |" in rewards.markdown_table()
+
+
+SMOOTH = {"chase_lin_vel": ["base_lin_vel_world"], "chase_ang_vel": ["base_ang_vel_base"],
+          "ball_velocity": ["ball_vel", "ball_pos"], "base_height": ["base_pos"], "orientation": ["gravity_base"],
+          "torque": ["torque_in"], "action_rate": ["action", "action_prev"], "lin_vel_z": ["base_lin_vel_base"],
+          "joint_acceleration": ["joint_vel"], "base_acceleration": ["base_lin_vel_world"],
+          "upper_body_symmetry": ["joint_pos"]}
+
+
+@pytest.mark.parametrize("term", sorted(SMOOTH))
+def test_smooth_terms_are_differentiable(term):
+    s = random_state(4)
+    s["torque_in"] = np.clip(s["torque_in"], -0.9 * t1.EFFORT_LIMIT, 0.9 * t1.EFFORT_LIMIT)
+    s["ball_vel"] *= 0.2  # stay below the 6 m/s cap, where ball_velocity is smooth
+    k = rewards.TERM_NAMES.index(term)
+    weights = np.zeros(rewards.NUM_TERMS, np.float32)
+    weights[k] = 1.0
+    tape = wp.Tape()
+    with tape:
+        inputs, (terms, task, regu, total) = run(s, weights, 0, requires_grad=True)
+    out = task if rewards.REWARD_TABLE[k].group == "task" else regu
+    tape.backward(grads={out: wp.ones(N, dtype=float, device="cpu")})
+    names = [n for n, _ in INPUTS]
+    for name in SMOOTH[term]:
+        grad = inputs[names.index(name)].grad.numpy().reshape(N, -1)
+        x = s[name].reshape(N, -1)
+        for col in range(min(x.shape[1], 3)):
+            eps = 1e-3
+            hi, lo = {**s}, {**s}
+            hi[name] = x.copy()
+            lo[name] = x.copy()
+            hi[name][:, col] += eps
+            lo[name][:, col] -= eps
+            hi[name] = hi[name].reshape(s[name].shape)
+            lo[name] = lo[name].reshape(s[name].shape)
+            fd = (ref.reward_terms(hi, PARAMS)[term] - ref.reward_terms(lo, PARAMS)[term]) / (2 * eps)
+            np.testing.assert_allclose(grad[:, col], fd, rtol=2e-2, atol=2e-3 * max(1.0, np.abs(fd).max()),
+                                       err_msg=f"d {term} / d {name}[{col}]")
+
+
+def test_gait_phase_advances_and_wraps():
+    n = 5
+    freq = np.array([0.0, 1.0, 1.5, 2.0, 1.2])
+    phase = arr(np.array([0.3, 0.99, 0.5, 0.0, 0.25]))
+    obs = wp.zeros(n, dtype=wp.vec2)
+    launch(rewards.advance_gait, n, [arr(freq), DT], [phase, obs])
+    expected = np.mod(np.array([0.3, 0.99, 0.5, 0.0, 0.25]) + DT * freq, 1.0)
+    np.testing.assert_allclose(phase.numpy(), expected, atol=1e-6)
+    on = (freq > 0)[:, None]
+    np.testing.assert_allclose(obs.numpy(), on * np.stack([np.cos(2 * np.pi * expected), np.sin(2 * np.pi * expected)], 1),
+                               atol=1e-5)

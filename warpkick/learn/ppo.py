@@ -110,4 +110,4 @@ class PPO:
             n += 1
         self.storage.clear()
         s, v, e, k = (totals / n).tolist()
-        return UpdateStats(s, v, e, k, self.learning_rate, float(self.policy.action_std.mean()))
+        return UpdateStats(s, v, e, k, self.learning_rate, float(self.policy.action_std.mean().detach()))

@@ -44,6 +44,9 @@ class StrikerEnv:
         self.regularization_reward = torch_view(t.regularization_reward)
         self.done = torch_view(t.done)
         self.time_out = torch_view(t.time_out)
+        d = self.core.data
+        # the simulator state; write into these between steps if you must, never rebind the arrays
+        self.state = {"qpos": torch_view(d.qpos), "qvel": torch_view(d.qvel), "ctrl": torch_view(d.ctrl)}
         self._step = GraphedCall(self._step_body, self.device, cfg.sim.graph, watched=self._graph_arrays)
 
     def _graph_arrays(self) -> dict[str, wp.array]:

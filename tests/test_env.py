@@ -1,0 +1,117 @@
+"""The env as the learners see it: shapes, terminations, resets, the single reward table, health."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from warpkick.config import stage_config
+from warpkick.kernels import observations, rewards
+from warpkick.sim.env import StrikerEnv
+
+
+def make_env(stage="kick", nworld=4, randomize=True, **task):
+    cfg = stage_config(stage, "cpu")
+    cfg.sim.nworld = nworld
+    cfg.sim.device = "cpu"
+    cfg.randomization.enabled = randomize
+    cfg.randomization.push_interval_s = 0.0
+    for k, v in task.items():
+        setattr(cfg.task, k, v)
+    return StrikerEnv(cfg)
+
+
+@pytest.fixture(scope="module")
+def kick_env():
+    return make_env()
+
+
+def zeros(env):
+    return torch.zeros(env.nworld, env.num_actions)
+
+
+def test_shapes_and_zero_copy_views(kick_env):
+    env = kick_env
+    obs = env.reset()
+    assert obs.shape == (4, observations.TEACHER_DIM) and env.student_obs.shape == (4, observations.STUDENT_DIM)
+    out = env.step(zeros(env))
+    assert out[0] is env.obs and out[1].shape == (4,) and out[2].dtype == torch.bool
+    assert torch.isfinite(out[0]).all()
+    qpos = env.state["qpos"]
+    assert qpos.data_ptr() == env.core.data.qpos.ptr  # a view, not a copy
+    assert env.student_history().shape == (4, observations.HISTORY_LENGTH, observations.STUDENT_DIM)
+    with pytest.raises(ValueError, match="actions must have shape"):
+        env.step(torch.zeros(3, 23))
+
+
+def test_ball_out_of_the_field_is_replaced_without_ending_the_episode(kick_env):
+    env = kick_env
+    env.reset()
+    env.step(zeros(env))
+    q = env.core.data.qpos.numpy()
+    b = env.core.index.ball_qposadr
+    origin = env.task.ball_origin.numpy().copy()
+    q[:, b:b + 3] = (8.5, 5.5, 0.11)  # past the corner of the field
+    env.core.data.qpos.assign(q)
+    _, _, done, _ = env.step(zeros(env))
+    assert not done.any()
+    ball = env.core.data.qpos.numpy()[:, b:b + 2]
+    assert np.all(np.abs(ball[:, 0]) <= 7.0) and np.all(np.abs(ball[:, 1]) <= 4.5)
+    d = np.linalg.norm(ball - origin, axis=1)
+    assert np.all((d >= 0.5 - 1e-4) & (d <= 2.0 + 1e-4))
+    assert np.all(env.task.replaced.numpy() == 1)
+
+
+def test_falls_end_episodes_and_time_outs_are_flagged():
+    env = make_env("chase", nworld=2, episode_length_s=0.1)
+    env.reset()
+    flags = [tuple(t.clone() for t in env.step(zeros(env))[2:]) for _ in range(5)]
+    done, time_out = flags[4]
+    assert done.all() and time_out.all()  # 5 steps = 0.1 s
+    assert not any(d.any() for d, _ in flags[:4])
+    assert np.all(env.core.episode_step.numpy() == 0)  # reset in place
+    env2 = make_env("chase", nworld=2)
+    env2.reset()
+    q = env2.core.data.qpos.numpy()
+    q[0, 2] = 0.3  # world 0 below the fall height
+    env2.core.data.qpos.assign(q)
+    _, _, done, time_out = env2.step(zeros(env2))
+    assert done.tolist() == [True, False] and not time_out.any()
+
+
+def test_a_nan_world_is_reported_and_reset_the_others_untouched():
+    env = make_env("chase", nworld=3)
+    env.reset()
+    env.step(zeros(env))
+    v = env.core.data.qvel.numpy()
+    v[1, 8] = np.nan
+    env.core.data.qvel.assign(v)
+    _, _, done, time_out = env.step(zeros(env))
+    assert done.tolist() == [False, True, False] and not time_out.any()
+    assert np.isfinite(env.core.data.qpos.numpy()).all() and np.isfinite(env.core.data.qvel.numpy()).all()
+    assert np.isfinite(env.obs.numpy()).all()
+    stats = env.episode_statistics()
+    assert stats["health/bad_world_steps"] == 1 and stats["episode/bad_world"] == 1.0
+
+
+def test_changing_one_weight_changes_the_reward_by_that_term_only():
+    env = make_env("kick", nworld=4, randomize=False, only_positive_rewards=False)  # replays exactly
+    env.reset()
+    torch.manual_seed(0)
+    actions = 0.2 * torch.randn(4, env.num_actions)
+    env.step(actions)
+    state = (env.core.data.qpos.numpy().copy(), env.core.data.qvel.numpy().copy())
+
+    def reward_after(weights):
+        env.task.set_reward_weights(weights)
+        env.core.reset(qpos=state[0], qvel=state[1])
+        env.task.observe()
+        env.step(actions)
+        return env.reward.numpy().copy(), env.task.terms.numpy().copy()
+
+    base, terms = reward_after({})
+    k = rewards.TERM_NAMES.index("ball_velocity")
+    changed, terms2 = reward_after({"ball_velocity": 10.0})
+    np.testing.assert_allclose(terms2, terms, atol=1e-6)
+    np.testing.assert_allclose(changed - base, (10.0 - 4.0) * env.cfg.sim.control_dt * terms[:, k], atol=1e-5)

@@ -1,0 +1,180 @@
+"""PPO's pieces against hand-computed values; runs, checkpoints, resume, warm start and refusals."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from torch.distributions import Normal, kl_divergence
+
+from warpkick.config import PPOConfig, stage_config
+from warpkick.learn.__main__ import main as cli_main
+from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
+from warpkick.learn.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
+from warpkick.learn.runner import Runner
+from warpkick.learn.storage import RolloutStorage, gae
+
+
+def test_gae_on_a_known_sequence():
+    rewards = torch.tensor([[1.0], [0.0], [2.0]])
+    values = torch.tensor([[0.5], [0.4], [0.3]])
+    dones = torch.tensor([[0.0], [1.0], [0.0]])
+    returns, adv = gae(rewards, values, dones, torch.tensor([0.2]), gamma=0.9, lam=0.8)
+    # t=2: 2 + 0.9*0.2 - 0.3; t=1 ends an episode: 0 - 0.4; t=0: (1 + 0.9*0.4 - 0.5) + 0.9*0.8*(-0.4)
+    torch.testing.assert_close(adv.squeeze(1), torch.tensor([0.572, -0.4, 1.88]))
+    torch.testing.assert_close(returns.squeeze(1), torch.tensor([1.072, 0.0, 2.18]))
+
+
+def test_clipped_losses():
+    adv = torch.tensor([1.0, -1.0])
+    old = torch.zeros(2)
+    new = torch.log(torch.tensor([1.5, 0.5]))
+    # adv=+1, ratio 1.5 -> min(1.5, 1.2) = 1.2; adv=-1, ratio 0.5 -> min(-0.5, -0.8) = -0.8 (negated, averaged)
+    assert surrogate_loss(adv, new, old, 0.2).item() == pytest.approx(-0.2)
+    v = value_loss(torch.tensor([1.0]), torch.tensor([0.5]), torch.tensor([2.0]), 0.2, clipped=True)
+    assert v.item() == pytest.approx(1.69)  # the clipped value 0.7 is further from the return
+    assert value_loss(torch.tensor([1.0]), torch.tensor([0.5]), torch.tensor([2.0]), 0.2, clipped=False).item() == 1.0
+
+
+def test_kl_and_the_adaptive_learning_rate():
+    mu0, s0, mu1, s1 = torch.randn(5, 3), torch.rand(5, 3) + 0.1, torch.randn(5, 3), torch.rand(5, 3) + 0.1
+    expected = kl_divergence(Normal(mu0, s0), Normal(mu1, s1)).sum(-1)
+    torch.testing.assert_close(gaussian_kl(mu0, s0, mu1, s1), expected)
+    assert adapt_learning_rate(1e-3, 0.05, 0.01) == pytest.approx(1e-3 / 1.5)
+    assert adapt_learning_rate(1e-3, 0.001, 0.01) == pytest.approx(1.5e-3)
+    assert adapt_learning_rate(1e-3, 0.01, 0.01) == 1e-3
+    assert adapt_learning_rate(1.2e-5, 1.0, 0.01) == 1e-5 and adapt_learning_rate(9e-3, 0.0001, 0.01) == 1e-2
+
+
+def test_empirical_normalization_matches_batch_statistics():
+    norm = EmpiricalNormalization(3).train()
+    batches = [torch.randn(100, 3) * torch.tensor([1.0, 2.0, 5.0]) + 3.0 for _ in range(4)]
+    for b in batches:
+        norm(b)
+    data = torch.cat(batches)
+    torch.testing.assert_close(norm.mean, data.mean(0), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(norm.var, data.var(0, unbiased=False), rtol=1e-4, atol=1e-4)
+    norm.eval()
+    before = norm.mean.clone()
+    out = norm(torch.ones(2, 3))
+    torch.testing.assert_close(norm.mean, before)  # frozen in eval
+    torch.testing.assert_close(out, (torch.ones(2, 3) - before) / norm.std)
+
+
+def test_time_outs_are_bootstrapped_and_dones_cut():
+    policy = ActorCritic(4, 4, 2, (8,), (8,), 0.5)
+    storage = RolloutStorage(1, 3, 4, 4, 2, torch.device("cpu"))
+    ppo = PPO(policy, PPOConfig(gamma=0.9), storage)
+    obs = torch.randn(3, 4)
+    ppo.act(obs, obs)
+    values = storage_values = policy.evaluate(obs).detach()
+    ppo.process_env_step(torch.ones(3), torch.tensor([False, True, True]), torch.tensor([False, False, True]))
+    torch.testing.assert_close(storage.rewards[0], 1.0 + 0.9 * values * torch.tensor([0.0, 0.0, 1.0]))
+    torch.testing.assert_close(storage.dones[0], torch.tensor([0.0, 1.0, 1.0]))
+    del storage_values
+
+
+def test_update_improves_the_surrogate_on_a_fixed_batch():
+    torch.manual_seed(0)
+    policy = ActorCritic(4, 4, 2, (32,), (32,), 0.5)
+    storage = RolloutStorage(8, 16, 4, 4, 2, torch.device("cpu"))
+    ppo = PPO(policy, PPOConfig(num_mini_batches=2, num_learning_epochs=4, schedule="fixed", learning_rate=3e-3),
+              storage)
+    for _ in range(8):
+        obs = torch.randn(16, 4)
+        actions = ppo.act(obs, obs)
+        ppo.process_env_step(-(actions ** 2).sum(-1), torch.zeros(16, dtype=torch.bool), torch.zeros(16, dtype=torch.bool))
+    ppo.compute_returns(torch.randn(16, 4))
+    obs = storage.obs.flatten(0, 1)
+    before = -(policy.act_inference(obs) ** 2).sum(-1).mean()
+    stats = ppo.update()
+    after = -(policy.act_inference(obs) ** 2).sum(-1).mean()
+    assert after > before and stats.kl > 0 and storage.step == 0
+
+
+# --- runs, checkpoints ----------------------------------------------------------------------------
+
+def tiny(stage, tmp_path, name, **runner):
+    cfg = stage_config(stage, "cpu")
+    cfg.sim.nworld, cfg.sim.device = 4, "cpu"
+    cfg.runner.steps_per_env, cfg.runner.iterations, cfg.runner.save_interval = 8, 2, 1
+    cfg.runner.log_dir, cfg.runner.run_name = str(tmp_path), name
+    cfg.ppo.actor_hidden = cfg.ppo.critic_hidden = (32, 32)
+    for k, v in runner.items():
+        setattr(cfg.runner, k, v)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def chase_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("runs")
+    path = Runner(tiny("chase", tmp, "chase")).learn()
+    return tmp, path
+
+
+def test_a_short_chase_run_writes_a_checkpoint_and_logs(chase_run):
+    tmp, path = chase_run
+    ckpt = load_checkpoint(path)
+    assert ckpt["stage"] == "chase" and ckpt["iteration"] == 2 and ckpt["env_steps"] == 2 * 8 * 4
+    assert ckpt["config"]["sim"]["nworld"] == 4 and ckpt["commit"]
+    rows = [json.loads(line) for line in (tmp / "chase" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1, 2] and rows[-1]["perf/env_steps_per_s"] > 0
+    assert any(p.name.startswith("events.out.tfevents") for p in (tmp / "chase").iterdir())
+
+
+def test_resume_continues_with_the_same_optimizer_and_normalizer(chase_run):
+    tmp, path = chase_run
+    ckpt = load_checkpoint(path)
+    runner = Runner(tiny("chase", tmp, "chase", resume=str(path), iterations=3))
+    assert runner.iteration == 2
+    opt = runner.ppo.optimizer.state_dict()
+    for k, state in ckpt["optimizer"]["state"].items():
+        torch.testing.assert_close(opt["state"][k]["exp_avg"], state["exp_avg"])
+    torch.testing.assert_close(runner.normalizer.mean, ckpt["normalizer"]["mean"])
+    assert runner.ppo.learning_rate == ckpt["learning_rate"]
+    runner.learn()
+    assert load_checkpoint(path)["iteration"] == 3
+
+
+def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path):
+    tmp, path = chase_run
+    runner = Runner(tiny("kick", tmp_path, "kick", init=str(path)))
+    chase = load_checkpoint(path)
+    for k, v in chase["policy"].items():
+        torch.testing.assert_close(runner.policy.state_dict()[k], v)
+    assert runner.iteration == 0
+    kick_path = runner.learn()
+    # resuming chase from a kick checkpoint: wrong stage
+    with pytest.raises(CheckpointError, match="'kick' checkpoint"):
+        Runner(tiny("chase", tmp_path, "x", resume=str(kick_path)))
+    # a checkpoint with another observation layout
+    bad = load_checkpoint(path)
+    bad["shapes"]["num_obs"] = 99
+    bad_path = tmp_path / "bad.pt"
+    save_checkpoint(bad_path, {k: v for k, v in bad.items() if k != "format"})
+    with pytest.raises(CheckpointError, match="num_obs = 99"):
+        Runner(tiny("kick", tmp_path, "y", init=str(bad_path)))
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable"):
+        Runner(tiny("kick", tmp_path, "z", init=str(tmp_path / "junk.pt")))
+    with pytest.raises(CheckpointError, match="does not exist"):
+        Runner(tiny("kick", tmp_path, "w", init=str(tmp_path / "missing.pt")))
+
+
+def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
+    assert cli_main(["--stage", "kick", "--sim.device", "cpu", "--runner.init", str(tmp_path / "none.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--sim.nworld", "0"]) == 2
+    assert "sim.nworld must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="not implemented yet"):
+        cli_main(["--stage", "distill"])
+    with pytest.raises(SystemExit, match="unknown stage"):
+        cli_main(["--stage", "dribble"])
+
+
+@pytest.mark.slow
+def test_the_readme_main_job_runs_to_completion(tmp_path):
+    assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--runner.log-dir", str(tmp_path)]) == 0
+    assert list(tmp_path.glob("chase-*/checkpoint.pt"))

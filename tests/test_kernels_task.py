@@ -189,10 +189,11 @@ def test_out_of_field_ball_is_replaced_inside_the_field_and_its_annulus(seed):
     origin[:4] = [[6.5, 4.0], [6.5, -4.0], [-1.5, 4.0], [0.0, 0.0]]  # corners of the region, and the centre
     out = rng.uniform(-1, 1, (n, 2))
     ball_pos = np.concatenate([np.where(np.abs(out) < 0.5, np.sign(out) * 8.0, out * 12.0), np.full((n, 1), 0.11)], 1)
+    ball_pos[4:8, :2] = [[7.05, 0.0], [-7.2, 1.0], [0.0, 4.6], [3.0, -4.62]]  # on / just over the lines
     ball_pos[::5, :2] = origin[::5]  # these are inside: untouched
     base = np.concatenate([origin + rng.normal(size=(n, 2)), np.full((n, 1), 0.6)], 1)
     q, v, bp, bv, replaced = run_replace(seed, ball_pos, origin, base)
-    inside = (np.abs(ball_pos[:, 0]) <= 7.0) & (np.abs(ball_pos[:, 1]) <= 4.5)
+    inside = (np.abs(ball_pos[:, 0]) <= 7.0 + 0.11) & (np.abs(ball_pos[:, 1]) <= 4.5 + 0.11)  # whole ball over a line
     np.testing.assert_array_equal(replaced, (~inside).astype(int))
     new = q[~inside, 30:32]
     assert np.all(np.abs(new[:, 0]) <= 7.0) and np.all(np.abs(new[:, 1]) <= 4.5)

@@ -2,8 +2,8 @@
 
 - `sample_placement`: at reset the ball is uniform in the ball region and the robot uniform (by area)
   in an annulus around it, with a uniform heading (or either is given, for the evaluations).
-- `replace_out_of_field`: a ball whose centre leaves the field is put back, at rest, in an annulus
-  around its episode start position, inside the field and clear of the robot; the episode goes on.
+- `replace_out_of_field`: a ball wholly over a field line is put back, at rest, in an annulus around
+  its episode start position, inside the field and clear of the robot; the episode goes on.
 - `ball_push`: every `interval` control steps (and only then) the ball's velocity gets a U[-v, v]
   kick per horizontal axis.
 - `detect_goals`: the ball scores when its centre crosses x = goal_x + r (the whole ball over the goal
@@ -103,7 +103,8 @@ def replace_out_of_field(
     w = wp.tid()
     p = ball_pos[w]
     replaced[w] = 0
-    if inside_field(wp.vec2(p[0], p[1]), half_length, half_width):
+    # out of play once the whole ball is over a line (so a goal is seen before the ball is re-placed)
+    if inside_field(wp.vec2(p[0], p[1]), half_length + ball_radius, half_width + ball_radius):
         return
     key = rng_key(seed, STREAM_BALL_REPLACE, counter[0], w)
     origin = ball_origin[w]

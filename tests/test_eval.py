@@ -1,0 +1,170 @@
+"""The evaluation: metrics from scripted trajectories with known answers, physics-level goals and
+misses, reproducibility, the written files and the refusals."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from kernel_utils import arr, launch, vec_arr
+from warpkick.config import stage_config
+from warpkick.eval import metrics
+from warpkick.eval.__main__ import main as eval_main
+from warpkick.eval.protocol import EvalConfig, make_trials
+from warpkick.kernels import evaluation as col
+from warpkick.learn.checkpoint import save_checkpoint
+from warpkick.learn.runner import build_policy
+from warpkick.sim.env import StrikerEnv
+
+DT = 0.02
+
+
+def scripted(steps: list[dict], n: int) -> np.ndarray:
+    """Feed per-step arrays (keys of accumulate_trials' inputs) to the kernel; returns the record."""
+    record = wp.zeros((n, col.NUM_COLUMNS), dtype=float)
+    launch(col.start_trials, n, [], [record])
+    z3, zf, zi, zb = np.zeros((n, 3)), np.zeros(n), np.zeros(n, int), np.zeros(n, bool)
+    for k, s in enumerate(steps, start=1):
+        g = lambda name, default: s.get(name, default)  # noqa: E731
+        launch(col.accumulate_trials, n, [
+            vec_arr(g("ball_pos", z3)), vec_arr(g("ball_vel", z3)), vec_arr(g("base_pos", z3 + [0, 0, 0.6])),
+            vec_arr(g("ang_vel", z3)), arr(g("power", zf)), arr(g("touch", zi), int), arr(g("scored", zi), int),
+            arr(g("replaced", zi), int), arr(g("done", zb), bool), arr(g("time_out", zb), bool), wp.vec2(7.0, 0.0), k,
+            DT, 0.5, 10, 0.5], [record])
+    return record.numpy()
+
+
+def test_kick_accuracy_of_a_kick_at_45_degrees_and_a_straight_one():
+    n = 2
+    ball = np.array([[3.0, 0.0, 0.11], [3.0, 0.0, 0.11]])
+    v45 = 2.0 * np.array([math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0])
+    steps = [{"ball_pos": ball, "touch": np.array([1, 1])},  # the foot meets the ball
+             {"ball_pos": ball, "ball_vel": np.stack([v45, [2.0, 0.0, 0.0]])},
+             {"ball_pos": ball + 0.04, "ball_vel": np.stack([[0.0, 2.0, 0.0], [0.0, 2.0, 0.0]])}]  # later: ignored
+    t = metrics.per_trial(scripted(steps, n), DT)
+    np.testing.assert_allclose(t["kick_cos"], [math.cos(math.pi / 4), 1.0], atol=1e-5)
+    np.testing.assert_allclose(t["max_ball_speed"], [2.0, 2.0], atol=1e-5)
+    # a fast ball nobody touched is no kick
+    t2 = metrics.per_trial(scripted([{"ball_pos": ball, "ball_vel": np.stack([v45, v45])}], n), DT)
+    assert not t2["kicked"].any() and np.isnan(t2["kick_cos"]).all()
+
+
+def test_success_miss_and_fall_end_the_trial():
+    n = 3
+    steps = [{"scored": np.array([1, 0, 0]), "replaced": np.array([1, 1, 0])},  # goal / wide: the ball went out
+             {"done": np.array([False, False, True])},  # world 2 falls
+             {"ball_vel": np.full((n, 3), 5.0), "touch": np.ones(n, int)}]  # after the end: not counted
+    t = metrics.per_trial(scripted(steps, n), DT)
+    np.testing.assert_array_equal(t["success"], [True, False, False])
+    np.testing.assert_array_equal(t["fell"], [False, False, True])
+    assert np.all(t["max_ball_speed"] == 0) and not t["kicked"].any()
+    s = metrics.summarize(t)
+    assert s["success_rate"] == pytest.approx(1 / 3) and s["fall_rate"] == pytest.approx(1 / 3)
+
+
+def test_energy_counts_only_steps_near_the_ball():
+    n = 1
+    near = np.array([[0.0, 0.0, 0.6]])
+    far = np.array([[3.0, 0.0, 0.6]])
+    ball = np.array([[0.3, 0.0, 0.11]])
+    powers = [100.0, 200.0, 300.0, 1000.0]
+    bases = [near, near, near, far]
+    steps = [{"ball_pos": ball, "base_pos": b, "power": np.array([p]),
+              "ang_vel": np.array([[0.0, 0.0, float(i)]])} for i, (p, b) in enumerate(zip(powers, bases))]
+    t = metrics.per_trial(scripted(steps, n), DT)
+    np.testing.assert_allclose(t["energy_j_per_s"], [200.0], rtol=1e-6)  # mean power while within 0.5 m
+    np.testing.assert_allclose(t["reach_time_s"], [DT])
+    np.testing.assert_allclose(t["max_ang_speed"], [3.0])
+
+
+def env_with_ball(ball_xy, ball_vel, nworld):
+    cfg = stage_config("kick", "cpu")
+    cfg.sim.nworld, cfg.sim.device = nworld, "cpu"
+    cfg.randomization.enabled = False
+    cfg.task.ball_push_interval_s = 0.0
+    env = StrikerEnv(cfg)
+    robot = np.tile([0.0, 0.0, 0.0], (nworld, 1))  # far from the ball
+    env.task.fix_placements(np.asarray(ball_xy, np.float32), robot.astype(np.float32))
+    env.reset()
+    q = env.core.data.qvel.numpy()
+    q[:, env.core.index.ball_dofadr: env.core.index.ball_dofadr + 3] = ball_vel
+    env.core.data.qvel.assign(q)
+    return env
+
+
+def test_a_ball_rolled_into_the_goal_scores_and_one_past_the_post_does_not():
+    # rolling at 4 m/s from 1 m in front of the line: in the goal, and 0.2 m outside the far post
+    env = env_with_ball([[6.0, 0.3], [6.0, 1.6]], [[4.0, 0.0, 0.0], [4.0, 0.0, 0.0]], 2)
+    record = wp.zeros((2, col.NUM_COLUMNS), dtype=float)
+    launch(col.start_trials, 2, [], [record])
+    for step in range(1, 40):
+        env.step(torch.zeros(2, 23))
+        launch(col.accumulate_trials, 2, [
+            env.task.ball_pos, env.task.ball_vel, env.task.base_pos, env.task.base_ang_vel_base, env.core.power_abs,
+            env.core.ball_robot_count, env.task.scored, env.task.replaced, env.task.done, env.task.time_out,
+            env.task.goal_pos, step, DT, 0.5, 10, 0.5], [record])
+    r = record.numpy()
+    np.testing.assert_array_equal(r[:, col.SUCCESS], [1.0, 0.0])
+    assert np.all(r[:, col.ACTIVE] == 0)  # both balls left the field: both trials are over
+    assert np.all(r[:, col.MAX_BALL_SPEED] > 3.0)
+
+
+def test_grid_protocol_layout_and_refusals():
+    stage_cfg = stage_config("kick", "cpu")
+    trials = make_trials(EvalConfig(), stage_cfg)
+    assert trials.positions.shape == (81, 2) and len(trials.position) == 81 * 50
+    assert trials.positions[:, 0].min() == -1.5 and trials.positions[:, 0].max() == 6.5
+    assert trials.positions[:, 1].min() == -4.0 and trials.positions[:, 1].max() == 4.0
+    real = make_trials(EvalConfig(protocol="real"), stage_cfg)
+    assert len(real.position) == 15 and np.allclose(real.robot_pose[:, 0], 0.5)
+    np.testing.assert_allclose(real.positions[0], [2.5, 0.0])
+    with pytest.raises(ValueError, match="leaves the 14.0 x 9.0 m field"):
+        make_trials(EvalConfig(grid_x=(-1.5, 8.0)), stage_cfg)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """An untrained kick teacher, saved like the runner saves one."""
+    tmp = tmp_path_factory.mktemp("ckpt")
+    cfg = stage_config("kick", "cpu")
+    cfg.sim.device = "cpu"
+    cfg.ppo.actor_hidden = cfg.ppo.critic_hidden = (32,)
+    torch.manual_seed(0)
+    policy, normalizer = build_policy(cfg, 101, 23)
+    payload = {"stage": "kick", "config": cfg.to_dict(), "iteration": 0, "env_steps": 0, "wall_time_s": 0.0,
+               "commit": "test", "shapes": {"num_obs": 101, "num_critic_obs": 101, "num_actions": 23},
+               "policy": policy.state_dict(), "normalizer": normalizer.state_dict(), "optimizer": {},
+               "learning_rate": 1e-3}
+    save_checkpoint(tmp / "kick.pt", payload)
+    save_checkpoint(tmp / "distill.pt", {**payload, "stage": "distill"})
+    return tmp
+
+
+def test_small_grid_writes_metrics_heatmaps_and_summary_reproducibly(checkpoint, tmp_path):
+    args = ["--checkpoint", str(checkpoint / "kick.pt"), "--grid-step", "4", "--trials", "2", "--episode-s", "1",
+            "--device", "cpu"]
+    assert eval_main(args + ["--out", str(tmp_path / "a"), "--compare", str(checkpoint / "kick.pt")]) == 0
+    assert eval_main(args + ["--out", str(tmp_path / "b")]) == 0
+    a = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert a["positions"] == b["positions"] and a["overall"] == b["overall"]  # same seed, same trials
+    assert len(a["positions"]) == 9 and a["overall"]["trials"] == 18 and a["stage"] == "kick"
+    assert a["config"]["seed"] == 0 and a["checkpoint_commit"] == "test" and "stage_config" in a
+    assert (tmp_path / "a" / "heatmaps.png").stat().st_size > 10_000
+    summary = (tmp_path / "a" / "summary.md").read_text()
+    assert summary.count("kick.pt (kick)") == 2 and "paper: teacher (w/o sensor noise) | 81.1 %" in summary
+
+
+def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):
+    base = ["--grid-step", "4", "--trials", "1", "--episode-s", "0.2", "--device", "cpu", "--out", str(tmp_path)]
+    assert eval_main(["--checkpoint", str(checkpoint / "distill.pt"), *base]) == 2
+    assert "'distill' checkpoint" in capsys.readouterr().err
+    assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--noisy-perception", *base]) == 2
+    assert "needs a student checkpoint" in capsys.readouterr().err
+    assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--grid-y", "-5", "4", *base]) == 2
+    assert "leaves the" in capsys.readouterr().err

@@ -1,0 +1,128 @@
+"""Write a checkpoint's card: `python -m warpkick.learn.card RUN_DIR --eval EVAL_DIR --out checkpoints/kick`.
+
+Copies the checkpoint, draws the learning curve from the run's metrics.jsonl and writes card.md:
+stage, config (the non-default fields and the full JSON), commit, GPU, wall time, env steps, the final
+training statistics and the evaluation's overall metrics, and the command that reproduces the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from warpkick.config import StageConfig, stage_config
+from warpkick.learn.checkpoint import load_checkpoint
+
+CURVES = (("train/mean_step_reward", "mean reward per step"), ("episode/length_s", "episode length [s]"),
+          ("episode/reached_ball_10s", "reached ball in 10 s"), ("episode/fell", "fell"),
+          ("episode/goals", "goals per episode"), ("perf/env_steps_per_s", "env steps/s"))
+
+
+def changed_fields(cfg: StageConfig) -> dict:
+    """Fields that differ from the stage's CUDA defaults, as 'section.field': value."""
+    default = stage_config(cfg.stage, "cuda").to_dict()
+    out = {}
+    for section, values in cfg.to_dict().items():
+        if isinstance(values, dict):
+            for k, v in values.items():
+                if default[section].get(k) != v:
+                    out[f"{section}.{k}"] = v
+    return out
+
+
+def plot_curves(rows: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    present = [(k, label) for k, label in CURVES if any(k in r for r in rows)]
+    fig, axes = plt.subplots(1, len(present), figsize=(3.4 * len(present), 3.0), constrained_layout=True)
+    for ax, (key, label) in zip(axes if len(present) > 1 else [axes], present):
+        xs = [r["env_steps"] / 1e6 for r in rows if key in r]
+        ax.plot(xs, [r[key] for r in rows if key in r], lw=1)
+        ax.set_xlabel("env steps [M]")
+        ax.set_title(label, fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def cli_command(cfg: StageConfig) -> str:
+    args = [f"--stage {cfg.stage}"]
+    for key, value in changed_fields(cfg).items():
+        if key in ("runner.log_dir", "runner.run_name", "runner.resume", "runner.init", "sim.device"):
+            continue
+        flag = "--" + key.replace("_", "-")
+        if isinstance(value, (list, tuple)):
+            args.append(f"{flag} {' '.join(map(str, value))}")
+        elif isinstance(value, dict):
+            args.append(f"{flag} {' '.join(f'{k} {v}' for k, v in value.items())}")
+        else:
+            args.append(f"{flag} {value}")
+    return "python -m warpkick.learn " + " ".join(args)
+
+
+def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "") -> Path:
+    ckpt_path = run_dir / "checkpoint.pt"
+    ckpt = load_checkpoint(ckpt_path)
+    cfg = StageConfig.from_dict(ckpt["config"])
+    out.mkdir(parents=True, exist_ok=True)
+    if ckpt_path.resolve() != (out / "checkpoint.pt").resolve():
+        shutil.copy(ckpt_path, out / "checkpoint.pt")
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    plot_curves(rows, out / "learning_curve.png", f"{cfg.stage}: {ckpt['device']}")
+    last = {k: v for k, v in rows[-1].items() if k.startswith(("episode/", "train/", "perf/", "policy/"))}
+    lines = [
+        f"# `{cfg.stage}` teacher", "",
+        f"- stage: `{cfg.stage}`" + (f", warm-started from `{cfg.runner.init}`" if cfg.runner.init else ""),
+        f"- commit: `{ckpt['commit']}`",
+        f"- GPU: {ckpt['device']}",
+        f"- training wall time: {ckpt['wall_time_s'] / 60:.1f} min, {ckpt['iteration']} iterations, "
+        f"{ckpt['env_steps'] / 1e6:.1f} M env steps ({cfg.sim.nworld} worlds x {cfg.runner.steps_per_env} steps, "
+        f"dt {cfg.sim.dt} s x {cfg.sim.substeps} substeps)",
+        f"- reproduce: `{cli_command(cfg)}`", "",
+        "![learning curve](learning_curve.png)", "",
+        "## Training statistics at the last iteration", "",
+        "| metric | value |", "|---|---|",
+        *[f"| {k} | {v:.4g} |" for k, v in sorted(last.items()) if isinstance(v, (int, float))], "",
+    ]
+    for eval_dir in eval_dirs:
+        result = json.loads((eval_dir / "metrics.json").read_text())
+        o = result["overall"]
+        lines += [f"## Evaluation: {result['protocol']} protocol ({o['trials']} trials, {result['device']})", "",
+                  f"`python -m warpkick.eval --checkpoint checkpoints/{out.name}/checkpoint.pt --protocol "
+                  f"{result['protocol']} --episode-s {result['config']['episode_s']}`", "",
+                  "| metric | value |", "|---|---|", *[f"| {k} | {v:.4g} |" for k, v in o.items()], ""]
+        for name in ("heatmaps.png", "summary.md"):
+            if (eval_dir / name).exists():
+                dest = out / f"eval-{result['protocol']}-{name}"
+                shutil.copy(eval_dir / name, dest)
+                lines += [f"![{name}]({dest.name})" if name.endswith(".png") else f"Table: [{dest.name}]({dest.name})",
+                          ""]
+        shutil.copy(eval_dir / "metrics.json", out / f"eval-{result['protocol']}-metrics.json")
+    if notes:
+        lines += ["## Notes", "", notes, ""]
+    lines += ["## Config (changed from the stage defaults)", "", "```json",
+              json.dumps(changed_fields(cfg), indent=1), "```", "",
+              "The full config is inside the checkpoint (`torch.load(...)['config']`).", ""]
+    card = out / "README.md"
+    card.write_text("\n".join(lines))
+    return card
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--eval", type=Path, nargs="*", default=[])
+    ap.add_argument("--notes", default="")
+    args = ap.parse_args()
+    print(write_card(args.run_dir, args.out, args.eval, args.notes))
+
+
+if __name__ == "__main__":
+    main()
+

@@ -33,6 +33,20 @@ def annulus_point(key: wp.uint32, index: int, center: wp.vec2, r_min: float, r_m
 
 
 @wp.func
+def place_ball_at_rest(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), w: int, qposadr: int,
+                       dofadr: int, xy: wp.vec2, ball_radius: float):
+    """The ball's free joint: on the floor at xy, unrotated, still."""
+    qpos[w, qposadr + 0] = xy[0]
+    qpos[w, qposadr + 1] = xy[1]
+    qpos[w, qposadr + 2] = ball_radius
+    qpos[w, qposadr + 3] = 1.0
+    for k in range(3):
+        qpos[w, qposadr + 4 + k] = 0.0
+    for k in range(6):
+        qvel[w, dofadr + k] = 0.0
+
+
+@wp.func
 def inside_field(p: wp.vec2, half_length: float, half_width: float) -> bool:
     return wp.abs(p[0]) <= half_length and wp.abs(p[1]) <= half_width
 
@@ -121,16 +135,7 @@ def replace_out_of_field(
             if inside_field(c, half_length, half_width) and wp.length(c - robot) >= robot_clearance:
                 target = c
                 found = 1
-    a = ball_qposadr
-    qpos[w, a + 0] = target[0]
-    qpos[w, a + 1] = target[1]
-    qpos[w, a + 2] = ball_radius
-    qpos[w, a + 3] = 1.0
-    qpos[w, a + 4] = 0.0
-    qpos[w, a + 5] = 0.0
-    qpos[w, a + 6] = 0.0
-    for k in range(6):
-        qvel[w, ball_dofadr + k] = 0.0
+    place_ball_at_rest(qpos, qvel, w, ball_qposadr, ball_dofadr, target, ball_radius)
     ball_pos[w] = wp.vec3(target[0], target[1], ball_radius)
     ball_vel[w] = wp.vec3(0.0)
     replaced[w] = 1

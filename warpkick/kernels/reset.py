@@ -2,6 +2,7 @@
 
 import warp as wp
 
+from warpkick.kernels.ball import place_ball_at_rest
 from warpkick.kernels.geometry import quat_from_yaw
 from warpkick.kernels.random import STREAM_INIT_STATE, normal, rng_key
 from warpkick.kernels.types import NUM_JOINTS, vecj
@@ -52,16 +53,7 @@ def write_reset_state(
         qj = default_joint_pos[j] + joint_pos_std * normal(key, j)
         qpos[w, joint_qposadr[j]] = wp.clamp(qj, joint_lower[j], joint_upper[j])
         qvel[w, joint_dofadr[j]] = 0.0
-    b = ball_xy[w]
-    qpos[w, ball_qposadr + 0] = b[0]
-    qpos[w, ball_qposadr + 1] = b[1]
-    qpos[w, ball_qposadr + 2] = ball_radius
-    qpos[w, ball_qposadr + 3] = 1.0
-    qpos[w, ball_qposadr + 4] = 0.0
-    qpos[w, ball_qposadr + 5] = 0.0
-    qpos[w, ball_qposadr + 6] = 0.0
-    for k in range(6):
-        qvel[w, ball_dofadr + k] = 0.0
+    place_ball_at_rest(qpos, qvel, w, ball_qposadr, ball_dofadr, ball_xy[w], ball_radius)
 
 
 @wp.kernel

@@ -118,6 +118,7 @@ def test_a_short_chase_run_writes_a_checkpoint_and_logs(chase_run):
     tmp, path = chase_run
     ckpt = load_checkpoint(path)
     assert ckpt["stage"] == "chase" and ckpt["iteration"] == 2 and ckpt["env_steps"] == 2 * 8 * 4
+    assert all(t.device.type == "cpu" for t in ckpt["policy"].values())  # loads on any machine
     assert ckpt["config"]["sim"]["nworld"] == 4 and ckpt["commit"]
     rows = [json.loads(line) for line in (tmp / "chase" / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2] and rows[-1]["perf/env_steps_per_s"] > 0
@@ -144,7 +145,7 @@ def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path)
     chase = load_checkpoint(path)
     for k, v in chase["policy"].items():
         torch.testing.assert_close(runner.policy.state_dict()[k], v)
-    assert runner.iteration == 0
+    assert runner.iteration == 0 and runner.ppo.learning_rate == chase["learning_rate"]
     kick_path = runner.learn()
     # resuming chase from a kick checkpoint: wrong stage
     with pytest.raises(CheckpointError, match="'kick' checkpoint"):

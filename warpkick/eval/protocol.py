@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -169,8 +170,13 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
             ], outputs=[record])
             if record_worlds:
                 qpos_frames.append(env.core.data.qpos.numpy()[:record_worlds].copy())
-            if step % 50 == 0 and not record.numpy()[:, evaluation.ACTIVE].any():
-                break
+            if step % 50 == 0:
+                active = int(record.numpy()[:, evaluation.ACTIVE].sum())
+                rate = step * n / (time.time() - t0)
+                print(f"[eval] {Path(path).name}: step {step}/{horizon}, {active}/{n} trials running, "
+                      f"{rate / 1e3:.1f}k env steps/s, ETA {(horizon - step) * n / rate:.0f} s", flush=True)
+                if active == 0:
+                    break
     wall = time.time() - t0
     health, _ = env.core.read_health()
     return {"record": record.numpy().copy(), "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,

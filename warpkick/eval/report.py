@@ -72,16 +72,17 @@ def summary_markdown(results: list[dict]) -> str:
         o = r["overall"]
         lines.append(f"| {Path(r['checkpoint']).name} ({r['stage']}) | " + " | ".join(cell(k, o.get(k)) for k, _ in cols)
                      + " |")
-    for name, row in PAPER_ROWS.items():
-        lines.append(f"| {name} | " + " | ".join(cell(k, row.get(k)) for k, _ in cols) + " |")
     head = results[0]
+    if head["protocol"] == "grid":  # the paper's tables measure the 9 x 9 grid
+        for name, row in PAPER_ROWS.items():
+            lines.append(f"| {name} | " + " | ".join(cell(k, row.get(k)) for k, _ in cols) + " |")
     trials = head["overall"]["trials"]
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
             f"noisy perception {'on' if head['config']['noisy_perception'] else 'off'}, "
             f"device {head['device']}.\n\n" + "\n".join(lines) + "\n\n"
             "Max ball / angular velocity: mean over trials of each trial's peak. Energy: mean mechanical joint "
-            "power while the robot is within 0.5 m of the ball. Paper rows are copied from its tables for "
-            "comparison.\n")
+            "power while the robot is within 0.5 m of the ball."
+            + (" Paper rows are copied from its tables for comparison." if head["protocol"] == "grid" else "") + "\n")
 
 
 def render_gif(path: Path, mjm, qpos_frames: np.ndarray, stride: int = 2) -> str:

@@ -92,9 +92,11 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
     for eval_dir in eval_dirs:
         result = json.loads((eval_dir / "metrics.json").read_text())
         o = result["overall"]
+        c = result["config"]
         lines += [f"## Evaluation: {result['protocol']} protocol ({o['trials']} trials, {result['device']})", "",
                   f"`python -m warpkick.eval --checkpoint checkpoints/{out.name}/checkpoint.pt --protocol "
-                  f"{result['protocol']} --episode-s {result['config']['episode_s']}`", "",
+                  f"{c['protocol']} --episode-s {c['episode_s']:g} --trials {c['trials']} --grid-step {c['grid_step']:g} "
+                  f"--seed {c['seed']}`", "",
                   "| metric | value |", "|---|---|", *[f"| {k} | {v:.4g} |" for k, v in o.items()], ""]
         for name in ("heatmaps.png", "summary.md"):
             if (eval_dir / name).exists():

@@ -31,11 +31,23 @@ def current_commit() -> str:
         return "unknown"
 
 
+def to_cpu(obj):
+    """Tensors anywhere in nested dicts / lists moved to the CPU, so a checkpoint loads on any machine."""
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().cpu()
+    if isinstance(obj, dict):
+        return {k: to_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_cpu(v) for v in obj)
+    return obj
+
+
 def save_checkpoint(path: str | Path, payload: dict) -> None:
-    """Write to a temporary file beside `path`, then rename: a crash never leaves a half-written file."""
+    """Write to a temporary file beside `path`, then rename: a crash never leaves a half-written file.
+    Tensors are stored on the CPU."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FORMAT, **payload}
+    payload = to_cpu({"format": FORMAT, **payload})
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:

@@ -98,6 +98,11 @@ class Runner:
                          shapes=self.shapes)
         self.policy.load_state_dict(ckpt["policy"])
         self.normalizer.load_state_dict(ckpt["normalizer"])
+        # continue from the adapted learning rate: the default 1e-3 would take a few large steps
+        # before the KL rule brings it down, enough to unlearn the gait that is being warm-started
+        self.ppo.learning_rate = ckpt["learning_rate"]
+        for group in self.ppo.optimizer.param_groups:
+            group["lr"] = self.ppo.learning_rate
 
     def checkpoint_payload(self) -> dict:
         return {

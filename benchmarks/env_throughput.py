@@ -22,6 +22,7 @@ import time
 import torch
 import warp as wp
 
+from warpkick import quiet_warp
 from warpkick.config import stage_config
 from warpkick.sim.core import GraphedCall
 from warpkick.sim.env import StrikerEnv
@@ -87,7 +88,7 @@ def main() -> None:
     ap.add_argument("--probe", default=".gpu/probe/mjwarp_ceiling_probe.py")
     ap.add_argument("--out", default="")
     args = ap.parse_args()
-    wp.config.quiet = True
+    quiet_warp()
     gpu = torch.cuda.get_device_name(0)
     ceiling = raw_ceiling(args.probe, args.nworld, args.dt, args.substeps) if args.probe else {}
     rows = []

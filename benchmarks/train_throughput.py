@@ -17,6 +17,7 @@ import torch
 import warp as wp
 
 from benchmarks.env_throughput import raw_ceiling
+from warpkick import quiet_warp
 from warpkick.config import stage_config
 from warpkick.learn.runner import Runner
 
@@ -62,7 +63,7 @@ def main() -> None:
                     "from the same host and call instead of running the probe again")
     ap.add_argument("--out", default="")
     args = ap.parse_args()
-    wp.config.quiet = True
+    quiet_warp()
     gpu = torch.cuda.get_device_name(0)
     if args.raw_from:
         with open(args.raw_from) as f:

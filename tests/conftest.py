@@ -8,7 +8,9 @@ from pathlib import Path
 import pytest
 import warp as wp
 
-wp.config.quiet = True
+from warpkick import quiet_warp
+
+quiet_warp()
 wp.init()
 
 REFERENCE_DIR = Path(os.environ.get("WARPKICK_T1_REFERENCE", Path(__file__).resolve().parents[1] / ".." / "shared"

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import tyro
 
+from warpkick import quiet_warp
 from warpkick.eval import metrics, report
 from warpkick.eval.protocol import EvalConfig, run_trials
 from warpkick.learn.checkpoint import CheckpointError, current_commit
@@ -38,6 +39,7 @@ def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, 
 
 
 def main(argv: list[str] | None = None) -> int:
+    quiet_warp()
     cfg = tyro.cli(EvalConfig, args=sys.argv[1:] if argv is None else argv, description=__doc__)
     if not cfg.checkpoint:
         print("error: give --checkpoint PATH", file=sys.stderr)

@@ -12,6 +12,7 @@ import sys
 
 import tyro
 
+from warpkick import quiet_warp
 from warpkick.config import STAGES, StageConfig, stage_config
 from warpkick.learn.checkpoint import CheckpointError
 
@@ -35,9 +36,12 @@ def parse_config(argv: list[str]) -> StageConfig:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    quiet_warp()
     cfg = parse_config(argv)
     from warpkick.learn.runner import Runner
 
+    print(f"[{cfg.stage}] building {cfg.sim.nworld} worlds (a first run compiles Warp kernels: about a minute)",
+          flush=True)
     try:
         runner = Runner(cfg)
     except (CheckpointError, ValueError) as e:

@@ -168,3 +168,22 @@ def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):
     assert "needs a student checkpoint" in capsys.readouterr().err
     assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--grid-y", "-5", "4", *base]) == 2
     assert "leaves the" in capsys.readouterr().err
+
+
+def test_video_of_a_few_frames(tmp_path):
+    import os
+
+    from warpkick.eval import report
+    from warpkick.sim import scene, t1
+
+    if os.environ.get("MUJOCO_GL") not in ("osmesa", "egl"):
+        pytest.skip("set MUJOCO_GL=osmesa (libosmesa6) or egl to render offscreen")
+    m = scene.soccer_model(stage_config("kick", "cpu").scene)
+    q = t1.standing_qpos(m)
+    frames = np.stack([q, q + 0.01 * np.eye(len(q))[0]])[:, None]  # 2 steps x 1 world
+    note = report.render_gif(tmp_path / "t.gif", m, frames, stride=1)
+    if note.startswith("no video"):
+        pytest.skip(note)
+    from PIL import Image
+
+    assert Image.open(tmp_path / "t.gif").n_frames == 2

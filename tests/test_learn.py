@@ -10,6 +10,7 @@ from torch.distributions import Normal, kl_divergence
 
 from warpkick.config import PPOConfig, stage_config
 from warpkick.learn.__main__ import main as cli_main
+from warpkick.learn.__main__ import parse_config
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
 from warpkick.learn.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
@@ -164,8 +165,16 @@ def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path)
         Runner(tiny("kick", tmp_path, "w", init=str(tmp_path / "missing.pt")))
 
 
+def test_cli_options_and_short_forms():
+    cfg = parse_config(["--stage", "kick", "--device", "cpu", "--init", "a.pt", "--max-minutes=20", "--nworld", "64",
+                        "--task.reward-weights", "ball_velocity", "5.0", "--sim.dt", "0.005", "--sim.substeps", "4"])
+    assert cfg.stage == "kick" and cfg.runner.init == "a.pt" and cfg.runner.max_minutes == 20 and cfg.sim.nworld == 64
+    assert cfg.task.reward_weights == {"ball_velocity": 5.0} and cfg.task.robot_annulus == (0.5, 2.0)
+    assert parse_config(["--stage", "chase", "--device", "cpu"]).sim.nworld == 32  # the small CPU configuration
+
+
 def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
-    assert cli_main(["--stage", "kick", "--sim.device", "cpu", "--runner.init", str(tmp_path / "none.pt")]) == 2
+    assert cli_main(["--stage", "kick", "--sim.device", "cpu", "--init", str(tmp_path / "none.pt")]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--sim.nworld", "0"]) == 2
     assert "sim.nworld must be >= 1" in capsys.readouterr().err

@@ -106,6 +106,7 @@ def render_gif(path: Path, mjm, qpos_frames: np.ndarray, stride: int = 2) -> str
             mujoco.mj_forward(mjm, data)
             renderer.update_scene(data, camera)
             frames.append(Image.fromarray(renderer.render()))
+    renderer.close()
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=40 * stride, loop=0)
     return f"video: {path}"
 

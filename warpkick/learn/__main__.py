@@ -1,8 +1,10 @@
 """Train a stage: `python -m warpkick.learn --stage chase` (then `--stage kick --runner.init CKPT`).
 
 Every field of `warpkick.config.StageConfig` is an option (`--help` lists them with their docs), e.g.
-`--sim.nworld 8192 --runner.max-minutes 20 --task.reward-weights ball_velocity 5.0`. The device is
-CUDA when there is one, else the CPU with a small configuration that finishes in minutes.
+`--sim.nworld 8192 --runner.max-minutes 20 --task.reward-weights ball_velocity 5.0`; `--init`,
+`--resume`, `--max-minutes`, `--iterations`, `--nworld` and `--device` are short for `--runner.init`,
+`--runner.resume`, `--runner.max-minutes`, `--runner.iterations`, `--sim.nworld` and `--sim.device`.
+The device is CUDA when there is one, else the CPU with a small configuration that finishes in minutes.
 """
 
 from __future__ import annotations
@@ -17,9 +19,21 @@ from warpkick.config import STAGES, StageConfig, stage_config
 from warpkick.learn.checkpoint import CheckpointError
 
 LATER_STAGES = ("distill", "adapt")
+# short forms of the runner options that every run uses
+ALIASES = {"--init": "--runner.init", "--resume": "--runner.resume", "--max-minutes": "--runner.max-minutes",
+           "--iterations": "--runner.iterations", "--nworld": "--sim.nworld", "--device": "--sim.device"}
+
+
+def expand_aliases(argv: list[str]) -> list[str]:
+    out = []
+    for arg in argv:
+        flag, eq, value = arg.partition("=")
+        out.append(ALIASES.get(flag, flag) + eq + value)
+    return out
 
 
 def parse_config(argv: list[str]) -> StageConfig:
+    argv = expand_aliases(argv)
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--stage", default="chase")
     pre.add_argument("--sim.device", dest="device", default="auto")

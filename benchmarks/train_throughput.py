@@ -14,7 +14,6 @@ import json
 import time
 
 import torch
-import warp as wp
 
 from benchmarks.env_throughput import raw_ceiling
 from warpkick import quiet_warp

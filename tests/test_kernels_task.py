@@ -90,7 +90,6 @@ def test_noise_std_follows_the_velocity_formula():
 
 def test_ball_updates_at_10hz_with_spread_phases_and_goal_every_step():
     n, steps, period, jitter = 512, 300, 5, 1
-    rng = np.random.default_rng(1)
     cam = (np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3)), np.zeros((n, 3)))
     ball_pos = np.tile([3.0, 0.2, 0.1], (n, 1))
     reset = arr(np.ones(n, bool), bool)

@@ -192,7 +192,7 @@ def test_randomization_is_per_world_in_range_and_reproducible():
     offset = a.model.body_ipos.numpy()[:, ix.trunk_body] - m0.body_ipos[ix.trunk_body]
     assert np.all(np.abs(offset) <= r.trunk_com_offset[1] + 1e-6)
     np.testing.assert_allclose(a.trunk_com_offset.numpy(), offset, atol=1e-6)
-    friction = a.model.dof_frictionloss.numpy()[:, ix.robot_dofs]
+    friction = a.model.dof_frictionloss.numpy()[:, ix.joint_dofadr]
     assert np.all((friction >= r.joint_friction[0]) & (friction <= r.joint_friction[1]))
     foot = a.model.pair_friction.numpy()[:, ix.foot_pairs, 0] / m0.pair_friction[ix.foot_pairs, 0]
     assert np.all((foot >= r.foot_friction_scale[0]) & (foot <= r.foot_friction_scale[1]))

@@ -21,7 +21,7 @@ def model() -> mujoco.MjModel:
 @pytest.fixture(scope="module")
 def urdf(reference_dir):
     root = ET.parse(reference_dir / "T1_serial.urdf").getroot()
-    links = {l.get("name"): l for l in root.findall("link")}
+    links = {link.get("name"): link for link in root.findall("link")}
     joints = [j for j in root.findall("joint") if j.get("type") == "revolute"]
     return links, joints
 
@@ -67,9 +67,9 @@ def test_masses_and_inertials_match_urdf(model, urdf):
         b = model.body(name)
         assert b.mass[0] == pytest.approx(mass, rel=1e-9), name
         np.testing.assert_allclose(b.ipos, floats(inertial.find("origin").get("xyz")), atol=1e-9, err_msg=name)
-        I = inertial.find("inertia").attrib
-        tensor = np.array([[I["ixx"], I["ixy"], I["ixz"]], [I["ixy"], I["iyy"], I["iyz"]],
-                           [I["ixz"], I["iyz"], I["izz"]]], dtype=float)
+        i = inertial.find("inertia").attrib
+        tensor = np.array([[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]],
+                           [i["ixz"], i["iyz"], i["izz"]]], dtype=float)
         rot = np.zeros(9)
         mujoco.mju_quat2Mat(rot, b.iquat)
         rot = rot.reshape(3, 3)

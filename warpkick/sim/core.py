@@ -62,7 +62,6 @@ class ModelIndex:
     geom_class: np.ndarray
     foot_pairs: np.ndarray
     ball_pairs: np.ndarray
-    robot_dofs: np.ndarray
 
     @classmethod
     def of(cls, m: mujoco.MjModel) -> "ModelIndex":
@@ -102,7 +101,6 @@ class ModelIndex:
             geom_class=geom_class,
             foot_pairs=np.array(foot_pairs, dtype=np.int32),
             ball_pairs=np.array(ball_pairs, dtype=np.int32),
-            robot_dofs=np.array([j.dofadr[0] for j in joints], dtype=np.int32),
         )
 
 
@@ -215,7 +213,7 @@ class SimCore:
             wp.launch(randomization.randomize_model, dim=self.nworld, inputs=[
                 wp.array(m.body_mass, dtype=float), wp.array(m.body_ipos, dtype=wp.vec3),
                 wp.array(m.body_inertia, dtype=wp.vec3), wp.array(m.pair_friction, dtype=vec5),
-                wp.array(ix.robot_dofs, dtype=int), wp.array(ix.foot_pairs, dtype=int),
+                self.joint_dofadr, wp.array(ix.foot_pairs, dtype=int),
                 wp.array(ix.ball_pairs, dtype=int), ix.trunk_body, ix.ball_body, self.seed, ranges,
             ], outputs=[
                 self.model.body_mass, self.model.body_ipos, self.model.body_inertia, self.model.dof_frictionloss,

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import warp as wp
 
 from warpkick.config import StageConfig

@@ -115,3 +115,30 @@ def test_changing_one_weight_changes_the_reward_by_that_term_only():
     changed, terms2 = reward_after({"ball_velocity": 10.0})
     np.testing.assert_allclose(terms2, terms, atol=1e-6)
     np.testing.assert_allclose(changed - base, (10.0 - 4.0) * env.cfg.sim.control_dt * terms[:, k], atol=1e-5)
+
+
+def test_a_captured_step_refuses_to_replay_over_a_replaced_array(monkeypatch):
+    """The CUDA-graph guard, exercised on the CPU with a stand-in for Warp's capture."""
+    import contextlib
+
+    import warp as wp
+
+    from warpkick.sim import core
+
+    class FakeCapture:
+        graph = "graph"
+
+    monkeypatch.setattr(core.wp, "ScopedCapture", lambda device: contextlib.nullcontext(FakeCapture()))
+    launches = []
+    monkeypatch.setattr(core.wp, "capture_launch", lambda graph: launches.append(graph))
+    arrays = {"qpos": wp.zeros(4, dtype=float)}
+    calls = []
+    step = core.GraphedCall(lambda: calls.append(1), "cpu", enabled=True, watched=lambda: arrays)
+    step.enabled = True  # a CPU device never captures; force the CUDA path
+    step()  # eager: compiles
+    step()  # captured, then launched
+    step()  # replayed
+    assert len(calls) == 2 and launches == ["graph", "graph"]
+    arrays["qpos"] = wp.zeros(4, dtype=float)
+    with pytest.raises(RuntimeError, match="'qpos' was replaced"):
+        step()

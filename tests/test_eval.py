@@ -157,7 +157,7 @@ def test_small_grid_writes_metrics_heatmaps_and_summary_reproducibly(checkpoint,
     assert a["config"]["seed"] == 0 and a["checkpoint_commit"] == "test" and "stage_config" in a
     assert (tmp_path / "a" / "heatmaps.png").stat().st_size > 10_000
     summary = (tmp_path / "a" / "summary.md").read_text()
-    assert summary.count("kick.pt (kick)") == 2 and "paper: teacher (w/o sensor noise) | 81.1 %" in summary
+    assert summary.count("/kick.pt (kick)") == 2 and "paper: teacher (w/o sensor noise) | 81.1 %" in summary
 
 
 def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):

@@ -70,7 +70,8 @@ def summary_markdown(results: list[dict]) -> str:
 
     for r in results:
         o = r["overall"]
-        lines.append(f"| {Path(r['checkpoint']).name} ({r['stage']}) | " + " | ".join(cell(k, o.get(k)) for k, _ in cols)
+        path = Path(r["checkpoint"])
+        lines.append(f"| {path.parent.name}/{path.name} ({r['stage']}) | " + " | ".join(cell(k, o.get(k)) for k, _ in cols)
                      + " |")
     head = results[0]
     if head["protocol"] == "grid":  # the paper's tables measure the 9 x 9 grid

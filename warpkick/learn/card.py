@@ -53,7 +53,7 @@ def plot_curves(rows: list[dict], path: Path, title: str) -> None:
 def cli_command(cfg: StageConfig) -> str:
     args = [f"--stage {cfg.stage}"]
     for key, value in changed_fields(cfg).items():
-        if key in ("runner.log_dir", "runner.run_name", "runner.resume", "runner.init", "sim.device"):
+        if key in ("runner.log_dir", "runner.run_name", "runner.resume", "sim.device"):
             continue
         flag = "--" + key.replace("_", "-")
         if isinstance(value, (list, tuple)):
@@ -76,7 +76,7 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
     plot_curves(rows, out / "learning_curve.png", f"{cfg.stage}: {ckpt['device']}")
     last = {k: v for k, v in rows[-1].items() if k.startswith(("episode/", "train/", "perf/", "policy/"))}
     lines = [
-        f"# `{cfg.stage}` teacher", "",
+        f"# `{cfg.stage}` checkpoint", "",
         f"- stage: `{cfg.stage}`" + (f", warm-started from `{cfg.runner.init}`" if cfg.runner.init else ""),
         f"- commit: `{ckpt['commit']}`",
         f"- GPU: {ckpt['device']}",

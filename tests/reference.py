@@ -91,8 +91,7 @@ def chase_commands(base_pos, base_quat, ball_pos, lin_speed, yaw_rate, deadband)
     theta = wrap(np.arctan2(direction[:, 1], direction[:, 0]) - yaw_of(base_quat))
     theta = np.where(dist > 1e-4, theta, 0.0)
     turn = np.where(np.abs(theta) > deadband, np.sign(theta), 0.0)
-    command = np.stack([lin_speed, np.zeros_like(lin_speed), yaw_rate], 1)
-    return lin_speed[:, None] * direction, yaw_rate * turn, command, theta
+    return lin_speed[:, None] * direction, yaw_rate * turn, theta
 
 
 # --- control --------------------------------------------------------------------------------------

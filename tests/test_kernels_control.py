@@ -9,7 +9,7 @@ import warp as wp
 import reference as ref
 from kernel_utils import arr, launch, vec_arr, vj
 from warpkick.kernels import commands, control
-from warpkick.kernels.random import normal, rng_key, uniform
+from warpkick.kernels.random import STREAM_COMMANDS, normal, rng_key, uniform
 from warpkick.kernels.types import NUM_JOINTS, vecj
 from warpkick.sim import t1
 
@@ -90,19 +90,38 @@ def test_chase_commands(seed):
     ball_pos[0] = base_pos[0]  # the robot on the ball: no direction
     quat = ref.random_quat(rng, n)
     lin, yaw = rng.uniform(0.4, 1.0, n), rng.uniform(0.5, 1.0, n)
-    out = [wp.zeros(n, dtype=wp.vec2), wp.zeros(n, dtype=float), wp.zeros(n, dtype=wp.vec3), wp.zeros(n, dtype=float)]
+    out = [wp.zeros(n, dtype=wp.vec2), wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)]
     launch(commands.chase_commands, n, [vec_arr(base_pos), vec_arr(quat), vec_arr(ball_pos), arr(lin), arr(yaw), 0.1],
            out)
-    v_ref, w_ref, cmd_ref, theta_ref = ref.chase_commands(base_pos, quat, ball_pos, lin, yaw, 0.1)
+    v_ref, w_ref, theta_ref = ref.chase_commands(base_pos, quat, ball_pos, lin, yaw, 0.1)
     np.testing.assert_allclose(out[0].numpy(), v_ref, atol=1e-5)
     np.testing.assert_allclose(out[1].numpy(), w_ref, atol=1e-6)
-    np.testing.assert_allclose(out[2].numpy(), cmd_ref, atol=1e-6)
-    np.testing.assert_allclose(out[3].numpy(), theta_ref, atol=1e-4)
+    np.testing.assert_allclose(out[2].numpy(), theta_ref, atol=1e-4)
     # the target points at the ball; the turn goes the short way round
     r = (ball_pos - base_pos)[1:, :2]
     cos = np.sum(out[0].numpy()[1:] * r, 1) / (np.linalg.norm(r, axis=1) * lin[1:])
     np.testing.assert_allclose(cos, 1.0, atol=1e-5)
-    theta = out[3].numpy()
+    theta = out[2].numpy()
     assert np.all(np.abs(theta) <= np.pi + 1e-6)
     big = np.abs(theta) > 0.1
     np.testing.assert_array_equal(np.sign(out[1].numpy()[big]), np.sign(theta[big]))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_sample_commands_draws_magnitudes_and_restarts_the_gait(seed):
+    n = 64
+    reset = np.ones(n, bool)
+    reset[::5] = False
+    ones = lambda dtype=float: arr(np.ones(n), dtype)  # noqa: E731
+    lin, yaw, freq, phase = ones(), ones(), ones(), ones()
+    gait, command = vec_arr(np.ones((n, 2))), vec_arr(np.ones((n, 3)))
+    launch(commands.sample_commands, n, [seed, arr([4], int), arr(reset, bool), wp.vec2(0.4, 1.0), wp.vec2(0.5, 1.0),
+                                         wp.vec2(1.2, 2.0)], [lin, yaw, freq, phase, gait, command])
+    key = ref.rng_key(seed, STREAM_COMMANDS, 4, np.arange(n))
+    lin_ref, yaw_ref = ref.uniform_range(key, 0, 0.4, 1.0), ref.uniform_range(key, 1, 0.5, 1.0)
+    np.testing.assert_allclose(lin.numpy()[reset], lin_ref[reset], atol=1e-6)
+    np.testing.assert_allclose(freq.numpy()[reset], ref.uniform_range(key, 2, 1.2, 2.0)[reset], atol=1e-6)
+    cmd_ref = np.stack([lin_ref, np.zeros(n), yaw_ref], 1)
+    np.testing.assert_allclose(command.numpy()[reset], cmd_ref[reset], atol=1e-6)
+    assert np.all(phase.numpy()[reset] == 0) and np.all(gait.numpy()[reset] == [1.0, 0.0])
+    assert np.all(lin.numpy()[~reset] == 1) and np.all(command.numpy()[~reset] == 1)  # other worlds untouched

@@ -24,12 +24,9 @@ def chase_commands(
     # Out:
     target_lin_vel_world: wp.array(dtype=wp.vec2),
     target_yaw_rate: wp.array(dtype=float),
-    command: wp.array(dtype=wp.vec3),
     heading_error: wp.array(dtype=float),
 ):
-    """`command` is what the policy observes: the magnitudes (v^x, v^y, w^z). Their direction comes from
-    the ball position the policy sees (true for the teacher, perceived for the student); v^y is not
-    used by the chase target and observed as 0."""
+    """The targets the tracking rewards compare against, from the current robot and ball."""
     w = wp.tid()
     r = ball_pos[w] - base_pos[w]
     r_xy = wp.vec2(r[0], r[1])
@@ -47,7 +44,6 @@ def chase_commands(
     v = lin_speed[w] * direction
     target_lin_vel_world[w] = v
     target_yaw_rate[w] = yaw_rate[w] * turn
-    command[w] = wp.vec3(lin_speed[w], 0.0, yaw_rate[w])
     heading_error[w] = theta
 
 
@@ -65,13 +61,22 @@ def sample_commands(
     yaw_rate: wp.array(dtype=float),
     gait_frequency: wp.array(dtype=float),
     gait_phase: wp.array(dtype=float),
+    gait_obs: wp.array(dtype=wp.vec2),
+    command: wp.array(dtype=wp.vec3),
 ):
-    """Per-episode command magnitudes v^x, w^z and gait frequency, uniform in their ranges; phase 0."""
+    """Per-episode command magnitudes v^x, w^z and gait frequency, uniform in their ranges; phase 0.
+
+    `command` is what the policy observes: the magnitudes (v^x, v^y, w^z). Their direction comes from
+    the ball position the policy sees (true for the teacher, perceived for the student); v^y is not
+    used by the chase target and observed as 0."""
     w = wp.tid()
     if not reset[w]:
         return
     key = rng_key(seed, STREAM_COMMANDS, counter[0], w)
     lin_speed[w] = uniform_range(key, 0, lin_speed_range[0], lin_speed_range[1])
     yaw_rate[w] = uniform_range(key, 1, yaw_rate_range[0], yaw_rate_range[1])
-    gait_frequency[w] = uniform_range(key, 2, gait_frequency_range[0], gait_frequency_range[1])
+    f = uniform_range(key, 2, gait_frequency_range[0], gait_frequency_range[1])
+    gait_frequency[w] = f
     gait_phase[w] = 0.0
+    gait_obs[w] = wp.where(f > 1.0e-8, wp.vec2(1.0, 0.0), wp.vec2(0.0, 0.0))  # (cos, sin) of phase 0
+    command[w] = wp.vec3(lin_speed[w], 0.0, yaw_rate[w])

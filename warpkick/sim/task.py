@@ -161,7 +161,7 @@ class StrikerTask:
         cfg = self.cfg
         self._launch(commands.chase_commands, [
             self.base_pos, self.base_quat, self.ball_pos, self.lin_speed, self.yaw_rate, cfg.task.yaw_deadband,
-        ], [self.target_lin_vel_world, self.target_yaw_rate, self.command, self.heading_error])
+        ], [self.target_lin_vel_world, self.target_yaw_rate, self.heading_error])
         self._launch(rewards.advance_gait, [self.gait_frequency, cfg.sim.control_dt], [self.gait_phase, self.gait_obs])
         self._launch(perception.ball_visibility, [
             self.ball_pos, self.camera_pos, self.camera_rot, *self._fov_args(),
@@ -207,7 +207,7 @@ class StrikerTask:
         self._launch(commands.sample_commands, [
             core.seed, core.counter, mask, wp.vec2(*cfg.task.lin_speed), wp.vec2(*cfg.task.yaw_rate),
             wp.vec2(*cfg.task.gait_frequency),
-        ], [self.lin_speed, self.yaw_rate, self.gait_frequency, self.gait_phase])
+        ], [self.lin_speed, self.yaw_rate, self.gait_frequency, self.gait_phase, self.gait_obs, self.command])
         self._launch(perception.reset_perception, [core.seed, core.counter, mask, self.ball_period_steps],
                      [self.ball_next_update])
         self._launch(observations.clear_history, [mask], [self.history, self.history_head],
@@ -218,11 +218,6 @@ class StrikerTask:
         """State of the new and continuing episodes -> perception -> observations; then prev <- now."""
         core, cfg = self.core, self.cfg
         self.extract_state()
-        # dt = 0: only refresh the gait observation (reset worlds restart at phase 0)
-        self._launch(rewards.advance_gait, [self.gait_frequency, 0.0], [self.gait_phase, self.gait_obs])
-        self._launch(commands.chase_commands, [
-            self.base_pos, self.base_quat, self.ball_pos, self.lin_speed, self.yaw_rate, cfg.task.yaw_deadband,
-        ], [self.target_lin_vel_world, self.target_yaw_rate, self.command, self.heading_error])
         p = cfg.perception
         self._launch(perception.perceive, [
             core.seed, core.counter, core.episode_step, self.ball_pos, self.ball_vel, self.goal_pos, self.base_pos,

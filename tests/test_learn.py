@@ -43,10 +43,14 @@ def test_kl_and_the_adaptive_learning_rate():
     mu0, s0, mu1, s1 = torch.randn(5, 3), torch.rand(5, 3) + 0.1, torch.randn(5, 3), torch.rand(5, 3) + 0.1
     expected = kl_divergence(Normal(mu0, s0), Normal(mu1, s1)).sum(-1)
     torch.testing.assert_close(gaussian_kl(mu0, s0, mu1, s1), expected)
-    assert adapt_learning_rate(1e-3, 0.05, 0.01) == pytest.approx(1e-3 / 1.5)
-    assert adapt_learning_rate(1e-3, 0.001, 0.01) == pytest.approx(1.5e-3)
-    assert adapt_learning_rate(1e-3, 0.01, 0.01) == 1e-3
-    assert adapt_learning_rate(1.2e-5, 1.0, 0.01) == 1e-5 and adapt_learning_rate(9e-3, 0.0001, 0.01) == 1e-2
+
+    def rule(lr, kl):
+        return adapt_learning_rate(torch.tensor(lr, dtype=torch.float64), torch.tensor(kl), 0.01).item()
+
+    assert rule(1e-3, 0.05) == pytest.approx(1e-3 / 1.5)
+    assert rule(1e-3, 0.001) == pytest.approx(1.5e-3)
+    assert rule(1e-3, 0.01) == 1e-3 and rule(1e-3, 0.0) == 1e-3
+    assert rule(1.2e-5, 1.0) == 1e-5 and rule(9e-3, 0.0001) == 1e-2
 
 
 def test_empirical_normalization_matches_batch_statistics():
@@ -93,6 +97,31 @@ def test_update_improves_the_surrogate_on_a_fixed_batch():
     stats = ppo.update()
     after = -(policy.act_inference(obs) ** 2).sum(-1).mean()
     assert after > before and stats.kl > 0 and storage.step == 0
+
+
+def filled_ppo(cfg: PPOConfig) -> PPO:
+    torch.manual_seed(0)
+    policy = ActorCritic(4, 4, 2, (32,), (32,), 0.5)
+    ppo = PPO(policy, cfg, RolloutStorage(8, 16, 4, 4, 2, torch.device("cpu")))
+    for _ in range(8):
+        obs = torch.randn(16, 4)
+        ppo.act(obs, obs)
+        ppo.process_env_step(torch.randn(16), torch.zeros(16, dtype=torch.bool), torch.zeros(16, dtype=torch.bool))
+    ppo.compute_returns(torch.randn(16, 4))
+    return ppo
+
+
+def test_the_kl_rule_runs_after_every_minibatch_and_the_optimizer_uses_its_rate():
+    # a KL far below the target raises the rate x1.5 per minibatch, 2 minibatches x 4 epochs, except the
+    # first: the policy has not moved yet, its KL is exactly 0, and the rule leaves a zero KL alone
+    ppo = filled_ppo(PPOConfig(num_mini_batches=2, num_learning_epochs=4, schedule="adaptive",
+                               learning_rate=1e-4, desired_kl=1e3))
+    assert ppo.update().learning_rate == pytest.approx(1e-4 * 1.5 ** 7)
+    frozen = filled_ppo(PPOConfig(num_mini_batches=2, num_learning_epochs=4, schedule="fixed"))
+    frozen.set_learning_rate(0.0)
+    before = [p.detach().clone() for p in frozen.policy.parameters()]
+    frozen.update()
+    assert all(torch.equal(a, b) for a, b in zip(before, frozen.policy.parameters()))
 
 
 # --- runs, checkpoints ----------------------------------------------------------------------------

@@ -4,6 +4,10 @@ act -> (env step) -> process_env_step, for `steps_per_env` steps; then compute_r
 Time-outs are bootstrapped (r += gamma * V(s) on a time-out, rsl_rl's approximation), advantages are
 normalized, the surrogate and the value loss are clipped, the learning rate follows the KL between the
 old and new policy, gradients are clipped by norm.
+
+The learning rate lives on the device as a 0-d tensor that the fused Adam step reads: the KL rule runs
+after every minibatch (as in rsl_rl) without a host read, so an update does not wait for the GPU 20
+times. The losses are read once per update, for the logs.
 """
 
 from __future__ import annotations
@@ -24,13 +28,11 @@ def gaussian_kl(mu_old: torch.Tensor, std_old: torch.Tensor, mu: torch.Tensor, s
                      - 0.5, dim=-1)
 
 
-def adapt_learning_rate(lr: float, kl: float, desired_kl: float) -> float:
+def adapt_learning_rate(lr: torch.Tensor, kl: torch.Tensor, desired_kl: float) -> torch.Tensor:
     """rsl_rl's rule: /1.5 when KL > 2 x target, x1.5 when KL < target / 2, kept in [1e-5, 1e-2]."""
-    if kl > 2.0 * desired_kl:
-        return max(1e-5, lr / 1.5)
-    if 0.0 < kl < 0.5 * desired_kl:
-        return min(1e-2, lr * 1.5)
-    return lr
+    lowered = torch.clamp(lr / 1.5, min=1e-5)
+    raised = torch.clamp(lr * 1.5, max=1e-2)
+    return torch.where(kl > 2.0 * desired_kl, lowered, torch.where((kl > 0.0) & (kl < 0.5 * desired_kl), raised, lr))
 
 
 def surrogate_loss(advantages, log_prob, old_log_prob, clip: float) -> torch.Tensor:
@@ -60,9 +62,19 @@ class PPO:
         self.policy = policy
         self.cfg = cfg
         self.storage = storage
-        self.learning_rate = cfg.learning_rate
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
+        self._lr = torch.tensor(cfg.learning_rate, device=storage.obs.device)
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self._lr, fused=True)
         self._pending: tuple | None = None
+
+    @property
+    def learning_rate(self) -> float:
+        return float(self._lr)
+
+    def set_learning_rate(self, value: float) -> None:
+        """Set the rate, e.g. after loading an optimizer state (which brings the saved group's lr)."""
+        self._lr.fill_(value)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self._lr
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
@@ -95,10 +107,7 @@ class PPO:
             entropy = dist.entropy().sum(-1).mean()
             kl = gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean()
             if cfg.schedule == "adaptive":
-                # one host read per minibatch, as in rsl_rl: the rule needs the number
-                self.learning_rate = adapt_learning_rate(self.learning_rate, float(kl.detach()), cfg.desired_kl)
-                for group in self.optimizer.param_groups:
-                    group["lr"] = self.learning_rate
+                self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), cfg.desired_kl))
             surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], cfg.clip_param)
             v_loss = value_loss(values, batch["values"], batch["returns"], cfg.clip_param, cfg.use_clipped_value_loss)
             loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy

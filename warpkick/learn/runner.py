@@ -81,9 +81,7 @@ class Runner:
         self.policy.load_state_dict(ckpt["policy"])
         self.normalizer.load_state_dict(ckpt["normalizer"])
         self.ppo.optimizer.load_state_dict(ckpt["optimizer"])
-        self.ppo.learning_rate = ckpt["learning_rate"]
-        for group in self.ppo.optimizer.param_groups:
-            group["lr"] = self.ppo.learning_rate
+        self.ppo.set_learning_rate(ckpt["learning_rate"])
         self.iteration = ckpt["iteration"]
         self.env_steps = ckpt["env_steps"]
         self.wall_time_s = ckpt["wall_time_s"]
@@ -100,9 +98,7 @@ class Runner:
         self.normalizer.load_state_dict(ckpt["normalizer"])
         # continue from the adapted learning rate: the default 1e-3 would take a few large steps
         # before the KL rule brings it down, enough to unlearn the gait that is being warm-started
-        self.ppo.learning_rate = ckpt["learning_rate"]
-        for group in self.ppo.optimizer.param_groups:
-            group["lr"] = self.ppo.learning_rate
+        self.ppo.set_learning_rate(ckpt["learning_rate"])
 
     def checkpoint_payload(self) -> dict:
         return {

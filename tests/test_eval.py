@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 import warp as wp
-
 from kernel_utils import arr, launch, vec_arr
+
 from warpkick.config import stage_config
 from warpkick.eval import metrics
 from warpkick.eval.__main__ import main as eval_main
@@ -30,7 +30,7 @@ def scripted(steps: list[dict], n: int) -> np.ndarray:
     launch(col.start_trials, n, [], [record])
     z3, zf, zi, zb = np.zeros((n, 3)), np.zeros(n), np.zeros(n, int), np.zeros(n, bool)
     for k, s in enumerate(steps, start=1):
-        g = lambda name, default: s.get(name, default)  # noqa: E731
+        g = lambda name, default, s=s: s.get(name, default)
         launch(col.accumulate_trials, n, [
             vec_arr(g("ball_pos", z3)), vec_arr(g("ball_vel", z3)), vec_arr(g("base_pos", z3 + [0, 0, 0.6])),
             vec_arr(g("ang_vel", z3)), arr(g("power", zf)), arr(g("touch", zi), int), arr(g("scored", zi), int),

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import warp as wp
-
 import reference as ref
+import warp as wp
 from kernel_utils import arr, launch, vec_arr, vj
+
 from warpkick.kernels import commands, control
 from warpkick.kernels.random import STREAM_COMMANDS, normal, rng_key, uniform
 from warpkick.kernels.types import NUM_JOINTS, vecj
@@ -112,7 +112,7 @@ def test_sample_commands_draws_magnitudes_and_restarts_the_gait(seed):
     n = 64
     reset = np.ones(n, bool)
     reset[::5] = False
-    ones = lambda dtype=float: arr(np.ones(n), dtype)  # noqa: E731
+    ones = lambda dtype=float: arr(np.ones(n), dtype)
     lin, yaw, freq, phase = ones(), ones(), ones(), ones()
     gait, command = vec_arr(np.ones((n, 2))), vec_arr(np.ones((n, 3)))
     launch(commands.sample_commands, n, [seed, arr([4], int), arr(reset, bool), wp.vec2(0.4, 1.0), wp.vec2(0.5, 1.0),

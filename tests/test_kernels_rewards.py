@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import warp as wp
-
 import reference as ref
+import warp as wp
 from kernel_utils import arr, launch, vec_arr, vj
+
 from warpkick.kernels import rewards
 from warpkick.kernels.types import NUM_JOINTS
 from warpkick.sim import t1
@@ -147,7 +147,7 @@ def test_smooth_terms_are_differentiable(term):
     weights[k] = 1.0
     tape = wp.Tape()
     with tape:
-        inputs, (terms, task, regu, total) = run(s, weights, 0, requires_grad=True)
+        inputs, (_terms, task, regu, _total) = run(s, weights, 0, requires_grad=True)
     out = task if rewards.REWARD_TABLE[k].group == "task" else regu
     tape.backward(grads={out: wp.ones(N, dtype=float, device="cpu")})
     names = [n for n, _ in INPUTS]

@@ -6,8 +6,8 @@ import mujoco
 import mujoco_warp
 import numpy as np
 import pytest
-
 import reference as ref
+
 from warpkick.config import stage_config
 from warpkick.kernels import contacts
 from warpkick.sim import scene, t1

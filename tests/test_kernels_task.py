@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
-import warp as wp
-
 import reference as ref
+import warp as wp
 from kernel_utils import arr, launch, vec_arr, vj
+
 from warpkick.kernels import ball, episode, observations, perception, randomization
 from warpkick.kernels.random import STREAM_BALL_PUSH, STREAM_BALL_REPLACE, STREAM_PERCEPTION, STREAM_PLACEMENT
 from warpkick.kernels.types import NUM_JOINTS, vecj
@@ -213,7 +213,7 @@ def test_out_of_field_ball_is_replaced_inside_the_field_and_its_annulus(seed):
 def test_ball_push_fires_every_interval_and_only_then():
     n, interval = 4, 200  # 4 s at 50 Hz
     fired = []
-    for t in range(0, 1001):
+    for t in range(1001):
         qvel = arr(np.zeros((n, 35)))
         bv, pushed = vec_arr(np.zeros((n, 3))), wp.zeros(n, dtype=int)
         launch(ball.ball_push, n, [29, 0, arr([t], int), arr(np.full(n, t), int), interval, 0.1], [qvel, bv, pushed])
@@ -251,7 +251,7 @@ def test_layouts_have_the_papers_dimensions():
 def test_teacher_and_student_observations_and_history():
     rng = np.random.default_rng(0)
     n = 6
-    v = lambda d: rng.normal(size=(n, d))  # noqa: E731
+    v = lambda d: rng.normal(size=(n, d))
     command, gait, grav, angv = v(3), v(2), v(3), v(3)
     jp, jv, act = v(NUM_JOINTS), v(NUM_JOINTS), v(NUM_JOINTS)
     mass_scale, com = rng.uniform(0.8, 1.2, n), v(3)

@@ -170,7 +170,7 @@ def test_resume_continues_with_the_same_optimizer_and_normalizer(chase_run):
 
 
 def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path):
-    tmp, path = chase_run
+    _, path = chase_run
     runner = Runner(tiny("kick", tmp_path, "kick", init=str(path)))
     chase = load_checkpoint(path)
     for k, v in chase["policy"].items():

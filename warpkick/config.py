@@ -218,7 +218,7 @@ class StageConfig:
         return json.dumps(self.to_dict(), indent=2)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "StageConfig":
+    def from_dict(cls, data: dict) -> StageConfig:
         return _from_dict(cls, data)
 
 

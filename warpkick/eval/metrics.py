@@ -57,7 +57,7 @@ def _nanmean(x: np.ndarray) -> float:
 def summarize(t: dict[str, np.ndarray]) -> dict[str, float]:
     reach = t["reach_time_s"]
     return {
-        "trials": int(len(t["success"])),
+        "trials": len(t["success"]),
         "success_rate": float(t["success"].mean()),
         "kick_accuracy": _nanmean(t["kick_cos"]),
         "kick_rate": float(t["kicked"].mean()),

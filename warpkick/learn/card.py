@@ -80,9 +80,9 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
         f"- stage: `{cfg.stage}`" + (f", warm-started from `{cfg.runner.init}`" if cfg.runner.init else ""),
         f"- commit: `{ckpt['commit']}`",
         f"- GPU: {ckpt['device']}",
-        f"- training wall time: {ckpt['wall_time_s'] / 60:.1f} min, {ckpt['iteration']} iterations, "
-        f"{ckpt['env_steps'] / 1e6:.1f} M env steps ({cfg.sim.nworld} worlds x {cfg.runner.steps_per_env} steps, "
-        f"dt {cfg.sim.dt} s x {cfg.sim.substeps} substeps)",
+        (f"- training wall time: {ckpt['wall_time_s'] / 60:.1f} min, {ckpt['iteration']} iterations, "
+         f"{ckpt['env_steps'] / 1e6:.1f} M env steps ({cfg.sim.nworld} worlds x {cfg.runner.steps_per_env} steps, "
+         f"dt {cfg.sim.dt} s x {cfg.sim.substeps} substeps)"),
         f"- reproduce: `{cli_command(cfg)}`", "",
         "![learning curve](learning_curve.png)", "",
         "## Training statistics at the last iteration", "",
@@ -94,9 +94,9 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
         o = result["overall"]
         c = result["config"]
         lines += [f"## Evaluation: {result['protocol']} protocol ({o['trials']} trials, {result['device']})", "",
-                  f"`python -m warpkick.eval --checkpoint checkpoints/{out.name}/checkpoint.pt --protocol "
-                  f"{c['protocol']} --episode-s {c['episode_s']:g} --trials {c['trials']} --grid-step {c['grid_step']:g} "
-                  f"--seed {c['seed']}`", "",
+                  (f"`python -m warpkick.eval --checkpoint checkpoints/{out.name}/checkpoint.pt --protocol "
+                   f"{c['protocol']} --episode-s {c['episode_s']:g} --trials {c['trials']} "
+                   f"--grid-step {c['grid_step']:g} --seed {c['seed']}`"), "",
                   "| metric | value |", "|---|---|", *[f"| {k} | {v:.4g} |" for k, v in o.items()], ""]
         for name in ("heatmaps.png", "summary.md"):
             if (eval_dir / name).exists():

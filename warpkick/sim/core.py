@@ -64,7 +64,7 @@ class ModelIndex:
     ball_pairs: np.ndarray
 
     @classmethod
-    def of(cls, m: mujoco.MjModel) -> "ModelIndex":
+    def of(cls, m: mujoco.MjModel) -> ModelIndex:
         joints = [m.joint(n) for n in t1.JOINT_NAMES]
         geom_class = np.zeros(m.ngeom, dtype=np.int32)
         trunk = m.body(t1.TRUNK).id

@@ -42,10 +42,10 @@ class StrikerTask:
         p = cfg.perception
         self.ball_period_steps = max(1, int(round(1.0 / (p.ball_rate_hz * cfg.sim.control_dt))))
         with wp.ScopedDevice(self.device):
-            z3 = lambda: wp.zeros(n, dtype=wp.vec3)  # noqa: E731
-            zf = lambda: wp.zeros(n, dtype=float)  # noqa: E731
-            zi = lambda: wp.zeros(n, dtype=int)  # noqa: E731
-            zj = lambda: wp.zeros(n, dtype=vecj)  # noqa: E731
+            z3 = lambda: wp.zeros(n, dtype=wp.vec3)
+            zf = lambda: wp.zeros(n, dtype=float)
+            zi = lambda: wp.zeros(n, dtype=int)
+            zj = lambda: wp.zeros(n, dtype=vecj)
             self.base_pos, self.base_lin_vel_world, self.base_ang_vel_world = z3(), z3(), z3()
             self.base_lin_vel_base, self.base_ang_vel_base, self.gravity_base = z3(), z3(), z3()
             self.base_quat = wp.zeros(n, dtype=wp.quat)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 
 import pytest
 import torch
@@ -167,6 +168,22 @@ def test_resume_continues_with_the_same_optimizer_and_normalizer(chase_run):
     assert runner.ppo.learning_rate == ckpt["learning_rate"]
     runner.learn()
     assert load_checkpoint(path)["iteration"] == 3
+
+
+def test_sigterm_stops_the_run_and_saves_it(tmp_path):
+    runner = Runner(tiny("chase", tmp_path, "term", iterations=5, save_interval=100))
+    update = runner.ppo.update
+
+    def update_then_terminated():
+        stats = update()
+        if runner.iteration == 1:  # during the second iteration, as a scheduler's preemption would
+            signal.raise_signal(signal.SIGTERM)
+        return stats
+
+    runner.ppo.update = update_then_terminated
+    before = signal.getsignal(signal.SIGTERM)
+    path = runner.learn()
+    assert load_checkpoint(path)["iteration"] == 1 and signal.getsignal(signal.SIGTERM) is before
 
 
 def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path):

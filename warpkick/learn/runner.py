@@ -8,8 +8,11 @@ and when the wall-clock budget runs out, so `--runner.resume runs/<run>/checkpoi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -25,6 +28,26 @@ from warpkick.sim.env import StrikerEnv
 
 # which stage may warm-start which
 INIT_FROM = {"chase": ("chase",), "kick": ("chase", "kick")}
+
+
+class Stopped(Exception):
+    """SIGTERM (a scheduler's preemption, `timeout`) arrived: stop the loop and save, as for Ctrl-C."""
+
+
+@contextlib.contextmanager
+def stop_on_sigterm():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise Stopped
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def build_policy(cfg: StageConfig, num_obs: int, num_actions: int) -> tuple[ActorCritic, nn.Module]:
@@ -156,47 +179,49 @@ class Runner:
               f"iterations {self.iteration}->{cfg.runner.iterations}, run dir {self.run_dir}", flush=True)
         obs = self.env.reset()
         path = self.run_dir / "checkpoint.pt"
-        try:
-            while self.iteration < cfg.runner.iterations:
-                t0 = time.time()
-                obs = self.rollout(obs)
-                mean_reward = float(self.storage.rewards.mean())
-                self._sync()
-                t1 = time.time()
-                update = self.ppo.update()
-                self._sync()
-                t2 = time.time()
-                self.iteration += 1
-                self.env_steps += steps_per_iteration
-                self.wall_time_s += t2 - t0
-                stats = self.env.episode_statistics()
-                row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_time_s": self.wall_time_s,
-                       "perf/env_steps_per_s": steps_per_iteration / (t2 - t0),
-                       "perf/rollout_steps_per_s": steps_per_iteration / (t1 - t0), "perf/rollout_s": t1 - t0,
-                       "perf/update_s": t2 - t1, "train/mean_step_reward": mean_reward,
-                       "loss/surrogate": update.surrogate, "loss/value": update.value, "loss/entropy": update.entropy,
-                       "policy/kl": update.kl, "policy/learning_rate": update.learning_rate,
-                       "policy/action_std": update.action_std, **stats}
-                self._log(row, metrics_file)
-                elapsed = time.time() - session_start
-                done_its = self.iteration - start_iteration
-                eta = elapsed / done_its * (cfg.runner.iterations - self.iteration)
-                if budget_s > 0:
-                    eta = min(eta, budget_s - elapsed)
-                if self.iteration % cfg.runner.log_interval == 0 or self.iteration == cfg.runner.iterations:
-                    print(self._progress_line(row, eta), flush=True)
-                if self.iteration % cfg.runner.save_interval == 0:
-                    path = self.save()
-                if budget_s > 0 and elapsed + elapsed / done_its > budget_s:
-                    print(f"[{cfg.stage}] wall-clock budget of {cfg.runner.max_minutes} min reached at iteration "
-                          f"{self.iteration}", flush=True)
-                    break
-        except KeyboardInterrupt:
-            print(f"[{cfg.stage}] interrupted at iteration {self.iteration}; saving", flush=True)
-        finally:
-            path = self.save()
-            metrics_file.close()
-            self.writer.close()
+        with stop_on_sigterm():
+            try:
+                while self.iteration < cfg.runner.iterations:
+                    t0 = time.time()
+                    obs = self.rollout(obs)
+                    mean_reward = float(self.storage.rewards.mean())
+                    self._sync()
+                    t1 = time.time()
+                    update = self.ppo.update()
+                    self._sync()
+                    t2 = time.time()
+                    self.iteration += 1
+                    self.env_steps += steps_per_iteration
+                    self.wall_time_s += t2 - t0
+                    stats = self.env.episode_statistics()
+                    row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_time_s": self.wall_time_s,
+                           "perf/env_steps_per_s": steps_per_iteration / (t2 - t0),
+                           "perf/rollout_steps_per_s": steps_per_iteration / (t1 - t0), "perf/rollout_s": t1 - t0,
+                           "perf/update_s": t2 - t1, "train/mean_step_reward": mean_reward,
+                           "loss/surrogate": update.surrogate, "loss/value": update.value, "loss/entropy": update.entropy,
+                           "policy/kl": update.kl, "policy/learning_rate": update.learning_rate,
+                           "policy/action_std": update.action_std, **stats}
+                    self._log(row, metrics_file)
+                    elapsed = time.time() - session_start
+                    done_its = self.iteration - start_iteration
+                    eta = elapsed / done_its * (cfg.runner.iterations - self.iteration)
+                    if budget_s > 0:
+                        eta = min(eta, budget_s - elapsed)
+                    if self.iteration % cfg.runner.log_interval == 0 or self.iteration == cfg.runner.iterations:
+                        print(self._progress_line(row, eta), flush=True)
+                    if self.iteration % cfg.runner.save_interval == 0:
+                        path = self.save()
+                    if budget_s > 0 and elapsed + elapsed / done_its > budget_s:
+                        print(f"[{cfg.stage}] wall-clock budget of {cfg.runner.max_minutes} min reached at iteration "
+                              f"{self.iteration}", flush=True)
+                        break
+            except (KeyboardInterrupt, Stopped) as stop:
+                why = "stopped (SIGTERM)" if isinstance(stop, Stopped) else "interrupted"
+                print(f"[{cfg.stage}] {why} at iteration {self.iteration}; saving", flush=True)
+            finally:
+                path = self.save()
+                metrics_file.close()
+                self.writer.close()
         print(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}, {self.env_steps} env steps, "
               f"{format_duration(self.wall_time_s)})", flush=True)
         return path

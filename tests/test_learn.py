@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import signal
 
+import numpy as np
 import pytest
 import torch
 from torch.distributions import Normal, kl_divergence
@@ -12,6 +13,7 @@ from torch.distributions import Normal, kl_divergence
 from warpkick.config import PPOConfig, stage_config
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
+from warpkick.learn.card import running_mean, write_card
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
 from warpkick.learn.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
@@ -184,6 +186,19 @@ def test_sigterm_stops_the_run_and_saves_it(tmp_path):
     before = signal.getsignal(signal.SIGTERM)
     path = runner.learn()
     assert load_checkpoint(path)["iteration"] == 1 and signal.getsignal(signal.SIGTERM) is before
+
+
+def test_the_card_of_a_continued_run_names_its_origin_and_how_to_reproduce_it(chase_run, tmp_path):
+    _, path = chase_run
+    done = load_checkpoint(path)["iteration"]
+    Runner(tiny("chase", tmp_path, "continued", resume=str(path), iterations=done + 1)).learn()
+    card = write_card(tmp_path / "continued", tmp_path / "card", eval_dirs=[], notes="two legs")
+    text = card.read_text()
+    assert f"{done + 1} iterations" in text and f"continued from `{path}`" in text and "two legs" in text
+    assert f"--runner.resume {path}" in text and "--sim.nworld 4" in text
+    assert (tmp_path / "card" / "learning_curve.png").stat().st_size > 0
+    assert load_checkpoint(tmp_path / "card" / "checkpoint.pt")["iteration"] == done + 1
+    np.testing.assert_allclose(running_mean(np.array([1.0, 2.0, 3.0, 6.0]), 2), [1.0, 1.5, 2.5, 4.5])
 
 
 def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path):

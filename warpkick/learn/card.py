@@ -12,6 +12,8 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
+
 from warpkick.config import StageConfig, stage_config
 from warpkick.learn.checkpoint import load_checkpoint
 
@@ -32,6 +34,14 @@ def changed_fields(cfg: StageConfig) -> dict:
     return out
 
 
+def running_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last `window` values at each point (fewer at the start): small runs log few episodes
+    per iteration, and their raw curves are mostly noise."""
+    sums = np.cumsum(np.insert(values, 0, 0.0))
+    starts = np.maximum(np.arange(1, len(values) + 1) - window, 0)
+    return (sums[1:] - sums[starts]) / (np.arange(1, len(values) + 1) - starts)
+
+
 def plot_curves(rows: list[dict], path: Path, title: str) -> None:
     import matplotlib
 
@@ -41,8 +51,11 @@ def plot_curves(rows: list[dict], path: Path, title: str) -> None:
     present = [(k, label) for k, label in CURVES if any(k in r for r in rows)]
     fig, axes = plt.subplots(1, len(present), figsize=(3.4 * len(present), 3.0), constrained_layout=True)
     for ax, (key, label) in zip(axes if len(present) > 1 else [axes], present):
-        xs = [r["env_steps"] / 1e6 for r in rows if key in r]
-        ax.plot(xs, [r[key] for r in rows if key in r], lw=1)
+        logged = [r for r in rows if key in r and np.isfinite(r[key])]
+        xs = np.array([r["env_steps"] / 1e6 for r in logged])
+        ys = np.array([r[key] for r in logged], dtype=float)
+        ax.plot(xs, ys, lw=0.6, color="tab:blue", alpha=0.3)
+        ax.plot(xs, running_mean(ys, max(1, len(ys) // 50)), lw=1.2, color="tab:blue")
         ax.set_xlabel("env steps [M]")
         ax.set_title(label, fontsize=9)
     fig.suptitle(title, fontsize=10)
@@ -53,7 +66,7 @@ def plot_curves(rows: list[dict], path: Path, title: str) -> None:
 def cli_command(cfg: StageConfig) -> str:
     args = [f"--stage {cfg.stage}"]
     for key, value in changed_fields(cfg).items():
-        if key in ("runner.log_dir", "runner.run_name", "runner.resume", "sim.device"):
+        if key in ("runner.log_dir", "runner.run_name", "sim.device"):
             continue
         flag = "--" + key.replace("_", "-")
         if isinstance(value, (list, tuple)):
@@ -77,7 +90,8 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
     last = {k: v for k, v in rows[-1].items() if k.startswith(("episode/", "train/", "perf/", "policy/"))}
     lines = [
         f"# `{cfg.stage}` checkpoint", "",
-        f"- stage: `{cfg.stage}`" + (f", warm-started from `{cfg.runner.init}`" if cfg.runner.init else ""),
+        (f"- stage: `{cfg.stage}`" + (f", warm-started from `{cfg.runner.init}`" if cfg.runner.init else "")
+         + (f", continued from `{cfg.runner.resume}` (totals below include that run)" if cfg.runner.resume else "")),
         f"- commit: `{ckpt['commit']}`",
         f"- GPU: {ckpt['device']}",
         (f"- training wall time: {ckpt['wall_time_s'] / 60:.1f} min, {ckpt['iteration']} iterations, "

@@ -7,7 +7,7 @@ old and new policy, gradients are clipped by norm.
 
 The learning rate lives on the device as a 0-d tensor that the fused Adam step reads: the KL rule runs
 after every minibatch (as in rsl_rl) without a host read, so an update does not wait for the GPU 20
-times. The losses are read once per update, for the logs.
+times. The logged losses, rate and action std are read once per update.
 """
 
 from __future__ import annotations
@@ -118,5 +118,6 @@ class PPO:
             totals += torch.stack([surrogate.detach(), v_loss.detach(), entropy.detach(), kl.detach()])
             n += 1
         self.storage.clear()
-        s, v, e, k = (totals / n).tolist()
-        return UpdateStats(s, v, e, k, self.learning_rate, float(self.policy.action_std.mean().detach()))
+        logged = torch.cat([totals / n, self._lr.reshape(1), self.policy.action_std.detach().mean().reshape(1)])
+        s, v, e, k, lr, std = logged.tolist()  # the update's one host read
+        return UpdateStats(s, v, e, k, lr, std)

@@ -13,7 +13,7 @@ import warp as wp
 from kernel_utils import arr, launch, vec_arr
 
 from warpkick.config import stage_config
-from warpkick.eval import metrics
+from warpkick.eval import metrics, report
 from warpkick.eval.__main__ import main as eval_main
 from warpkick.eval.protocol import EvalConfig, make_trials
 from warpkick.kernels import evaluation as col
@@ -173,7 +173,6 @@ def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):
 def test_video_of_a_few_frames(tmp_path):
     import os
 
-    from warpkick.eval import report
     from warpkick.sim import scene, t1
 
     if os.environ.get("MUJOCO_GL") not in ("osmesa", "egl"):
@@ -187,3 +186,11 @@ def test_video_of_a_few_frames(tmp_path):
     from PIL import Image
 
     assert Image.open(tmp_path / "t.gif").n_frames == 2
+
+
+def test_policy_labels_tell_checkpoints_of_the_same_run_name_apart():
+    paths = ["runs/gpu/kick/checkpoint.pt", "checkpoints/kick/checkpoint.pt", "checkpoints/chase/checkpoint.pt"]
+    assert report.policy_labels(paths) == ["gpu/kick/checkpoint.pt", "checkpoints/kick/checkpoint.pt",
+                                           "checkpoints/chase/checkpoint.pt"]
+    assert report.policy_labels(["a/kick.pt", "b/chase.pt"]) == ["a/kick.pt", "b/chase.pt"]
+    assert report.policy_labels(["a/kick.pt", "a/kick.pt"]) == ["a/kick.pt", "a/kick.pt"]  # the same file twice

@@ -17,7 +17,7 @@ from warpkick.learn.card import running_mean, write_card
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
 from warpkick.learn.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
-from warpkick.learn.runner import Runner
+from warpkick.learn.runner import Runner, seconds_per_iteration
 from warpkick.learn.storage import RolloutStorage, gae
 
 
@@ -249,3 +249,10 @@ def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
 def test_the_readme_main_job_runs_to_completion(tmp_path):
     assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--runner.log-dir", str(tmp_path)]) == 0
     assert list(tmp_path.glob("chase-*/checkpoint.pt"))
+
+
+def test_time_per_iteration_leaves_out_the_compiling_first_iteration():
+    assert seconds_per_iteration(90.0, 90.0, 1) == 90.0  # nothing else known yet
+    assert seconds_per_iteration(90.0 + 4 * 0.25, 90.0, 5) == pytest.approx(0.25)
+    # a 3-minute budget after a 90 s first iteration: the next iteration is projected at 0.25 s, not 45 s
+    assert 91.0 + seconds_per_iteration(91.0, 90.0, 5) < 180.0

@@ -55,6 +55,18 @@ def plot_heatmaps(path: Path, result: dict, goal_x: float, goal_width: float) ->
     plt.close(fig)
 
 
+def policy_labels(paths: list[str]) -> list[str]:
+    """The shortest trailing part of each checkpoint path (at least `run/checkpoint.pt`) that tells the
+    policies apart: `runs/gpu/kick/checkpoint.pt` and `checkpoints/kick/checkpoint.pt` are not both
+    `kick/checkpoint.pt`."""
+    parts = [Path(p).resolve().parts for p in paths]
+    for depth in range(2, max(map(len, parts)) + 1):
+        labels = ["/".join(p[-depth:]) for p in parts]
+        if len(set(labels)) == len(set(parts)):
+            return labels
+    return ["/".join(p) for p in parts]
+
+
 def summary_markdown(results: list[dict]) -> str:
     cols = [("success_rate", "Succ."), ("kick_accuracy", "Kick acc."), ("max_ball_velocity", "Max ball vel. [m/s]"),
             ("max_angular_velocity", "Max ang. vel. [rad/s]"), ("energy_j_per_s", "Energy [J/s]"),
@@ -68,11 +80,9 @@ def summary_markdown(results: list[dict]) -> str:
             return f"{100 * value:.1f} %"
         return f"{value:.3f}" if key == "kick_accuracy" else f"{value:.2f}"
 
-    for r in results:
+    for r, label in zip(results, policy_labels([r["checkpoint"] for r in results])):
         o = r["overall"]
-        path = Path(r["checkpoint"])
-        lines.append(f"| {path.parent.name}/{path.name} ({r['stage']}) | " + " | ".join(cell(k, o.get(k)) for k, _ in cols)
-                     + " |")
+        lines.append(f"| {label} ({r['stage']}) | " + " | ".join(cell(k, o.get(k)) for k, _ in cols) + " |")
     head = results[0]
     if head["protocol"] == "grid":  # the paper's tables measure the 9 x 9 grid
         for name, row in PAPER_ROWS.items():

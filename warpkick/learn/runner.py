@@ -64,6 +64,13 @@ def format_duration(seconds: float) -> str:
     return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
 
 
+def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
+    """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
+    there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
+    and counting it stopped a 3-minute budget after one iteration."""
+    return elapsed_s if done <= 1 else (elapsed_s - first_iteration_s) / (done - 1)
+
+
 class Runner:
     def __init__(self, cfg: StageConfig, run_dir: str | Path | None = None):
         validate(cfg)
@@ -173,7 +180,7 @@ class Runner:
         self.writer = SummaryWriter(str(self.run_dir))
         metrics_file = (self.run_dir / "metrics.jsonl").open("a")
         budget_s = cfg.runner.max_minutes * 60.0
-        start_iteration, session_start = self.iteration, time.time()
+        start_iteration, session_start, first_iteration_s = self.iteration, time.time(), 0.0
         steps_per_iteration = cfg.runner.steps_per_env * self.env.nworld
         print(f"[{cfg.stage}] {self.env.nworld} worlds on {self.env.device}, {steps_per_iteration} steps/iteration, "
               f"iterations {self.iteration}->{cfg.runner.iterations}, run dir {self.run_dir}", flush=True)
@@ -204,14 +211,17 @@ class Runner:
                     self._log(row, metrics_file)
                     elapsed = time.time() - session_start
                     done_its = self.iteration - start_iteration
-                    eta = elapsed / done_its * (cfg.runner.iterations - self.iteration)
+                    if done_its == 1:
+                        first_iteration_s = elapsed
+                    iteration_s = seconds_per_iteration(elapsed, first_iteration_s, done_its)
+                    eta = iteration_s * (cfg.runner.iterations - self.iteration)
                     if budget_s > 0:
                         eta = min(eta, budget_s - elapsed)
                     if self.iteration % cfg.runner.log_interval == 0 or self.iteration == cfg.runner.iterations:
                         print(self._progress_line(row, eta), flush=True)
                     if self.iteration % cfg.runner.save_interval == 0:
                         path = self.save()
-                    if budget_s > 0 and elapsed + elapsed / done_its > budget_s:
+                    if budget_s > 0 and elapsed + iteration_s > budget_s:
                         print(f"[{cfg.stage}] wall-clock budget of {cfg.runner.max_minutes} min reached at iteration "
                               f"{self.iteration}", flush=True)
                         break

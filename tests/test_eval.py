@@ -155,6 +155,7 @@ def test_small_grid_writes_metrics_heatmaps_and_summary_reproducibly(checkpoint,
     assert a["positions"] == b["positions"] and a["overall"] == b["overall"]  # same seed, same trials
     assert len(a["positions"]) == 9 and a["overall"]["trials"] == 18 and a["stage"] == "kick"
     assert a["config"]["seed"] == 0 and a["checkpoint_commit"] == "test" and "stage_config" in a
+    assert a["device"] == "cpu" and a["hardware"] == "cpu"
     assert (tmp_path / "a" / "heatmaps.png").stat().st_size > 10_000
     summary = (tmp_path / "a" / "summary.md").read_text()
     assert summary.count("/kick.pt (kick)") == 2 and "paper: teacher (w/o sensor noise) | 81.1 %" in summary
@@ -194,3 +195,16 @@ def test_policy_labels_tell_checkpoints_of_the_same_run_name_apart():
                                            "checkpoints/chase/checkpoint.pt"]
     assert report.policy_labels(["a/kick.pt", "b/chase.pt"]) == ["a/kick.pt", "b/chase.pt"]
     assert report.policy_labels(["a/kick.pt", "a/kick.pt"]) == ["a/kick.pt", "a/kick.pt"]  # the same file twice
+
+
+def test_summary_names_the_gpu_and_each_policy():
+    def result(path, success):
+        return {"checkpoint": path, "stage": "kick", "protocol": "real", "device": "cuda:0", "hardware": "NVIDIA H200",
+                "config": {"seed": 3, "noisy_perception": False}, "overall": {"trials": 15, "success_rate": success}}
+
+    summary = report.summary_markdown([result("runs/gpu/kick/checkpoint.pt", 0.4),
+                                       result("checkpoints/kick/checkpoint.pt", 0.2)])
+    assert "15 trials per policy, seed 3, noisy perception off, device cuda:0 (NVIDIA H200)." in summary
+    assert "| gpu/kick/checkpoint.pt (kick) | 40.0 % | - |" in summary
+    assert "| checkpoints/kick/checkpoint.pt (kick) | 20.0 % | - |" in summary
+    assert "paper:" not in summary  # the paper's rows belong to the grid protocol

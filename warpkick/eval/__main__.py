@@ -16,7 +16,7 @@ import tyro
 from warpkick import quiet_warp
 from warpkick.eval import metrics, report
 from warpkick.eval.protocol import EvalConfig, run_trials
-from warpkick.learn.checkpoint import CheckpointError, current_commit
+from warpkick.learn.checkpoint import CheckpointError, current_commit, hardware_name
 
 
 def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, dict]:
@@ -31,6 +31,7 @@ def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, 
         "checkpoint": str(path), "stage": ckpt["stage"], "protocol": cfg.protocol,
         "checkpoint_commit": ckpt.get("commit"), "checkpoint_iteration": ckpt.get("iteration"),
         "checkpoint_env_steps": ckpt.get("env_steps"), "eval_commit": current_commit(), "device": raw["device"],
+        "hardware": hardware_name(raw["device"]),
         "config": dataclasses.asdict(cfg), "stage_config": stage_cfg.to_dict(), "overall": metrics.summarize(per_trial),
         "positions": positions, "grid_shape": trials.grid_shape, "simulated_steps": raw["steps"],
         "wall_time_s": raw["wall_time_s"], "bad_world_steps": raw["bad_world_steps"],
@@ -47,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     paths = [cfg.checkpoint, *cfg.compare]
     out = Path(cfg.out) if cfg.out else Path(cfg.checkpoint).resolve().parent / f"eval-{cfg.protocol}"
     out.mkdir(parents=True, exist_ok=True)
-    results = []
+    results, labels = [], report.policy_labels(paths)
     try:
         for i, path in enumerate(paths):
             result, raw = evaluate(cfg, path, record_worlds=cfg.video if i == 0 else 0)
@@ -56,8 +57,8 @@ def main(argv: list[str] | None = None) -> int:
             report.write_metrics(out / name, result)
             if result["grid_shape"] is not None:
                 sc = raw["stage_cfg"].scene
-                report.plot_heatmaps(out / ("heatmaps.png" if i == 0 else f"heatmaps-{i}.png"), result, sc.goal_x,
-                                     sc.goal_width)
+                report.plot_heatmaps(out / ("heatmaps.png" if i == 0 else f"heatmaps-{i}.png"), result, labels[i],
+                                     sc.goal_x, sc.goal_width)
             if i == 0 and cfg.video:
                 print(report.render_gif(out / "trials.gif", raw["mjm"], raw["qpos_frames"]))
             o = result["overall"]

@@ -17,7 +17,7 @@ def write_metrics(path: Path, result: dict) -> None:
     path.write_text(json.dumps(result, indent=1, default=float))
 
 
-def plot_heatmaps(path: Path, result: dict, goal_x: float, goal_width: float) -> None:
+def plot_heatmaps(path: Path, result: dict, label: str, goal_x: float, goal_width: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,7 +49,7 @@ def plot_heatmaps(path: Path, result: dict, goal_x: float, goal_width: float) ->
         ax.set_xlabel("ball x [m] (goal at +x)")
         ax.set_ylabel("ball y [m]")
         fig.colorbar(im, ax=ax, shrink=0.8)
-    fig.suptitle(f"{Path(result['checkpoint']).name} ({result['stage']}), {result['protocol']} protocol, "
+    fig.suptitle(f"{label} ({result['stage']}), {result['protocol']} protocol, "
                  f"{result['overall']['trials']} trials")
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -90,7 +90,7 @@ def summary_markdown(results: list[dict]) -> str:
     trials = head["overall"]["trials"]
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
             f"noisy perception {'on' if head['config']['noisy_perception'] else 'off'}, "
-            f"device {head['device']}.\n\n" + "\n".join(lines) + "\n\n"
+            f"device {head['device']}" + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "") + ".\n\n" + "\n".join(lines) + "\n\n"
             "Max ball / angular velocity: mean over trials of each trial's peak. Energy: mean mechanical joint "
             "power while the robot is within 0.5 m of the ball."
             + (" Paper rows are copied from its tables for comparison." if head["protocol"] == "grid" else "") + "\n")

@@ -107,7 +107,7 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
         result = json.loads((eval_dir / "metrics.json").read_text())
         o = result["overall"]
         c = result["config"]
-        lines += [f"## Evaluation: {result['protocol']} protocol ({o['trials']} trials, {result['device']})", "",
+        lines += [f"## Evaluation: {result['protocol']} protocol ({o['trials']} trials, {result['hardware']})", "",
                   (f"`python -m warpkick.eval --checkpoint checkpoints/{out.name}/checkpoint.pt --protocol "
                    f"{c['protocol']} --episode-s {c['episode_s']:g} --trials {c['trials']} "
                    f"--grid-step {c['grid_step']:g} --seed {c['seed']}`"), "",

@@ -31,6 +31,12 @@ def current_commit() -> str:
         return "unknown"
 
 
+def hardware_name(device: torch.device | str) -> str:
+    """What cards and metrics name as the hardware: the GPU's model for a CUDA device, else 'cpu'."""
+    device = torch.device(device)
+    return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+
+
 def to_cpu(obj):
     """Tensors anywhere in nested dicts / lists moved to the CPU, so a checkpoint loads on any machine."""
     if isinstance(obj, torch.Tensor):

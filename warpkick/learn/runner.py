@@ -20,7 +20,13 @@ import torch
 from torch import nn
 
 from warpkick.config import StageConfig, validate
-from warpkick.learn.checkpoint import check_compatible, current_commit, load_checkpoint, save_checkpoint
+from warpkick.learn.checkpoint import (
+    check_compatible,
+    current_commit,
+    hardware_name,
+    load_checkpoint,
+    save_checkpoint,
+)
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
 from warpkick.learn.ppo import PPO
 from warpkick.learn.storage import RolloutStorage
@@ -138,7 +144,7 @@ class Runner:
             "env_steps": self.env_steps,
             "wall_time_s": self.wall_time_s,
             "commit": current_commit(),
-            "device": torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else "cpu",
+            "device": hardware_name(self.device),
             "shapes": self.shapes,
             "policy": self.policy.state_dict(),
             "normalizer": self.normalizer.state_dict(),

@@ -13,7 +13,7 @@ from torch.distributions import Normal, kl_divergence
 from warpkick.config import PPOConfig, stage_config
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
-from warpkick.learn.card import running_mean, write_card
+from warpkick.learn.card import eval_flags, running_mean, write_card
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
 from warpkick.learn.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
@@ -256,3 +256,10 @@ def test_time_per_iteration_leaves_out_the_compiling_first_iteration():
     assert seconds_per_iteration(90.0 + 4 * 0.25, 90.0, 5) == pytest.approx(0.25)
     # a 3-minute budget after a 90 s first iteration: the next iteration is projected at 0.25 s, not 45 s
     assert 91.0 + seconds_per_iteration(91.0, 90.0, 5) < 180.0
+
+
+def test_a_card_reproduces_an_evaluation_with_the_options_its_protocol_reads():
+    c = {"protocol": "grid", "episode_s": 20.0, "trials": 50, "grid_step": 1.0, "seed": 0}
+    assert eval_flags(c) == "--protocol grid --episode-s 20 --trials 50 --grid-step 1 --seed 0"
+    assert eval_flags({**c, "protocol": "chase", "episode_s": 10.0}) == "--protocol chase --episode-s 10 --trials 50 --seed 0"
+    assert eval_flags({**c, "protocol": "real"}) == "--protocol real --episode-s 20 --seed 0"  # 3 trials, fixed positions

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -173,7 +172,7 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
             if step % 50 == 0:
                 active = int(record.numpy()[:, evaluation.ACTIVE].sum())
                 rate = step * n / (time.time() - t0)
-                print(f"[eval] {Path(path).name}: step {step}/{horizon}, {active}/{n} trials running, "
+                print(f"[eval] {path}: step {step}/{horizon}, {active}/{n} trials running, "
                       f"{rate / 1e3:.1f}k env steps/s, ETA {(horizon - step) * n / rate:.0f} s", flush=True)
                 if active == 0:
                     break

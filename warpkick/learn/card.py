@@ -78,6 +78,16 @@ def cli_command(cfg: StageConfig) -> str:
     return "python -m warpkick.learn " + " ".join(args)
 
 
+def eval_flags(c: dict) -> str:
+    """The options that made an evaluation, as `python -m warpkick.eval` takes them (only those its protocol reads)."""
+    flags = f"--protocol {c['protocol']} --episode-s {c['episode_s']:g}"
+    if c["protocol"] == "grid":
+        flags += f" --trials {c['trials']} --grid-step {c['grid_step']:g}"
+    elif c["protocol"] == "chase":
+        flags += f" --trials {c['trials']}"
+    return flags + f" --seed {c['seed']}"
+
+
 def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "") -> Path:
     ckpt_path = run_dir / "checkpoint.pt"
     ckpt = load_checkpoint(ckpt_path)
@@ -108,9 +118,7 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
         o = result["overall"]
         c = result["config"]
         lines += [f"## Evaluation: {result['protocol']} protocol ({o['trials']} trials, {result['hardware']})", "",
-                  (f"`python -m warpkick.eval --checkpoint checkpoints/{out.name}/checkpoint.pt --protocol "
-                   f"{c['protocol']} --episode-s {c['episode_s']:g} --trials {c['trials']} "
-                   f"--grid-step {c['grid_step']:g} --seed {c['seed']}`"), "",
+                  f"`python -m warpkick.eval --checkpoint checkpoints/{out.name}/checkpoint.pt {eval_flags(c)}`", "",
                   "| metric | value |", "|---|---|", *[f"| {k} | {v:.4g} |" for k, v in o.items()], ""]
         for name in ("heatmaps.png", "summary.md"):
             if (eval_dir / name).exists():

@@ -11,6 +11,7 @@ import torch
 from torch.distributions import Normal, kl_divergence
 
 from warpkick.config import PPOConfig, stage_config
+from warpkick.eval.__main__ import main as eval_main
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
 from warpkick.learn.card import eval_flags, running_mean, write_card
@@ -192,9 +193,14 @@ def test_the_card_of_a_continued_run_names_its_origin_and_how_to_reproduce_it(ch
     _, path = chase_run
     done = load_checkpoint(path)["iteration"]
     Runner(tiny("chase", tmp_path, "continued", resume=str(path), iterations=done + 1)).learn()
-    card = write_card(tmp_path / "continued", tmp_path / "card", eval_dirs=[], notes="two legs")
+    evaluation = tmp_path / "eval"
+    assert eval_main(["--checkpoint", str(path), "--protocol", "real", "--episode-s", "0.1", "--device", "cpu",
+                      "--out", str(evaluation)]) == 0
+    card = write_card(tmp_path / "continued", tmp_path / "card", eval_dirs=[evaluation], notes="two legs")
     text = card.read_text()
     assert f"{done + 1} iterations" in text and f"continued from `{path}`" in text and "two legs" in text
+    assert "## Evaluation: real protocol (15 trials, cpu)" in text and "--protocol real --episode-s 0.1 --seed 0`" in text
+    assert (tmp_path / "card" / "eval-real-metrics.json").exists() and "eval-real-summary.md" in text
     assert f"--runner.resume {path}" in text and "--sim.nworld 4" in text
     assert (tmp_path / "card" / "learning_curve.png").stat().st_size > 0
     assert load_checkpoint(tmp_path / "card" / "checkpoint.pt")["iteration"] == done + 1

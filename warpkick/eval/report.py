@@ -56,9 +56,9 @@ def plot_heatmaps(path: Path, result: dict, label: str, goal_x: float, goal_widt
 
 
 def policy_labels(paths: list[str]) -> list[str]:
-    """The shortest trailing part of each checkpoint path (at least `run/checkpoint.pt`) that tells the
-    policies apart: `runs/gpu/kick/checkpoint.pt` and `checkpoints/kick/checkpoint.pt` are not both
-    `kick/checkpoint.pt`."""
+    """The checkpoint paths cut to their last parts (at least `run/checkpoint.pt`, the same number for
+    all), as few as tell the policies apart: `runs/gpu/kick/checkpoint.pt` and
+    `checkpoints/kick/checkpoint.pt` are not both `kick/checkpoint.pt`."""
     parts = [Path(p).resolve().parts for p in paths]
     for depth in range(2, max(map(len, parts)) + 1):
         labels = ["/".join(p[-depth:]) for p in parts]
@@ -88,9 +88,10 @@ def summary_markdown(results: list[dict]) -> str:
         for name, row in PAPER_ROWS.items():
             lines.append(f"| {name} | " + " | ".join(cell(k, row.get(k)) for k, _ in cols) + " |")
     trials = head["overall"]["trials"]
+    device = head["device"] + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "")
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
             f"noisy perception {'on' if head['config']['noisy_perception'] else 'off'}, "
-            f"device {head['device']}" + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "") + ".\n\n" + "\n".join(lines) + "\n\n"
+            f"device {device}.\n\n" + "\n".join(lines) + "\n\n"
             "Max ball / angular velocity: mean over trials of each trial's peak. Energy: mean mechanical joint "
             "power while the robot is within 0.5 m of the ball."
             + (" Paper rows are copied from its tables for comparison." if head["protocol"] == "grid" else "") + "\n")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -171,6 +172,23 @@ def test_resume_continues_with_the_same_optimizer_and_normalizer(chase_run):
     assert runner.ppo.learning_rate == ckpt["learning_rate"]
     runner.learn()
     assert load_checkpoint(path)["iteration"] == 3
+
+
+def test_budget_is_not_spent_by_a_slow_first_iteration(tmp_path):
+    runner = Runner(tiny("chase", tmp_path, "budget", iterations=1000, save_interval=1000, max_minutes=7.5 / 60))
+    rollout = runner.rollout
+
+    def compiling_first(obs):
+        if runner.iteration == 0:
+            time.sleep(4.0)  # as kernel compilation and graph capture on a cold GPU host
+        return rollout(obs)
+
+    runner.rollout = compiling_first
+    start = time.time()
+    path = runner.learn()
+    iterations = load_checkpoint(path)["iteration"]
+    assert iterations >= 2, "the first iteration's 4 s was projected onto the next one"
+    assert time.time() - start < 7.5 + 3.0  # and the budget still holds
 
 
 def test_sigterm_stops_the_run_and_saves_it(tmp_path):

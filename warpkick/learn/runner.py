@@ -73,7 +73,7 @@ def format_duration(seconds: float) -> str:
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
     """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
     there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
-    and counting it stopped a 3-minute budget after one iteration."""
+    and projecting it stopped a 3-minute budget after one iteration."""
     return elapsed_s if done <= 1 else (elapsed_s - first_iteration_s) / (done - 1)
 
 
@@ -227,7 +227,9 @@ class Runner:
                         print(self._progress_line(row, eta), flush=True)
                     if self.iteration % cfg.runner.save_interval == 0:
                         path = self.save()
-                    if budget_s > 0 and elapsed + iteration_s > budget_s:
+                    # after the first iteration nothing is known of the steady rate: only stop past the budget
+                    projected_s = elapsed + (iteration_s if done_its > 1 else 0.0)
+                    if budget_s > 0 and projected_s > budget_s:
                         print(f"[{cfg.stage}] wall-clock budget of {cfg.runner.max_minutes} min reached at iteration "
                               f"{self.iteration}", flush=True)
                         break

@@ -11,11 +11,13 @@ from warpkick.kernels import observations, rewards
 from warpkick.sim.env import StrikerEnv
 
 
-def make_env(stage="kick", nworld=4, randomize=True, **task):
+def make_env(stage="kick", nworld=4, randomize=True, delay=None, **task):
     cfg = stage_config(stage, "cpu")
     cfg.sim.nworld = nworld
     cfg.sim.device = "cpu"
     cfg.randomization.enabled = randomize
+    if delay is not None:
+        cfg.control.delay_substeps = delay
     cfg.randomization.push_interval_s = 0.0
     for k, v in task.items():
         setattr(cfg.task, k, v)
@@ -96,7 +98,8 @@ def test_a_nan_world_is_reported_and_reset_the_others_untouched():
 
 
 def test_changing_one_weight_changes_the_reward_by_that_term_only():
-    env = make_env("kick", nworld=4, randomize=False, only_positive_rewards=False)  # replays exactly
+    # replays exactly: no randomization and a fixed delay (a reset draws the delay from its range)
+    env = make_env("kick", nworld=4, randomize=False, delay=(0, 0), only_positive_rewards=False)
     env.reset()
     torch.manual_seed(0)
     actions = 0.2 * torch.randn(4, env.num_actions)

@@ -15,7 +15,7 @@ from kernel_utils import arr, launch, vec_arr
 from warpkick.config import stage_config
 from warpkick.eval import metrics, report
 from warpkick.eval.__main__ import main as eval_main
-from warpkick.eval.protocol import EvalConfig, make_trials
+from warpkick.eval.protocol import EvalConfig, make_trials, protocol_stage_config
 from warpkick.kernels import evaluation as col
 from warpkick.learn.checkpoint import save_checkpoint
 from warpkick.learn.runner import build_policy
@@ -125,6 +125,47 @@ def test_grid_protocol_layout_and_refusals():
     np.testing.assert_allclose(real.positions[0], [2.5, 0.0])
     with pytest.raises(ValueError, match="leaves the 14.0 x 9.0 m field"):
         make_trials(EvalConfig(grid_x=(-1.5, 8.0)), stage_cfg)
+
+
+def test_real_world_protocol_plays_on_the_kid_size_field():
+    stage_cfg = stage_config("kick", "cpu")
+    ckpt = {"config": stage_cfg.to_dict()}
+    real = protocol_stage_config(EvalConfig(protocol="real"), ckpt)
+    assert (real.scene.field_length, real.scene.field_width, real.scene.goal_x) == (9.0, 6.0, 4.5)
+    assert real.scene.goal_width == 2.6 and real.sim == stage_cfg.sim and real.task == stage_cfg.task
+    trials = make_trials(EvalConfig(protocol="real"), real)
+    np.testing.assert_allclose(trials.robot_pose[:, :2], np.tile([-2.0, 0.0], (15, 1)))  # 6.5 m in front
+    np.testing.assert_allclose(trials.positions, [[0.0, 0.0], [1.0, 1.8], [1.0, -1.8], [-1.5, 2.5], [-1.5, -2.5]])
+    assert np.all(np.abs(trials.ball_xy) < [4.5, 3.0])  # every ball inside the Kid-Size field
+    grid = protocol_stage_config(EvalConfig(protocol="grid"), ckpt)
+    assert grid.scene == stage_cfg.scene  # the grid is the paper's simulation field
+
+
+def test_a_goal_in_the_step_of_a_fall_counts():
+    steps = [{"scored": np.array([1, 0]), "replaced": np.array([1, 0]), "done": np.array([True, True])}]
+    t = metrics.per_trial(scripted(steps, 2), DT)
+    np.testing.assert_array_equal(t["success"], [True, False])
+    np.testing.assert_array_equal(t["fell"], [True, True])
+
+
+def test_kick_accuracy_is_taken_once_the_ball_has_left_the_foot():
+    ball = np.array([[3.0, 0.0, 0.11]])
+    steps = [{"ball_pos": ball, "touch": np.array([1])},
+             {"ball_pos": ball, "ball_vel": np.array([[0.0, 1.0, 0.0]]), "touch": np.array([1])},  # still pushed
+             {"ball_pos": ball, "ball_vel": np.array([[3.0, 0.0, 0.0]])}]  # free: this is the kick
+    t = metrics.per_trial(scripted(steps, 1), DT)
+    np.testing.assert_allclose(t["kick_cos"], [1.0], atol=1e-5)
+    s = metrics.summarize(t)
+    assert s["kick_rate"] == 1.0 and s["kick_accuracy_all"] == pytest.approx(1.0, abs=1e-5)
+
+
+def test_kick_accuracy_over_all_trials_counts_a_trial_without_a_kick_as_zero():
+    t = {"success": np.array([True, False]), "kicked": np.array([True, False]), "kick_cos": np.array([0.9, np.nan]),
+         "max_ball_speed": np.zeros(2), "max_ang_speed": np.zeros(2), "energy_j_per_s": np.full(2, np.nan),
+         "fell": np.zeros(2, bool), "reach_time_s": np.full(2, np.nan)}
+    s = metrics.summarize(t)
+    assert s["kick_accuracy"] == pytest.approx(0.9) and s["kick_rate"] == 0.5
+    assert s["kick_accuracy_all"] == pytest.approx(0.45)
 
 
 @pytest.fixture(scope="module")

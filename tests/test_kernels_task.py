@@ -351,8 +351,8 @@ def test_episode_bookkeeping_terminations_and_sums():
     assert reach.numpy()[0] == 5 and np.all(reach.numpy()[1:] == 0)
 
 
-def test_sample_actuation_nominal_without_randomization():
-    n = 8
+def test_sample_actuation_nominal_without_randomization_but_with_the_trained_delay():
+    n = 64
     ranges = randomization.ActuationRanges()
     ranges.kp_scale, ranges.kd_scale = wp.vec2(0.9, 1.1), wp.vec2(0.9, 1.1)
     ranges.delay_substeps, ranges.push_interval_steps = wp.vec2i(0, 3), 250
@@ -360,9 +360,12 @@ def test_sample_actuation_nominal_without_randomization():
     launch(randomization.sample_actuation, n, [vj(t1.KP), vj(t1.KD), 0, arr([0], int), arr(np.ones(n, bool), bool),
                                                ranges, 0], out)
     np.testing.assert_allclose(out[0].numpy(), np.tile(t1.KP, (n, 1)))
-    assert np.all(out[2].numpy() == 0) and np.all(out[3].numpy() == 0)
+    assert np.all(out[3].numpy() == 0)
+    delay = out[2].numpy().copy()
+    assert set(delay) == {0, 1, 2, 3}  # the control's delay range, not zero
     launch(randomization.sample_actuation, n, [vj(t1.KP), vj(t1.KD), 0, arr([0], int), arr(np.ones(n, bool), bool),
                                                ranges, 1], out)
     ratio = out[0].numpy() / t1.KP
     assert np.all((ratio >= 0.9) & (ratio <= 1.1)) and np.all((out[2].numpy() >= 0) & (out[2].numpy() <= 3))
     assert np.all((out[3].numpy() >= 0) & (out[3].numpy() < 250))
+    np.testing.assert_array_equal(out[2].numpy(), delay)  # the same draw with and without randomization

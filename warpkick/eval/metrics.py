@@ -2,7 +2,8 @@
 
 - success rate: trials whose ball crossed the goal line between the posts
 - kick accuracy: mean cosine between the post-kick ball velocity and the ball->goal direction, over the
-  trials with a kick
+  trials with a kick (as the paper reports it), beside the kick rate (the fraction of trials with a
+  kick) and `kick_accuracy_all`: the mean over all trials, a trial without a kick counting 0
 - max ball velocity: mean over trials of the trial's peak ball speed (`peak_ball_velocity`: the
   largest of all)
 - energy cost: mean over trials of the mechanical joint power [J/s] while within 0.5 m of the ball
@@ -29,7 +30,7 @@ PAPER_ROWS = {
     "paper: PPO-1.5": {"success_rate": 0.434, "max_ball_velocity": 1.21, "max_angular_velocity": 2.86,
                        "energy_j_per_s": 185.7},
 }
-METRICS = ("success_rate", "kick_accuracy", "kick_rate", "max_ball_velocity", "peak_ball_velocity",
+METRICS = ("success_rate", "kick_accuracy", "kick_rate", "kick_accuracy_all", "max_ball_velocity", "peak_ball_velocity",
            "max_angular_velocity", "energy_j_per_s", "fall_rate", "reach_10s", "mean_reach_time_s")
 
 
@@ -61,6 +62,7 @@ def summarize(t: dict[str, np.ndarray]) -> dict[str, float]:
         "success_rate": float(t["success"].mean()),
         "kick_accuracy": _nanmean(t["kick_cos"]),
         "kick_rate": float(t["kicked"].mean()),
+        "kick_accuracy_all": float(np.nan_to_num(t["kick_cos"], nan=0.0).mean()),
         "max_ball_velocity": float(t["max_ball_speed"].mean()),
         "peak_ball_velocity": float(t["max_ball_speed"].max()),
         "max_angular_velocity": float(t["max_ang_speed"].mean()),

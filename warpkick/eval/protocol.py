@@ -3,12 +3,14 @@
 - `grid`: the ball at each point of a 9 x 9 grid over [-1.5, 6.5] x [-4, 4] (1 m steps), `trials`
   random robot starts per point (0.5-2 m from the ball, any heading), as in the kick task.
 - `real`: the paper's five real-world ball positions (given relative to the goal centre), the robot
-  6.5 m in front of the goal facing it, 3 trials each.
+  6.5 m in front of the goal facing it, 3 trials each, on the RoboCup Kid-Size field the paper's
+  robot played on (9 x 6 m) rather than the Adult-Size one of training.
 - `chase`: the chase task's own starts (ball anywhere in the ball region, robot 0.5-4 m away, any
   heading); what counts is reaching within 0.5 m of the ball inside 10 s, and falls.
 
 A trial ends at its first fall, when the ball leaves the field, or after `episode_s` (no pushes, no
-ball disturbances; the robot's dynamics are nominal unless `randomize`). A fixed seed gives the same
+ball disturbances; the robot's dynamics are nominal unless `randomize`; the actuation delay is the
+one the policy was trained with, always). A fixed seed gives the same
 trials. The policy acts deterministically (the Gaussian's mean).
 """
 
@@ -32,6 +34,8 @@ from warpkick.sim.env import StrikerEnv
 # the paper's Table "real-world experiments": (distance in front of the goal centre, lateral offset)
 REAL_WORLD_BALLS = ((4.5, 0.0), (3.5, 1.8), (3.5, -1.8), (6.0, 2.5), (6.0, -2.5))
 REAL_WORLD_ROBOT_DISTANCE = 6.5
+# RoboCup Humanoid League Kid-Size field (the paper's real-world tests): 9 x 6 m, goal 2.6 m wide, 1.2 m high
+KID_SIZE_FIELD = {"field_length": 9.0, "field_width": 6.0, "goal_width": 2.6, "goal_height": 1.2}
 EVALUABLE_STAGES = ("chase", "kick")
 
 
@@ -107,9 +111,22 @@ def make_trials(cfg: EvalConfig, stage_cfg: StageConfig) -> Trials:
     return Trials(np.zeros((cfg.trials, 2), np.float32), None, position, np.zeros((1, 2), np.float32), None)
 
 
-def eval_stage_config(cfg: EvalConfig, ckpt: dict, nworld: int) -> StageConfig:
-    """The checkpoint's own training config (same dt, gains, action scale), set up for evaluation."""
+def protocol_stage_config(cfg: EvalConfig, ckpt: dict) -> StageConfig:
+    """The checkpoint's own training config (same dt, gains, action scale, delay) on the protocol's field."""
     stage_cfg = StageConfig.from_dict(ckpt["config"])
+    if cfg.protocol == "real":
+        stage_cfg.scene = dataclasses.replace(stage_cfg.scene, **KID_SIZE_FIELD)
+        # the trials place the ball; the task's training region only has to lie inside the smaller field
+        half_l, half_w = stage_cfg.scene.field_length / 2, stage_cfg.scene.field_width / 2
+        (x0, x1), (y0, y1) = stage_cfg.task.ball_region_x, stage_cfg.task.ball_region_y
+        stage_cfg.task.ball_region_x = (max(x0, -half_l), min(x1, half_l))
+        stage_cfg.task.ball_region_y = (max(y0, -half_w), min(y1, half_w))
+    return stage_cfg
+
+
+def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageConfig:
+    """`base` (a `protocol_stage_config`) set up for evaluation: no pushes, trials end by themselves."""
+    stage_cfg = StageConfig.from_dict(base.to_dict())
     stage_cfg.sim.nworld = nworld
     stage_cfg.sim.device = resolve_device(cfg.device)
     stage_cfg.runner.seed = cfg.seed
@@ -144,10 +161,10 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     """Evaluate one checkpoint; returns the per-trial record and what is needed to report it."""
     device = torch.device(resolve_device(cfg.device))
     ckpt, policy, normalizer = load_policy(path, cfg, device)
-    stage_cfg = StageConfig.from_dict(ckpt["config"])
-    trials = make_trials(cfg, stage_cfg)
+    base = protocol_stage_config(cfg, ckpt)
+    trials = make_trials(cfg, base)
     n = len(trials.position)
-    stage_cfg = eval_stage_config(cfg, ckpt, n)
+    stage_cfg = eval_stage_config(cfg, base, n)
     env = StrikerEnv(stage_cfg)
     if cfg.protocol != "chase":
         env.task.fix_placements(trials.ball_xy, trials.robot_pose)

@@ -68,7 +68,8 @@ def policy_labels(paths: list[str]) -> list[str]:
 
 
 def summary_markdown(results: list[dict]) -> str:
-    cols = [("success_rate", "Succ."), ("kick_accuracy", "Kick acc."), ("max_ball_velocity", "Max ball vel. [m/s]"),
+    cols = [("success_rate", "Succ."), ("kick_accuracy", "Kick acc."), ("kick_rate", "Kick rate"),
+            ("kick_accuracy_all", "Kick acc. (all trials)"), ("max_ball_velocity", "Max ball vel. [m/s]"),
             ("max_angular_velocity", "Max ang. vel. [rad/s]"), ("energy_j_per_s", "Energy [J/s]"),
             ("fall_rate", "Falls"), ("reach_10s", "Reach 0.5 m in 10 s")]
     lines = ["| Policy | " + " | ".join(c for _, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
@@ -76,9 +77,9 @@ def summary_markdown(results: list[dict]) -> str:
     def cell(key, value):
         if value is None or (isinstance(value, float) and not np.isfinite(value)):
             return "-"
-        if key in ("success_rate", "fall_rate", "reach_10s"):
+        if key in ("success_rate", "fall_rate", "reach_10s", "kick_rate"):
             return f"{100 * value:.1f} %"
-        return f"{value:.3f}" if key == "kick_accuracy" else f"{value:.2f}"
+        return f"{value:.3f}" if key.startswith("kick_accuracy") else f"{value:.2f}"
 
     for r, label in zip(results, policy_labels([r["checkpoint"] for r in results])):
         o = r["overall"]
@@ -92,8 +93,10 @@ def summary_markdown(results: list[dict]) -> str:
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
             f"noisy perception {'on' if head['config']['noisy_perception'] else 'off'}, "
             f"device {device}.\n\n" + "\n".join(lines) + "\n\n"
-            "Max ball / angular velocity: mean over trials of each trial's peak. Energy: mean mechanical joint "
-            "power while the robot is within 0.5 m of the ball."
+            "Kick accuracy: over the trials with a kick (the paper's metric); kick rate: the fraction of trials "
+            "with one; over all trials, a trial without a kick counts 0. Max ball / angular velocity: mean over "
+            "trials of each trial's peak. Energy: mean mechanical joint power while the robot is within 0.5 m of "
+            "the ball. The robot runs with the actuation delay it was trained with."
             + (" Paper rows are copied from its tables for comparison." if head["protocol"] == "grid" else "") + "\n")
 
 

@@ -3,9 +3,12 @@
 A trial is one world from its reset until the first of: the ball leaves the field (scored or not),
 a fall, or the time limit. While it is active, each step updates:
 
-- success: the ball crossed the goal line between the posts (the `scored` flag of the ball logic)
-- kick: the first step the ball moves at >= `kick_speed` within `touch_window` steps of a robot
-  touch; its velocity direction then gives the kick accuracy cos(v_ball, goal - ball)
+- success: the ball crossed the goal line between the posts (the `scored` flag of the ball logic),
+  also in the step the robot falls
+- kick: the first step the ball, free of the robot (no contact in that step), moves at >=
+  `kick_speed` within `touch_window` steps of a robot touch; its velocity direction then gives the
+  kick accuracy cos(v_ball, goal - ball) (taken once the ball has left the foot: while a foot still
+  pushes it, its direction is the push's, not the kick's)
 - max ball speed, max base angular speed (|w| in the base frame)
 - energy: mechanical joint power (substep mean of sum |tau qdot|, W = J/s) summed over the steps with
   the robot within `near_distance` of the ball, and the number of those steps
@@ -55,6 +58,8 @@ def accumulate_trials(
     w = wp.tid()
     if record[w, ACTIVE] == 0.0:
         return
+    if scored[w] != 0:
+        record[w, SUCCESS] = 1.0
     if done[w]:
         # the world fell (or timed out) and has already been reset: its state is a new episode's
         record[w, ACTIVE] = 0.0
@@ -62,10 +67,9 @@ def accumulate_trials(
             record[w, FELL] = 1.0
         return
     record[w, STEPS] = record[w, STEPS] + 1.0
-    if ball_robot_count[w] > 0:
+    in_contact = ball_robot_count[w] > 0
+    if in_contact:
         record[w, LAST_TOUCH_STEP] = float(step)
-    if scored[w] != 0:
-        record[w, SUCCESS] = 1.0
     if replaced[w] != 0:
         # out of the field (a goal or a miss): the ball was re-placed, the trial is over
         record[w, ACTIVE] = 0.0
@@ -76,7 +80,7 @@ def accumulate_trials(
     record[w, MAX_ANG_SPEED] = wp.max(record[w, MAX_ANG_SPEED], wp.length(base_ang_vel_base[w]))
     touched_recently = record[w, LAST_TOUCH_STEP] >= 0.0 and float(step) - record[w, LAST_TOUCH_STEP] <= float(
         touch_window)
-    if record[w, KICKED] == 0.0 and touched_recently and speed_xy >= kick_speed:
+    if record[w, KICKED] == 0.0 and touched_recently and not in_contact and speed_xy >= kick_speed:
         p = ball_pos[w]
         to_goal = goal_pos - wp.vec2(p[0], p[1])
         record[w, KICKED] = 1.0

@@ -133,22 +133,22 @@ def sample_actuation(
     delay_substeps: wp.array(dtype=int),
     push_phase: wp.array(dtype=int),
 ):
-    """Per-episode PD gains, actuation delay and push phase; with `randomize` = 0 the gains are nominal,
-    there is no delay and pushes start at the first step."""
+    """Per-episode actuation delay, PD gains and push phase. The delay is drawn from its range always:
+    it is part of the control a policy was trained with, not a randomization, so an evaluation without
+    randomization keeps it. With `randomize` = 0 the gains are nominal and pushes start at the first step."""
     w = wp.tid()
     if not reset[w]:
         return
     key = rng_key(seed, STREAM_WORLD_PARAMS, counter[0], w)
     p = kp0
     d = kd0
-    delay = int(0)
+    span = ranges.delay_substeps[1] - ranges.delay_substeps[0] + 1
+    delay = ranges.delay_substeps[0] + wp.min(int(uniform(key, 2 * NUM_JOINTS) * float(span)), span - 1)
     phase = int(0)
     if randomize != 0:
         for j in range(NUM_JOINTS):
             p[j] = kp0[j] * uniform_range(key, j, ranges.kp_scale[0], ranges.kp_scale[1])
             d[j] = kd0[j] * uniform_range(key, NUM_JOINTS + j, ranges.kd_scale[0], ranges.kd_scale[1])
-        span = ranges.delay_substeps[1] - ranges.delay_substeps[0] + 1
-        delay = ranges.delay_substeps[0] + wp.min(int(uniform(key, 2 * NUM_JOINTS) * float(span)), span - 1)
         n = wp.max(ranges.push_interval_steps, 1)
         phase = wp.min(int(uniform(key, 2 * NUM_JOINTS + 1) * float(n)), n - 1)
     kp[w] = p

@@ -84,8 +84,25 @@ def random_quat(rng, n):
 
 # --- commands -------------------------------------------------------------------------------------
 
-def chase_commands(base_pos, base_quat, ball_pos, lin_speed, yaw_rate, deadband):
-    r = (ball_pos - base_pos)[:, :2]
+def approach_point(robot, ball, goal, gain, clearance):
+    d = goal - ball
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-6)
+    across = np.stack([-d[:, 1], d[:, 0]], 1)
+    rel = robot - ball
+    behind = -np.sum(rel * d, 1)
+    lateral = np.sum(rel * across, 1)
+    on_line = ball - (gain * np.abs(lateral))[:, None] * d
+    side = np.where(lateral >= 0, 1.0, -1.0)[:, None]
+    round_ball = ball + clearance * (side * across - d)
+    return np.where((behind > 0)[:, None], on_line, round_ball)
+
+
+def chase_commands(base_pos, base_quat, ball_pos, lin_speed, yaw_rate, deadband, goal=None, gain=1.0, clearance=0.6):
+    """The paper's commands toward the ball; with `goal`, toward the behind-the-ball approach point."""
+    target = ball_pos[:, :2] if goal is None else approach_point(base_pos[:, :2], ball_pos[:, :2],
+                                                                  np.broadcast_to(goal, (len(ball_pos), 2)), gain,
+                                                                  clearance)
+    r = target - base_pos[:, :2]
     dist = np.linalg.norm(r, axis=1)
     direction = np.where(dist[:, None] > 1e-4, r / np.maximum(dist, 1e-12)[:, None], 0.0)
     theta = wrap(np.arctan2(direction[:, 1], direction[:, 0]) - yaw_of(base_quat))
@@ -126,7 +143,9 @@ def reward_terms(s: dict, p: dict) -> dict[str, np.ndarray]:
         "arm_swing": (left_sw & (jv[:, p["right_shoulder_pitch"]] < 0)).astype(float)
         + (right_sw & (jv[:, p["left_shoulder_pitch"]] < 0)).astype(float),
         "head_tracking_ball": s["ball_in_fov"],
-        "ball_velocity": np.minimum(p["max_ball_speed_reward"], np.sum(s["ball_vel"][:, :2] * d, 1)),
+        "ball_velocity": np.where((p["ball_credit_steps"] <= 0) | (s["steps_since_touch"] <= p["ball_credit_steps"]),
+                                  np.clip(np.sum(s["ball_vel"][:, :2] * d, 1), p["min_ball_speed_reward"],
+                                          p["max_ball_speed_reward"]), 0.0),
         "survival": np.ones(len(v)),
         "base_height": (p["base_height_target"] - s["base_pos"][:, 2]) ** 2,
         "orientation": np.sum(s["gravity_base"][:, :2] ** 2, 1),

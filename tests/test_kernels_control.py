@@ -91,8 +91,8 @@ def test_chase_commands(seed):
     quat = ref.random_quat(rng, n)
     lin, yaw = rng.uniform(0.4, 1.0, n), rng.uniform(0.5, 1.0, n)
     out = [wp.zeros(n, dtype=wp.vec2), wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)]
-    launch(commands.chase_commands, n, [vec_arr(base_pos), vec_arr(quat), vec_arr(ball_pos), arr(lin), arr(yaw), 0.1],
-           out)
+    launch(commands.chase_commands, n, [vec_arr(base_pos), vec_arr(quat), vec_arr(ball_pos), wp.vec2(7.0, 0.0),
+                                        arr(lin), arr(yaw), 0.1, commands.APPROACH_BALL, 1.0, 0.6], out)
     v_ref, w_ref, theta_ref = ref.chase_commands(base_pos, quat, ball_pos, lin, yaw, 0.1)
     np.testing.assert_allclose(out[0].numpy(), v_ref, atol=1e-5)
     np.testing.assert_allclose(out[1].numpy(), w_ref, atol=1e-6)
@@ -105,6 +105,50 @@ def test_chase_commands(seed):
     assert np.all(np.abs(theta) <= np.pi + 1e-6)
     big = np.abs(theta) > 0.1
     np.testing.assert_array_equal(np.sign(out[1].numpy()[big]), np.sign(theta[big]))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_behind_ball_commands(seed):
+    rng = np.random.default_rng(seed)
+    n = 256
+    base_pos, ball_pos = rng.uniform(-5, 5, size=(n, 3)), rng.uniform(-5, 5, size=(n, 3))
+    quat = ref.random_quat(rng, n)
+    lin, yaw = rng.uniform(0.4, 1.0, n), rng.uniform(0.5, 1.0, n)
+    goal = np.array([7.0, 0.0])
+    out = [wp.zeros(n, dtype=wp.vec2), wp.zeros(n, dtype=float), wp.zeros(n, dtype=float)]
+    launch(commands.chase_commands, n, [vec_arr(base_pos), vec_arr(quat), vec_arr(ball_pos), wp.vec2(*goal),
+                                        arr(lin), arr(yaw), 0.1, commands.APPROACH_BEHIND_BALL, 1.5, 0.6], out)
+    v_ref, w_ref, theta_ref = ref.chase_commands(base_pos, quat, ball_pos, lin, yaw, 0.1, goal, 1.5, 0.6)
+    np.testing.assert_allclose(out[0].numpy(), v_ref, atol=1e-5)
+    np.testing.assert_allclose(out[1].numpy(), w_ref, atol=1e-6)
+    np.testing.assert_allclose(out[2].numpy(), theta_ref, atol=1e-4)
+
+
+def test_behind_ball_approach_leads_round_the_ball_and_through_it_toward_the_goal():
+    goal, ball = np.array([7.0, 0.0]), np.array([2.0, 0.0])
+    dt, speed = 0.02, 1.0
+
+    def walk(start):
+        p, path = np.array(start, float), []
+        for _ in range(1500):
+            r = ref.approach_point(p[None], ball[None], goal[None], 2.5, 0.8)[0] - p
+            p = p + speed * dt * r / np.linalg.norm(r)
+            path.append(p.copy())
+            if np.linalg.norm(p - ball) < 0.25:
+                break
+        return np.array(path)
+
+    arrival_cos = []
+    for r in (1.0, 2.0):
+        for angle in np.linspace(-np.pi, np.pi, 24, endpoint=False):
+            path = walk(ball + r * np.array([np.cos(angle), np.sin(angle)]))
+            assert np.linalg.norm(path[-1] - ball) < 0.25  # it gets to the ball
+            heading = path[-1] - path[-8]
+            arrival_cos.append(heading[0] / np.linalg.norm(heading))
+            # never through the ball on the way round: within 0.3 m of it only from behind
+            near = np.linalg.norm(path - ball, axis=1) < 0.3
+            assert np.all(path[near, 0] < ball[0])
+    assert min(arrival_cos) > 0.9 and np.mean(arrival_cos) > 0.98  # arrives moving toward the goal
 
 
 @pytest.mark.parametrize("seed", SEEDS)

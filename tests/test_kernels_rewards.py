@@ -15,7 +15,8 @@ from warpkick.sim import t1
 N = 48
 DT = 0.02
 PARAMS = dict(control_dt=DT, tracking_sigma=0.25, base_height_target=0.68, swing_period=0.2, feet_distance_ref=0.2,
-              max_ball_speed_reward=6.0, default_joint_pos=t1.DEFAULT_JOINT_POS.astype(np.float64),
+              max_ball_speed_reward=6.0, min_ball_speed_reward=-0.5, ball_credit_steps=2,
+              default_joint_pos=t1.DEFAULT_JOINT_POS.astype(np.float64),
               joint_lower=t1.JOINT_RANGE[:, 0].astype(np.float64), joint_upper=t1.JOINT_RANGE[:, 1].astype(np.float64),
               effort_limit=t1.EFFORT_LIMIT.astype(np.float64),
               upper_body_mask=np.array([float(n in t1.UPPER_BODY_JOINTS) for n in t1.JOINT_NAMES]),
@@ -29,7 +30,8 @@ INPUTS = [("target_lin_vel_world", 2), ("target_yaw_rate", "f"), ("base_pos", 3)
           ("joint_pos", NUM_JOINTS), ("joint_vel", NUM_JOINTS), ("joint_vel_prev", NUM_JOINTS),
           ("torque_in", NUM_JOINTS), ("action", NUM_JOINTS), ("action_prev", NUM_JOINTS), ("foot_contact_count", "i2"),
           ("feet_pos", (2, 3)), ("feet_vel", (2, 3)), ("feet_yaw_in", 2), ("feet_roll_in", 2), ("collision_count", "i"),
-          ("gait_phase", "f"), ("gait_frequency", "f"), ("ball_in_fov", "f"), ("ball_pos", 3), ("ball_vel", 3)]
+          ("gait_phase", "f"), ("gait_frequency", "f"), ("ball_in_fov", "f"), ("ball_pos", 3), ("ball_vel", 3),
+          ("steps_since_touch", "i")]
 
 
 def random_state(seed: int) -> dict[str, np.ndarray]:
@@ -73,30 +75,35 @@ def to_warp(s: dict, requires_grad: bool = False) -> list:
     return out
 
 
-def params_struct() -> rewards.RewardParams:
+def params_struct(params: dict = PARAMS) -> rewards.RewardParams:
     p = rewards.RewardParams()
-    for k, v in PARAMS.items():
+    for k, v in params.items():
         if k == "goal_pos":
             continue
         setattr(p, k, vj(v) if isinstance(v, np.ndarray) else v)
     return p
 
 
-def run(s: dict, weights: np.ndarray, only_positive: int, requires_grad=False):
+def run(s: dict, weights: np.ndarray, only_positive: int, requires_grad=False, params: dict = PARAMS):
     inputs = to_warp(s, requires_grad)
     outs = [wp.zeros((N, rewards.NUM_TERMS), dtype=float, requires_grad=requires_grad)] + [
         wp.zeros(N, dtype=float, requires_grad=requires_grad) for _ in range(3)]
     wp.launch(rewards.compute_rewards, dim=N, device="cpu",
-              inputs=[*inputs, wp.vec2(7.0, 0.0), params_struct(), arr(weights), only_positive], outputs=outs)
+              inputs=[*inputs, wp.vec2(7.0, 0.0), params_struct(params), arr(weights), only_positive], outputs=outs)
     return inputs, outs
 
 
+# the paper's ball-velocity term: unbounded below, credited always
+PAPER_BALL_VELOCITY = {**PARAMS, "min_ball_speed_reward": -1e30, "ball_credit_steps": 0}
+
+
+@pytest.mark.parametrize("params", [PARAMS, PAPER_BALL_VELOCITY], ids=["bounded-windowed", "paper"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_every_term_equals_its_formula(seed):
+def test_every_term_equals_its_formula(seed, params):
     s = random_state(seed)
     weights = rewards.step_weights("kick", DT)
-    _, (terms, task, regu, total) = run(s, weights, 0)
-    expected = ref.reward_terms(s, PARAMS)
+    _, (terms, task, regu, total) = run(s, weights, 0, params=params)
+    expected = ref.reward_terms(s, params)
     got = terms.numpy()
     for i, name in enumerate(rewards.TERM_NAMES):
         np.testing.assert_allclose(got[:, i], expected[name], rtol=2e-4, atol=1e-4 * max(1.0, np.abs(expected[name]).max()),
@@ -118,8 +125,11 @@ def test_only_positive_clips_the_total_not_the_parts():
 def test_weights_are_the_papers_scaled_by_dt_and_overridable():
     chase = dict(zip(rewards.TERM_NAMES, rewards.step_weights("chase", DT) / DT))
     kick = dict(zip(rewards.TERM_NAMES, rewards.step_weights("kick", DT) / DT))
-    assert chase["chase_lin_vel"] == pytest.approx(2.0) and kick["chase_lin_vel"] == pytest.approx(0.5)
-    assert chase["feet_swing"] == pytest.approx(3.0) and kick["feet_swing"] == 0.0
+    assert chase["chase_lin_vel"] == pytest.approx(2.0) and kick["chase_lin_vel"] == pytest.approx(2.0)
+    assert chase["feet_swing"] == pytest.approx(3.0) and kick["feet_swing"] == pytest.approx(3.0)
+    # the paper's kick weights where ours keep the chase gait and tracking (the `paper` variant uses them)
+    assert rewards.paper_kick_weights() == {"chase_lin_vel": 0.5, "chase_ang_vel": 0.5, "feet_swing": 0.0,
+                                            "arm_swing": 0.0}
     assert chase["ball_velocity"] == 0.0 and kick["ball_velocity"] == pytest.approx(4.0)
     assert chase["feet_yaw"] == pytest.approx(-1.0) and kick["feet_yaw"] == 0.0
     assert chase["base_height"] == pytest.approx(-20.0) and chase["torque"] == pytest.approx(-2e-4)
@@ -127,6 +137,8 @@ def test_weights_are_the_papers_scaled_by_dt_and_overridable():
     assert over["ball_velocity"] == pytest.approx(5.0) and over["survival"] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="unknown reward terms"):
         rewards.step_weights("kick", DT, {"ball_speed": 1.0})
+    with pytest.raises(ValueError, match="no column for stage 'distill'"):
+        rewards.step_weights("distill", DT)
     assert len(rewards.REWARD_TABLE) == 25 and "| `ball_velocity` | task | 0 | 4 |" in rewards.markdown_table()
 
 
@@ -147,7 +159,7 @@ def test_smooth_terms_are_differentiable(term):
     weights[k] = 1.0
     tape = wp.Tape()
     with tape:
-        inputs, (_terms, task, regu, _total) = run(s, weights, 0, requires_grad=True)
+        inputs, (_terms, task, regu, _total) = run(s, weights, 0, requires_grad=True, params=PAPER_BALL_VELOCITY)
     out = task if rewards.REWARD_TABLE[k].group == "task" else regu
     tape.backward(grads={out: wp.ones(N, dtype=float, device="cpu")})
     names = [n for n, _ in INPUTS]
@@ -163,7 +175,8 @@ def test_smooth_terms_are_differentiable(term):
             lo[name][:, col] -= eps
             hi[name] = hi[name].reshape(s[name].shape)
             lo[name] = lo[name].reshape(s[name].shape)
-            fd = (ref.reward_terms(hi, PARAMS)[term] - ref.reward_terms(lo, PARAMS)[term]) / (2 * eps)
+            fd = (ref.reward_terms(hi, PAPER_BALL_VELOCITY)[term] - ref.reward_terms(lo, PAPER_BALL_VELOCITY)[term]) / (
+                2 * eps)
             np.testing.assert_allclose(grad[:, col], fd, rtol=2e-2, atol=2e-3 * max(1.0, np.abs(fd).max()),
                                        err_msg=f"d {term} / d {name}[{col}]")
 

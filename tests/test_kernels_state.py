@@ -74,6 +74,8 @@ def test_contact_classes_match_the_c_mujoco_contact_list(stepped_env):
     env, core = stepped_env, stepped_env.core
     mujoco_warp.forward(core.model, core.data)  # collide the current state, as mj_forward does below
     core.classify_contacts()
+    core.ball_robot_count.zero_()
+    core.count_ball_touches()
     klass = core.index.geom_class
     assert core.foot_contact_count.numpy().sum() > 0  # the robots stand: the comparison is not vacuous
     for w in range(env.nworld):

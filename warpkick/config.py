@@ -7,10 +7,13 @@ it is silent the default says so in its comment.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
 from typing import Literal
+
+from warpkick.kernels import rewards
 
 StageName = Literal["chase", "kick"]
 STAGES: tuple[str, ...] = ("chase", "kick")
@@ -149,7 +152,35 @@ class TaskConfig:
     terminate_height: float = 0.45
     """An episode ends when the trunk drops below this [m] (a fall)."""
     only_positive_rewards: bool = True
-    """Clip the per-step total reward at zero (Booster Gym); task and regularization sums stay raw."""
+    """Clip the per-step total reward at zero (Booster Gym; the paper does not say). kick: off. With the
+    kick weights the gait terms are gone, so the chase gait's regularization makes 41 % of its steps
+    negative: clipped, walking to the ball scores below standing and watching it, and a touch that
+    sends the ball the wrong way costs nothing beyond that step. The task and regularization sums
+    are never clipped."""
+    approach: Literal["ball", "behind_ball"] = "ball"
+    """Where the chase commands point. 'ball' (chase, the paper): straight at the ball. 'behind_ball'
+    (kick): at a point on the goal->ball line behind the ball, pulled toward the ball as the robot
+    lines up (`approach_gain`), via a point beside the ball (`approach_clearance`) when the robot is
+    on the goal side; so the tracking rewards lead round the ball and through it toward the goal
+    instead of through it from any side. The observed command (magnitudes) is the same in both."""
+    approach_gain: float = 2.5
+    """behind_ball: the aim point is this many metres behind the ball per metre of lateral offset
+    from the kick line. Larger lines up better and walks further: from 1-2 m around the ball, 1 / 2 /
+    2.5 / 3 arrive moving within cos 0.46 / 0.97 / 0.985 / 0.99 of the goal direction on average
+    over paths of 1.3 / 2.2 / 2.5 / 2.7 m (tests/test_kernels_control.py walks them)."""
+    approach_clearance: float = 0.8
+    """behind_ball: on the goal side the robot walks to a point this far [m] behind and as far beside
+    the ball, clear of it (ball radius + half the robot's width is about 0.3 m)."""
+    ball_velocity_min: float | None = None
+    """Lower bound [m/s] of the ball-velocity reward's v_ball . d (None: unbounded, as the paper
+    writes it). kick: -1. Unbounded, the chase gait's touches from a random side average below zero,
+    which teaches the warm-started policy not to touch the ball; bounded, a random touch is worth about
+    as much as none and a kick the wrong way still costs (-1 keeps an own-goal kick well below
+    standing in the reward landscape, where -0.5 left it close)."""
+    ball_velocity_window_s: float = 0.0
+    """Credit the ball's velocity only this long [s] after a robot touch (0: always, as the paper).
+    kick: 2 s, long enough for a kick's roll into the goal; the random ball push every 4 s (a
+    disturbance, not the robot's doing) is then not rewarded unless the robot just touched the ball."""
     reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
     """Overrides of the reward table's weights for this stage, by term name."""
 
@@ -236,6 +267,10 @@ def _from_dict(cls, data):
     return cls(**kwargs)
 
 
+PAPER_KICK_WEIGHTS = ("--task.reward-weights",
+                      *(str(x) for item in rewards.paper_kick_weights().items() for x in item))
+
+
 def stage_config(stage: str, device: str = "cuda") -> StageConfig:
     """The default config of a stage, full size on CUDA, a small one that finishes in minutes on a CPU."""
     if stage not in STAGES:
@@ -244,12 +279,49 @@ def stage_config(stage: str, device: str = "cuda") -> StageConfig:
     if stage == "kick":
         cfg.task.robot_annulus = (0.5, 2.0)
         cfg.task.ball_push_interval_s = 4.0
+        cfg.task.only_positive_rewards = False
+        cfg.task.approach = "behind_ball"
+        cfg.task.ball_velocity_min = -1.0
+        cfg.task.ball_velocity_window_s = 2.0
         cfg.runner.iterations = 3000
     if not device.startswith("cuda"):
         cfg.sim.nworld = 32
         cfg.runner.iterations = 10
         cfg.runner.save_interval = 5
     return cfg
+
+
+# Named alternatives of a stage's design, as command-line overrides of its config: the reward
+# landscape (`python -m warpkick.eval.landscape`) scores them and the sweep (`python -m
+# warpkick.learn.sweep`) trains them side by side. "default" is the stage as configured above.
+VARIANTS: dict[str, dict[str, tuple[str, ...]]] = {
+    "kick": {
+        "default": (),
+        "paper": ("--task.only-positive-rewards", "--task.approach", "ball", "--task.ball-velocity-min", "None",
+                  "--task.ball-velocity-window-s", "0", *PAPER_KICK_WEIGHTS),
+        "paper-weights": PAPER_KICK_WEIGHTS,
+        "clipped": ("--task.only-positive-rewards",),
+        "ball-target": ("--task.approach", "ball"),
+        "unbounded": ("--task.ball-velocity-min", "None"),
+        "no-window": ("--task.ball-velocity-window-s", "0"),
+        "gamma-995": ("--ppo.gamma", "0.995"),
+    },
+}
+
+
+def apply_overrides(cfg: StageConfig, args: tuple[str, ...] | list[str]) -> StageConfig:
+    """`cfg` with command-line style overrides (`--task.approach ball ...`) applied, as the CLI does."""
+    import tyro
+
+    return tyro.cli(StageConfig, default=copy.deepcopy(cfg), args=list(args))
+
+
+def variant_config(stage: str, name: str, device: str = "cuda") -> StageConfig:
+    """A named variant of a stage's defaults (`VARIANTS`); an unknown name is an error."""
+    names = VARIANTS.get(stage, {"default": ()})
+    if name not in names:
+        raise ValueError(f"unknown {stage} variant {name!r}; known: {', '.join(names)}")
+    return apply_overrides(stage_config(stage, device), names[name])
 
 
 def validate(cfg: StageConfig) -> None:
@@ -279,6 +351,12 @@ def validate(cfg: StageConfig) -> None:
                         f"{cfg.scene.field_length} x {cfg.scene.field_width} m field")
     if cfg.task.robot_annulus[0] < cfg.scene.ball_radius + 0.3:
         problems.append("task.robot_annulus inner radius must keep the robot clear of the ball (>= r_ball + 0.3 m)")
+    if cfg.task.approach_gain < 0 or cfg.task.approach_clearance < 0:
+        problems.append("task.approach_gain and task.approach_clearance must be >= 0")
+    if cfg.task.ball_velocity_min is not None and not cfg.task.ball_velocity_min <= 0:
+        problems.append(f"task.ball_velocity_min must be <= 0 (a floor under v_ball . d), got {cfg.task.ball_velocity_min}")
+    if cfg.task.ball_velocity_window_s < 0:
+        problems.append("task.ball_velocity_window_s must be >= 0 (0 credits the ball's velocity always)")
     if cfg.task.episode_length_s <= 0:
         problems.append("task.episode_length_s must be > 0")
     if not 0 < cfg.perception.hfov_deg < 180 or not 0 < cfg.perception.vfov_deg < 180:

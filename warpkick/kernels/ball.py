@@ -8,6 +8,8 @@
   kick per horizontal axis.
 - `detect_goals`: the ball scores when its centre crosses x = goal_x + r (the whole ball over the goal
   line) between the posts and under the crossbar.
+- `track_touches`: control steps since the robot last touched the ball (`NOT_TOUCHED` after a reset
+  or a re-placement), for the ball-velocity reward's credit window.
 """
 
 import warp as wp
@@ -22,6 +24,7 @@ from warpkick.kernels.random import (
 )
 
 REPLACE_CANDIDATES = 16
+NOT_TOUCHED = wp.constant(1 << 30)
 
 
 @wp.func
@@ -197,3 +200,20 @@ def detect_goals(
             hit = 1
     scored[w] = hit
     goals[w] = goals[w] + hit
+
+
+@wp.kernel
+def track_touches(
+    # In:
+    ball_robot_count: wp.array(dtype=int),
+    replaced: wp.array(dtype=int),
+    # In/Out:
+    steps_since_touch: wp.array(dtype=int),
+):
+    w = wp.tid()
+    if ball_robot_count[w] > 0:
+        steps_since_touch[w] = 0
+    elif replaced[w] != 0:
+        steps_since_touch[w] = NOT_TOUCHED
+    else:
+        steps_since_touch[w] = wp.min(steps_since_touch[w] + 1, NOT_TOUCHED)

@@ -1,15 +1,43 @@
-"""Chase commands (paper: Long-Distance Chasing): walk along the robot->ball vector, turn toward it.
+"""Chase commands (paper: Long-Distance Chasing): walk toward a target point, turn toward it.
 
-    v_target = v^x * r_rb / |r_rb|           (world xy)
-    w_target = w^z * sign(theta)             theta = signed angle from the heading to r_rb, in [-pi, pi]
+    v_target = v^x * r / |r|                 (world xy), r = target - robot
+    w_target = w^z * sign(theta)             theta = signed angle from the heading to r, in [-pi, pi]
 
-`yaw_deadband` > 0 commands no turn while |theta| is below it (0 is the paper's plain sign).
+The paper's target is the ball itself (`APPROACH_BALL`). `APPROACH_BEHIND_BALL` (the kick stage's
+choice, see `TaskConfig.approach`) aims at the goal->ball line behind the ball so that the robot
+arrives moving toward the goal (`approach_point`). `yaw_deadband` > 0 commands no turn while |theta|
+is below it (0 is the paper's plain sign).
 """
 
 import warp as wp
 
 from warpkick.kernels.geometry import wrap_to_pi, yaw_of
 from warpkick.kernels.random import STREAM_COMMANDS, rng_key, uniform_range
+
+APPROACH_BALL = 0
+APPROACH_BEHIND_BALL = 1
+APPROACH_MODES = {"ball": APPROACH_BALL, "behind_ball": APPROACH_BEHIND_BALL}
+
+
+@wp.func
+def approach_point(robot: wp.vec2, ball: wp.vec2, goal: wp.vec2, gain: float, clearance: float) -> wp.vec2:
+    """The point to walk to so as to reach the ball moving toward the goal (all world xy).
+
+    With d the ball->goal unit vector and the robot at `behind` along -d and `lateral` across d from
+    the ball: behind the ball (behind > 0) aim at the kick line `gain * |lateral|` behind the ball,
+    which slides onto the ball as the robot lines up (pure pursuit of the line); on the goal side
+    (behind <= 0) aim beside and behind the ball, `clearance` along -d and across on the robot's side,
+    so that the way round does not run through the ball."""
+    to_goal = goal - ball
+    d = to_goal / wp.max(wp.length(to_goal), 1.0e-6)
+    across = wp.vec2(-d[1], d[0])
+    rel = robot - ball
+    behind = -wp.dot(rel, d)
+    lateral = wp.dot(rel, across)
+    if behind > 0.0:
+        return ball - (gain * wp.abs(lateral)) * d
+    side = wp.where(lateral >= 0.0, 1.0, -1.0)
+    return ball + clearance * (side * across - d)
 
 
 @wp.kernel
@@ -18,9 +46,13 @@ def chase_commands(
     base_pos: wp.array(dtype=wp.vec3),
     base_quat: wp.array(dtype=wp.quat),
     ball_pos: wp.array(dtype=wp.vec3),
+    goal_pos: wp.vec2,
     lin_speed: wp.array(dtype=float),
     yaw_rate: wp.array(dtype=float),
     yaw_deadband: float,
+    approach: int,
+    approach_gain: float,
+    approach_clearance: float,
     # Out:
     target_lin_vel_world: wp.array(dtype=wp.vec2),
     target_yaw_rate: wp.array(dtype=float),
@@ -28,8 +60,12 @@ def chase_commands(
 ):
     """The targets the tracking rewards compare against, from the current robot and ball."""
     w = wp.tid()
-    r = ball_pos[w] - base_pos[w]
-    r_xy = wp.vec2(r[0], r[1])
+    robot = wp.vec2(base_pos[w][0], base_pos[w][1])
+    ball = wp.vec2(ball_pos[w][0], ball_pos[w][1])
+    target = ball
+    if approach == APPROACH_BEHIND_BALL:
+        target = approach_point(robot, ball, goal_pos, approach_gain, approach_clearance)
+    r_xy = target - robot
     dist = wp.length(r_xy)
     direction = wp.vec2(0.0, 0.0)
     if dist > 1.0e-4:
@@ -67,8 +103,8 @@ def sample_commands(
     """Per-episode command magnitudes v^x, w^z and gait frequency, uniform in their ranges; phase 0.
 
     `command` is what the policy observes: the magnitudes (v^x, v^y, w^z). Their direction comes from
-    the ball position the policy sees (true for the teacher, perceived for the student); v^y is not
-    used by the chase target and observed as 0."""
+    the ball (and goal) position the policy sees (true for the teacher, perceived for the student);
+    v^y is not used by the chase target and observed as 0."""
     w = wp.tid()
     if not reset[w]:
         return

@@ -28,10 +28,9 @@ def classify_contacts(
     # Out (zeroed before the launch):
     foot_contact_count: wp.array2d(dtype=int),
     collision_count: wp.array(dtype=int),
-    ball_robot_count: wp.array(dtype=int),
 ):
     """One thread per contact slot. A collision is a robot geom other than a foot touching the floor, or
-    the robot touching itself; the ball touching the legs or feet is not one (that is a kick)."""
+    the robot touching itself; the ball touching the robot is not one (`count_ball_touches`)."""
     i = wp.tid()
     if i >= nacon[0]:
         return
@@ -49,5 +48,26 @@ def classify_contacts(
             wp.atomic_add(collision_count, w, 1)
     elif is_robot(a) and is_robot(b):
         wp.atomic_add(collision_count, w, 1)
-    elif (a == GEOM_BALL and is_robot(b)) or (b == GEOM_BALL and is_robot(a)):
-        wp.atomic_add(ball_robot_count, w, 1)
+
+
+@wp.kernel
+def count_ball_touches(
+    # Model:
+    geom_class: wp.array(dtype=int),
+    # Data in:
+    nacon: wp.array(dtype=int),
+    contact_geom: wp.array(dtype=wp.vec2i),
+    contact_worldid: wp.array(dtype=int),
+    # In/Out (zeroed at the start of a control step):
+    ball_robot_count: wp.array(dtype=int),
+):
+    """Adds the ball-robot contacts of one physics substep: launched after every substep, because a
+    kick's contact can last less than a control step and be over by its last substep."""
+    i = wp.tid()
+    if i >= nacon[0]:
+        return
+    g = contact_geom[i]
+    a = geom_class[g[0]]
+    b = geom_class[g[1]]
+    if (a == GEOM_BALL and is_robot(b)) or (b == GEOM_BALL and is_robot(a)):
+        wp.atomic_add(ball_robot_count, contact_worldid[i], 1)

@@ -2,6 +2,7 @@
 
 import warp as wp
 
+from warpkick.kernels.ball import NOT_TOUCHED
 from warpkick.kernels.types import vecj
 
 # per-episode statistics kept after the weighted reward-term sums, in this order
@@ -73,6 +74,7 @@ def clear_episode(
     episode_sums: wp.array2d(dtype=float),
     reach_step: wp.array(dtype=int),
     goals: wp.array(dtype=int),
+    steps_since_touch: wp.array(dtype=int),
 ):
     w = wp.tid()
     if not reset[w]:
@@ -81,6 +83,7 @@ def clear_episode(
         episode_sums[w, i] = 0.0
     reach_step[w] = 0
     goals[w] = 0
+    steps_since_touch[w] = NOT_TOUCHED
 
 
 @wp.kernel

@@ -2,7 +2,7 @@
 
 `REWARD_TABLE` is the single source of every term: its name, its `@wp.func`, its weight in `chase` and
 in `kick`, whether it is a task or a regularization term, and its formula. The env, the docs and the
-notebooks all read it; changing a weight here (or `--task.reward-weights NAME=W`) is all it takes.
+notebooks all read it; changing a weight here (or `--task.reward-weights NAME W`) is all it takes.
 As in Booster Gym the weights are per second: the per-step reward is sum_i w_i * dt * r_i.
 
 `compute_rewards` evaluates all terms for all worlds in one pass and writes the raw term values
@@ -57,6 +57,7 @@ class RewardState:
     ball_in_fov: float
     ball_pos: wp.vec3
     ball_vel: wp.vec3
+    steps_since_touch: int
     goal_pos: wp.vec2
 
 
@@ -68,6 +69,8 @@ class RewardParams:
     swing_period: float
     feet_distance_ref: float
     max_ball_speed_reward: float
+    min_ball_speed_reward: float
+    ball_credit_steps: int
     default_joint_pos: vecj
     joint_lower: vecj
     joint_upper: vecj
@@ -121,9 +124,14 @@ def head_tracking_ball(s: RewardState, p: RewardParams) -> float:
 
 @wp.func
 def ball_velocity(s: RewardState, p: RewardParams) -> float:
+    """The paper's min(6, v . d), floored at `min_ball_speed_reward` and, when `ball_credit_steps` > 0,
+    zero unless the robot touched the ball within that many steps (see TaskConfig.ball_velocity_*)."""
+    if p.ball_credit_steps > 0 and s.steps_since_touch > p.ball_credit_steps:
+        return 0.0
     to_goal = s.goal_pos - wp.vec2(s.ball_pos[0], s.ball_pos[1])
     d = to_goal / wp.max(wp.length(to_goal), 1.0e-6)
-    return wp.min(p.max_ball_speed_reward, wp.dot(wp.vec2(s.ball_vel[0], s.ball_vel[1]), d))
+    v = wp.dot(wp.vec2(s.ball_vel[0], s.ball_vel[1]), d)
+    return wp.clamp(v, p.min_ball_speed_reward, p.max_ball_speed_reward)
 
 
 # --- regularization terms -----------------------------------------------------------------------
@@ -257,19 +265,33 @@ class RewardTerm:
     kick: float
     group: str  # "task" | "regularization"
     formula: str
+    paper_kick: float | None = None
+    """The paper's kick weight where ours differs (the `paper` variant of the kick stage uses it)."""
 
     def weight(self, stage: str) -> float:
+        if stage not in STAGE_COLUMNS:
+            raise ValueError(f"the reward table has no column for stage {stage!r}; it has {', '.join(STAGE_COLUMNS)}")
         return self.chase if stage == "chase" else self.kick
 
 
+STAGE_COLUMNS = ("chase", "kick")
+
+
+# The kick column keeps the chase gait and tracking weights where the paper's table drops them (its
+# values in `paper_kick`): under the paper's, the stand its kick design teaches (checkpoints/kick-paper)
+# is worth more than walking to the ball, and the tracking terms are too weak to lead round it to the
+# kick side (the reward landscape: `python -m warpkick.eval.landscape`, tests/test_landscape.py).
 T, R = "task", "regularization"
 REWARD_TABLE: tuple[RewardTerm, ...] = (
-    RewardTerm("chase_lin_vel", chase_lin_vel, 2.0, 0.5, T, "exp(-|v_target - v_xy|^2 / sigma)"),
-    RewardTerm("chase_ang_vel", chase_ang_vel, 2.0, 0.5, T, "exp(-(w_target - w_z)^2 / sigma)"),
-    RewardTerm("feet_swing", feet_swing, 3.0, 0.0, T, "sum_feet 1[swing window of phi] * 1[foot off the floor]"),
-    RewardTerm("arm_swing", arm_swing, 1.0, 0.0, T, "sum 1[leg swing window] * 1[opposite arm swings forward]"),
+    RewardTerm("chase_lin_vel", chase_lin_vel, 2.0, 2.0, T, "exp(-|v_target - v_xy|^2 / sigma)", paper_kick=0.5),
+    RewardTerm("chase_ang_vel", chase_ang_vel, 2.0, 2.0, T, "exp(-(w_target - w_z)^2 / sigma)", paper_kick=0.5),
+    RewardTerm("feet_swing", feet_swing, 3.0, 3.0, T, "sum_feet 1[swing window of phi] * 1[foot off the floor]",
+               paper_kick=0.0),
+    RewardTerm("arm_swing", arm_swing, 1.0, 1.0, T, "sum 1[leg swing window] * 1[opposite arm swings forward]",
+               paper_kick=0.0),
     RewardTerm("head_tracking_ball", head_tracking_ball, 1.0, 1.0, T, "1[ball in the head camera's FOV]"),
-    RewardTerm("ball_velocity", ball_velocity, 0.0, 4.0, T, "min(6, v_ball_xy . d)"),
+    RewardTerm("ball_velocity", ball_velocity, 0.0, 4.0, T,
+               "clip(v_ball_xy . d, v_min, 6) [* 1[touched within the window]]"),
     RewardTerm("survival", survival, 1.0, 1.0, R, "1"),
     RewardTerm("base_height", base_height, -20.0, -20.0, R, "(h_des - h)^2"),
     RewardTerm("orientation", orientation, -5.0, -5.0, R, "|g_xy|^2"),
@@ -307,10 +329,16 @@ def step_weights(stage: str, control_dt: float, overrides: dict[str, float] | No
     return np.array([overrides.get(t.name, t.weight(stage)) * control_dt for t in REWARD_TABLE], dtype=np.float32)
 
 
+def paper_kick_weights() -> dict[str, float]:
+    """The paper's kick weights where the kick column differs from them."""
+    return {t.name: t.paper_kick for t in REWARD_TABLE if t.paper_kick is not None}
+
+
 def markdown_table() -> str:
     """The table as Markdown, for the docs and notebooks."""
-    rows = ["| term | group | chase | kick | formula |", "|---|---|---|---|---|"]
-    rows += [f"| `{t.name}` | {t.group} | {t.chase:g} | {t.kick:g} | {t.formula} |" for t in REWARD_TABLE]
+    rows = ["| term | group | chase | kick | kick (paper) | formula |", "|---|---|---|---|---|---|"]
+    rows += [f"| `{t.name}` | {t.group} | {t.chase:g} | {t.kick:g} | {'' if t.paper_kick is None else f'{t.paper_kick:g}'}"
+             f" | {t.formula} |" for t in REWARD_TABLE]
     return "\n".join(rows)
 
 
@@ -345,6 +373,7 @@ def compute_rewards(
     ball_in_fov: wp.array(dtype=float),
     ball_pos: wp.array(dtype=wp.vec3),
     ball_vel: wp.array(dtype=wp.vec3),
+    steps_since_touch: wp.array(dtype=int),
     goal_pos: wp.vec2,
     params: RewardParams,
     step_weight: wp.array(dtype=float),
@@ -389,6 +418,7 @@ def compute_rewards(
     s.ball_in_fov = ball_in_fov[w]
     s.ball_pos = ball_pos[w]
     s.ball_vel = ball_vel[w]
+    s.steps_since_touch = steps_since_touch[w]
     s.goal_pos = goal_pos
 
     task = float(0.0)

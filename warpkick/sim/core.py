@@ -182,7 +182,7 @@ class SimCore:
             self.contact_overflow_total = wp.zeros(1, dtype=int)
             self.foot_contact_count = wp.zeros((n, 2), dtype=int)
             self.collision_count = wp.zeros(n, dtype=int)
-            self.ball_robot_count = wp.zeros(n, dtype=int)
+            self.ball_robot_count = wp.zeros(n, dtype=int)  # summed over the last control step's substeps
             self.trunk_mass_scale = wp.ones(n, dtype=float)
             self.trunk_com_offset = wp.zeros(n, dtype=wp.vec3)
             self.ball_mass = wp.full(n, float(self.mjm.body_mass[ix.ball_body]), dtype=float)
@@ -251,12 +251,14 @@ class SimCore:
         wp.launch(control.actions_to_targets, dim=self.nworld, device=self.device, inputs=[
             self.action, self.default_joint_pos, cfg.control.action_scale, cfg.control.action_clip,
         ], outputs=[self.q_target_prev, self.q_target, self.power_abs])
+        self.ball_robot_count.zero_()
         for k in range(cfg.sim.substeps):
             wp.launch(control.pd_torque, dim=self.nworld, device=self.device, inputs=[
                 self.joint_qposadr, self.joint_dofadr, self.effort_limit, d.qpos, d.qvel, k, cfg.sim.substeps,
                 self.q_target, self.q_target_prev, self.kp, self.kd, self.delay_substeps,
             ], outputs=[d.ctrl, self.torque, self.power_abs])
             mjw.step(m, d)
+            self.count_ball_touches()
         self.classify_contacts()
         wp.launch(health.check_worlds, dim=self.nworld, device=self.device, inputs=[
             d.qpos, d.qvel, d.overflow, CONSTRAINT_OVERFLOW, CONTACT_OVERFLOW, MAX_ABS_QVEL,
@@ -265,13 +267,20 @@ class SimCore:
                   inputs=[self.episode_step, self.counter])
 
     def classify_contacts(self) -> None:
+        """Foot contacts and penalized collisions of the current contact list."""
         d = self.data
         self.foot_contact_count.zero_()
         self.collision_count.zero_()
-        self.ball_robot_count.zero_()
         wp.launch(contacts.classify_contacts, dim=d.naconmax, device=self.device, inputs=[
             self.geom_class, d.nacon, d.contact.geom, d.contact.worldid,
-        ], outputs=[self.foot_contact_count, self.collision_count, self.ball_robot_count])
+        ], outputs=[self.foot_contact_count, self.collision_count])
+
+    def count_ball_touches(self) -> None:
+        """Adds the current contact list's ball-robot contacts to `ball_robot_count`."""
+        d = self.data
+        wp.launch(contacts.count_ball_touches, dim=d.naconmax, device=self.device, inputs=[
+            self.geom_class, d.nacon, d.contact.geom, d.contact.worldid,
+        ], outputs=[self.ball_robot_count])
 
     # --- masked reset ----------------------------------------------------------------------------
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import warp as wp
 
 from warpkick.config import StageConfig
@@ -38,7 +39,6 @@ class StrikerTask:
         n = core.nworld
         self.max_episode_steps = core.steps(cfg.task.episode_length_s)
         self.goal_pos = wp.vec2(cfg.scene.goal_x, 0.0)
-        self.step_weight_np = rewards.step_weights(cfg.stage, cfg.sim.control_dt, cfg.task.reward_weights)
         p = cfg.perception
         self.ball_period_steps = max(1, int(round(1.0 / (p.ball_rate_hz * cfg.sim.control_dt))))
         with wp.ScopedDevice(self.device):
@@ -66,17 +66,13 @@ class StrikerTask:
             self.fixed_robot = wp.zeros(n, dtype=wp.vec3)
             self.lin_speed, self.yaw_rate, self.gait_frequency, self.gait_phase = zf(), zf(), zf(), zf()
             self.gait_obs = wp.zeros(n, dtype=wp.vec2)
-            self.target_lin_vel_world = wp.zeros(n, dtype=wp.vec2)
-            self.target_yaw_rate, self.heading_error = zf(), zf()
             self.command = z3()
             self.ball_in_fov = zf()
             self.ball_next_update = zi()
             self.ball_obs_base = wp.zeros(n, dtype=wp.vec2)
             self.goal_obs_base = wp.zeros(n, dtype=wp.vec2)
             self.scored, self.goals, self.replaced, self.ball_pushed = zi(), zi(), zi(), zi()
-            self.terms = wp.zeros((n, rewards.NUM_TERMS), dtype=float)
-            self.task_reward, self.regularization_reward, self.reward = zf(), zf(), zf()
-            self.step_weight = wp.array(self.step_weight_np, dtype=float)
+            self.steps_since_touch = wp.full(n, ball.NOT_TOUCHED, dtype=int)
             self.done = wp.zeros(n, dtype=bool)
             self.time_out = wp.zeros(n, dtype=bool)
             self.episode_sums = wp.zeros((n, rewards.NUM_TERMS + len(EPISODE_EXTRAS)), dtype=float)
@@ -87,25 +83,18 @@ class StrikerTask:
             self.student_obs = wp.zeros((n, observations.STUDENT_DIM), dtype=float)
             self.history = wp.zeros((n, observations.HISTORY_LENGTH, observations.STUDENT_DIM), dtype=float)
             self.history_head = zi()
-        self.params = self._reward_params()
+        self.scorer = RewardScorer(self, cfg)
+        s = self.scorer
+        self.target_lin_vel_world, self.target_yaw_rate, self.heading_error = (
+            s.target_lin_vel_world, s.target_yaw_rate, s.heading_error)
+        self.terms, self.task_reward, self.regularization_reward, self.reward = (
+            s.terms, s.task_reward, s.regularization_reward, s.reward)
+        self.step_weight, self.params = s.step_weight, s.params
+        self.other_scorers: list[RewardScorer] = []
 
-    def _reward_params(self) -> rewards.RewardParams:
-        cfg = self.cfg
-        p = rewards.RewardParams()
-        p.control_dt = cfg.sim.control_dt
-        p.tracking_sigma = cfg.task.tracking_sigma
-        p.base_height_target = cfg.task.base_height_target
-        p.swing_period = cfg.task.swing_period
-        p.feet_distance_ref = cfg.task.feet_distance_ref
-        p.max_ball_speed_reward = 6.0
-        p.default_joint_pos = vecj(*t1.DEFAULT_JOINT_POS.tolist())
-        p.joint_lower = vecj(*t1.JOINT_RANGE[:, 0].tolist())
-        p.joint_upper = vecj(*t1.JOINT_RANGE[:, 1].tolist())
-        p.effort_limit = vecj(*t1.EFFORT_LIMIT.tolist())
-        p.upper_body_mask = vecj(*[float(n in t1.UPPER_BODY_JOINTS) for n in t1.JOINT_NAMES])
-        p.left_shoulder_pitch = t1.JOINT_NAMES.index(t1.SHOULDER_PITCH[0])
-        p.right_shoulder_pitch = t1.JOINT_NAMES.index(t1.SHOULDER_PITCH[1])
-        return p
+    @property
+    def step_weight_np(self) -> np.ndarray:
+        return self.scorer.step_weight_np
 
     def fix_placements(self, ball_xy, robot_pose=None) -> None:
         """Every following reset puts world w's ball at ball_xy[w] and, if given, the robot at
@@ -118,8 +107,7 @@ class StrikerTask:
     def set_reward_weights(self, weights: dict[str, float]) -> None:
         """Change reward weights (per second) in place; a captured graph sees the new values."""
         merged = {**self.cfg.task.reward_weights, **weights}
-        self.step_weight_np = rewards.step_weights(self.cfg.stage, self.cfg.sim.control_dt, merged)
-        self.step_weight.assign(self.step_weight_np)
+        self.scorer.set_step_weights(rewards.step_weights(self.cfg.stage, self.cfg.sim.control_dt, merged))
         self.cfg.task.reward_weights = merged
 
     # --- launches --------------------------------------------------------------------------------
@@ -156,26 +144,24 @@ class StrikerTask:
             ix.ball_dofadr, core.seed, core.counter, core.episode_step, core.steps(cfg.task.ball_push_interval_s),
             cfg.task.ball_push_speed,
         ], [d.qvel, self.ball_vel, self.ball_pushed])
+        self._launch(ball.track_touches, [core.ball_robot_count, self.replaced], [self.steps_since_touch])
 
     def compute_rewards(self) -> None:
         cfg = self.cfg
-        self._launch(commands.chase_commands, [
-            self.base_pos, self.base_quat, self.ball_pos, self.lin_speed, self.yaw_rate, cfg.task.yaw_deadband,
-        ], [self.target_lin_vel_world, self.target_yaw_rate, self.heading_error])
         self._launch(rewards.advance_gait, [self.gait_frequency, cfg.sim.control_dt], [self.gait_phase, self.gait_obs])
         self._launch(perception.ball_visibility, [
             self.ball_pos, self.camera_pos, self.camera_rot, *self._fov_args(),
         ], [self.ball_in_fov])
-        core = self.core
-        self._launch(rewards.compute_rewards, [
-            self.target_lin_vel_world, self.target_yaw_rate, self.base_pos, self.base_quat, self.base_lin_vel_world,
-            self.base_lin_vel_world_prev, self.base_ang_vel_world, self.base_ang_vel_world_prev,
-            self.base_lin_vel_base, self.base_ang_vel_base, self.gravity_base, self.joint_pos, self.joint_vel,
-            self.joint_vel_prev, core.torque, core.action, self.action_prev, core.foot_contact_count, self.feet_pos,
-            self.feet_vel, self.feet_yaw, self.feet_roll, core.collision_count, self.gait_phase, self.gait_frequency,
-            self.ball_in_fov, self.ball_pos, self.ball_vel, self.goal_pos, self.params, self.step_weight,
-            int(cfg.task.only_positive_rewards),
-        ], [self.terms, self.task_reward, self.regularization_reward, self.reward])
+        self.scorer.score()
+        for other in self.other_scorers:
+            other.score()
+
+    def add_scorer(self, cfg: StageConfig) -> RewardScorer:
+        """Also score every step with the reward design of `cfg` (before the first step: a captured
+        graph would not see a later one)."""
+        scorer = RewardScorer(self, cfg)
+        self.other_scorers.append(scorer)
+        return scorer
 
     def _fov_args(self):
         p = self.cfg.perception
@@ -212,7 +198,8 @@ class StrikerTask:
                      [self.ball_next_update])
         self._launch(observations.clear_history, [mask], [self.history, self.history_head],
                      dim=(core.nworld, observations.HISTORY_LENGTH))
-        self._launch(episode.clear_episode, [mask], [self.episode_sums, self.reach_step, self.goals])
+        self._launch(episode.clear_episode, [mask],
+                     [self.episode_sums, self.reach_step, self.goals, self.steps_since_touch])
 
     def observe(self) -> None:
         """State of the new and continuing episodes -> perception -> observations; then prev <- now."""
@@ -262,3 +249,69 @@ class StrikerTask:
         out = {name: float(v) / count for name, v in zip(names, sums)}
         out["episode/count"] = count
         return out
+
+
+def reward_params(cfg: StageConfig, control_steps) -> rewards.RewardParams:
+    """The reward kernel's parameters from a stage config (`control_steps`: seconds -> control steps)."""
+    p = rewards.RewardParams()
+    p.control_dt = cfg.sim.control_dt
+    p.tracking_sigma = cfg.task.tracking_sigma
+    p.base_height_target = cfg.task.base_height_target
+    p.swing_period = cfg.task.swing_period
+    p.feet_distance_ref = cfg.task.feet_distance_ref
+    p.max_ball_speed_reward = 6.0
+    p.min_ball_speed_reward = -1.0e30 if cfg.task.ball_velocity_min is None else cfg.task.ball_velocity_min
+    p.ball_credit_steps = control_steps(cfg.task.ball_velocity_window_s)
+    p.default_joint_pos = vecj(*t1.DEFAULT_JOINT_POS.tolist())
+    p.joint_lower = vecj(*t1.JOINT_RANGE[:, 0].tolist())
+    p.joint_upper = vecj(*t1.JOINT_RANGE[:, 1].tolist())
+    p.effort_limit = vecj(*t1.EFFORT_LIMIT.tolist())
+    p.upper_body_mask = vecj(*[float(n in t1.UPPER_BODY_JOINTS) for n in t1.JOINT_NAMES])
+    p.left_shoulder_pitch = t1.JOINT_NAMES.index(t1.SHOULDER_PITCH[0])
+    p.right_shoulder_pitch = t1.JOINT_NAMES.index(t1.SHOULDER_PITCH[1])
+    return p
+
+
+class RewardScorer:
+    """One reward design (the reward side of a stage config: weights, clip, ball-velocity bound and
+    window, command target) scoring the task's current state into its own arrays. The task owns the
+    one of its config; `warpkick.eval.landscape` adds others to score other designs on the same
+    rollouts (the design does not change what is simulated)."""
+
+    def __init__(self, task: StrikerTask, cfg: StageConfig):
+        self.task = task
+        self.cfg = cfg
+        n = task.core.nworld
+        self.params = reward_params(cfg, task.core.steps)
+        self.step_weight_np = rewards.step_weights(cfg.stage, cfg.sim.control_dt, cfg.task.reward_weights)
+        with wp.ScopedDevice(task.device):
+            self.step_weight = wp.array(self.step_weight_np, dtype=float)
+            self.target_lin_vel_world = wp.zeros(n, dtype=wp.vec2)
+            self.target_yaw_rate = wp.zeros(n, dtype=float)
+            self.heading_error = wp.zeros(n, dtype=float)
+            self.terms = wp.zeros((n, rewards.NUM_TERMS), dtype=float)
+            self.task_reward = wp.zeros(n, dtype=float)
+            self.regularization_reward = wp.zeros(n, dtype=float)
+            self.reward = wp.zeros(n, dtype=float)
+
+    def set_step_weights(self, step_weight: np.ndarray) -> None:
+        self.step_weight_np = step_weight
+        self.step_weight.assign(step_weight)
+
+    def score(self) -> None:
+        """The chase commands and every reward term of the current state (after `compute_rewards`'
+        gait and visibility updates)."""
+        task, core, t = self.task, self.task.core, self.cfg.task
+        task._launch(commands.chase_commands, [
+            task.base_pos, task.base_quat, task.ball_pos, task.goal_pos, task.lin_speed, task.yaw_rate,
+            t.yaw_deadband, commands.APPROACH_MODES[t.approach], t.approach_gain, t.approach_clearance,
+        ], [self.target_lin_vel_world, self.target_yaw_rate, self.heading_error])
+        task._launch(rewards.compute_rewards, [
+            self.target_lin_vel_world, self.target_yaw_rate, task.base_pos, task.base_quat, task.base_lin_vel_world,
+            task.base_lin_vel_world_prev, task.base_ang_vel_world, task.base_ang_vel_world_prev,
+            task.base_lin_vel_base, task.base_ang_vel_base, task.gravity_base, task.joint_pos, task.joint_vel,
+            task.joint_vel_prev, core.torque, core.action, task.action_prev, core.foot_contact_count, task.feet_pos,
+            task.feet_vel, task.feet_yaw, task.feet_roll, core.collision_count, task.gait_phase, task.gait_frequency,
+            task.ball_in_fov, task.ball_pos, task.ball_vel, task.steps_since_touch, task.goal_pos, self.params,
+            self.step_weight, int(t.only_positive_rewards),
+        ], [self.terms, self.task_reward, self.regularization_reward, self.reward])

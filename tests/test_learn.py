@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -163,32 +162,43 @@ def test_a_short_chase_run_writes_a_checkpoint_and_logs(chase_run):
 def test_resume_continues_with_the_same_optimizer_and_normalizer(chase_run):
     tmp, path = chase_run
     ckpt = load_checkpoint(path)
-    runner = Runner(tiny("chase", tmp, "chase", resume=str(path), iterations=3))
+    runner = Runner(tiny("chase", tmp, "resumed", resume=str(path), iterations=3))
     assert runner.iteration == 2
     opt = runner.ppo.optimizer.state_dict()
     for k, state in ckpt["optimizer"]["state"].items():
         torch.testing.assert_close(opt["state"][k]["exp_avg"], state["exp_avg"])
     torch.testing.assert_close(runner.normalizer.mean, ckpt["normalizer"]["mean"])
     assert runner.ppo.learning_rate == ckpt["learning_rate"]
-    runner.learn()
-    assert load_checkpoint(path)["iteration"] == 3
+    resumed = runner.learn()
+    assert load_checkpoint(resumed)["iteration"] == 3 and resumed.parent == tmp / "resumed"
+    assert load_checkpoint(path)["iteration"] == 2  # a resumed run writes its own folder
+
+
+class FakeClock:
+    """Wall-clock time that passes only when a test says so."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
 
 
 def test_budget_is_not_spent_by_a_slow_first_iteration(tmp_path):
-    runner = Runner(tiny("chase", tmp_path, "budget", iterations=1000, save_interval=1000, max_minutes=7.5 / 60))
+    clock = FakeClock()
+    runner = Runner(tiny("chase", tmp_path, "budget", iterations=1000, save_interval=1000, max_minutes=20 / 60),
+                    clock=clock)
     rollout = runner.rollout
 
-    def compiling_first(obs):
-        if runner.iteration == 0:
-            time.sleep(4.0)  # as kernel compilation and graph capture on a cold GPU host
+    def timed_rollout(obs):
+        # 10 s for the first iteration (kernel compilation and graph capture on a cold GPU host), then 5 s each
+        clock.now += 10.0 if runner.iteration == 0 else 5.0
         return rollout(obs)
 
-    runner.rollout = compiling_first
-    start = time.time()
+    runner.rollout = timed_rollout
     path = runner.learn()
-    iterations = load_checkpoint(path)["iteration"]
-    assert iterations >= 2, "the first iteration's 4 s was projected onto the next one"
-    assert time.time() - start < 7.5 + 3.0  # and the budget still holds
+    # 10 s, 15 s, 20 s: projecting the first 10 s onto the next iteration would stop at 1; a third would end past 20 s
+    assert load_checkpoint(path)["iteration"] == 3 and clock.now == 20.0
 
 
 def test_sigterm_stops_the_run_and_saves_it(tmp_path):
@@ -210,9 +220,9 @@ def test_sigterm_stops_the_run_and_saves_it(tmp_path):
 def test_the_card_of_a_continued_run_names_its_origin_and_how_to_reproduce_it(chase_run, tmp_path):
     _, path = chase_run
     done = load_checkpoint(path)["iteration"]
-    Runner(tiny("chase", tmp_path, "continued", resume=str(path), iterations=done + 1)).learn()
+    continued = Runner(tiny("chase", tmp_path, "continued", resume=str(path), iterations=done + 1)).learn()
     evaluation = tmp_path / "eval"
-    assert eval_main(["--checkpoint", str(path), "--protocol", "real", "--episode-s", "0.1", "--device", "cpu",
+    assert eval_main(["--checkpoint", str(continued), "--protocol", "real", "--episode-s", "0.1", "--device", "cpu",
                       "--out", str(evaluation)]) == 0
     card = write_card(tmp_path / "continued", tmp_path / "card", eval_dirs=[evaluation], notes="two legs")
     text = card.read_text()

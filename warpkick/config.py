@@ -197,6 +197,8 @@ class RunnerConfig:
     """Checkpoint whose policy warm-starts this stage (kick from a chase teacher)."""
     log_interval: int = 1
     """Print a progress line every this many iterations."""
+    overwrite: bool = False
+    """Replace the run in an existing run folder (its checkpoint, config, metrics and events are removed)."""
 
 
 @dataclasses.dataclass
@@ -252,15 +254,30 @@ def stage_config(stage: str, device: str = "cuda") -> StageConfig:
     return cfg
 
 
+def _non_finite(value, name: str) -> list[str]:
+    """'name = value' for every inf / NaN number in a config value (nested in tuples and dicts)."""
+    if isinstance(value, dict):
+        return [p for k, v in value.items() for p in _non_finite(v, f"{name}.{k}")]
+    if isinstance(value, (tuple, list)):
+        return [p for v in value for p in _non_finite(v, name)]
+    return [f"{name} = {value}"] if isinstance(value, float) and not math.isfinite(value) else []
+
+
 def validate(cfg: StageConfig) -> None:
     """Refuse values that would silently corrupt a run, with what to do instead."""
-    problems = []
+    from warpkick.kernels.rewards import TERM_NAMES
+
+    problems = [f"{p} is not a finite number" for section, values in cfg.to_dict().items()
+                for p in _non_finite(values, section)]
+    unknown = sorted(set(cfg.task.reward_weights) - set(TERM_NAMES))
+    if unknown:
+        problems.append(f"unknown reward terms {unknown} in task.reward_weights; the table has: {', '.join(TERM_NAMES)}")
     sim = cfg.sim
     if sim.nworld < 1:
         problems.append(f"sim.nworld must be >= 1, got {sim.nworld}")
     if sim.dt <= 0 or sim.substeps < 1:
         problems.append(f"sim.dt must be > 0 and sim.substeps >= 1, got {sim.dt} and {sim.substeps}")
-    if not 0.0 < sim.control_dt <= 0.1:
+    elif not 0.0 < sim.control_dt <= 0.1:
         problems.append(f"control period dt*substeps = {sim.control_dt:.4f} s is outside (0, 0.1]")
     lo, hi = cfg.control.delay_substeps
     if not 0 <= lo <= hi < sim.substeps:
@@ -285,7 +302,7 @@ def validate(cfg: StageConfig) -> None:
         problems.append("perception fields of view must be in (0, 180) degrees")
     if cfg.perception.c_vel <= 0 or cfg.perception.c_min < 0:
         problems.append("perception.c_vel must be > 0 and perception.c_min >= 0")
-    if not 0 < cfg.perception.ball_rate_hz <= 1.0 / sim.control_dt:
+    if sim.control_dt > 0 and not 0 < cfg.perception.ball_rate_hz <= 1.0 / sim.control_dt:
         problems.append(f"perception.ball_rate_hz must be in (0, {1.0 / sim.control_dt:.0f}]")
     ppo = cfg.ppo
     if not 0 < ppo.gamma <= 1 or not 0 <= ppo.lam <= 1:
@@ -296,7 +313,13 @@ def validate(cfg: StageConfig) -> None:
     for value, name in ((ppo.learning_rate, "learning_rate"), (ppo.init_noise_std, "init_noise_std")):
         if not math.isfinite(value) or value <= 0:
             problems.append(f"ppo.{name} must be a positive number, got {value}")
-    if cfg.runner.iterations < 1 or cfg.runner.steps_per_env < 1:
-        problems.append("runner.iterations and runner.steps_per_env must be >= 1")
+    r = cfg.runner
+    for name in ("iterations", "steps_per_env", "save_interval", "log_interval"):
+        if getattr(r, name) < 1:
+            problems.append(f"runner.{name} must be >= 1, got {getattr(r, name)}")
+    if r.max_minutes < 0:
+        problems.append(f"runner.max_minutes must be >= 0 (0: no budget), got {r.max_minutes}")
+    if len(problems) == 1:
+        raise ValueError(f"invalid config: {problems[0]}")
     if problems:
         raise ValueError("invalid config:\n  - " + "\n  - ".join(problems))

@@ -8,6 +8,7 @@ Small runs for a CPU: `--grid-step 4 --trials 2`.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 
@@ -16,7 +17,16 @@ import tyro
 from warpkick import quiet_warp
 from warpkick.eval import metrics, report
 from warpkick.eval.protocol import EvalConfig, run_trials
-from warpkick.learn.checkpoint import CheckpointError, current_commit, hardware_name
+from warpkick.learn.checkpoint import (
+    CheckpointError,
+    all_finite,
+    current_commit,
+    file_digest,
+    hardware_name,
+    load_checkpoint,
+)
+from warpkick.learn.run_folder import check_writable
+from warpkick.learn.runner import checked_device
 
 
 def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, dict]:
@@ -29,6 +39,7 @@ def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, 
     ckpt = raw["ckpt"]
     result = {
         "checkpoint": str(path), "stage": ckpt["stage"], "protocol": cfg.protocol,
+        "checkpoint_sha256": file_digest(path),
         "checkpoint_commit": ckpt.get("commit"), "checkpoint_iteration": ckpt.get("iteration"),
         "checkpoint_env_steps": ckpt.get("env_steps"), "eval_commit": current_commit(), "device": raw["device"],
         "hardware": hardware_name(raw["device"]),
@@ -39,6 +50,20 @@ def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, 
     return result, raw
 
 
+def check_inputs(cfg: EvalConfig, paths: list[str], out: Path) -> None:
+    """Refuse what would otherwise fail after an env is built or an evaluation has run; warn of a policy
+    whose weights hold inf/NaN (its actions are not finite: every trial fails and counts as a fall)."""
+    if not (math.isfinite(cfg.episode_s) and cfg.episode_s > 0):
+        raise ValueError(f"--episode-s must be a number > 0, got {cfg.episode_s}")
+    checked_device(cfg.device)
+    for path in paths:
+        ckpt = load_checkpoint(path)
+        if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
+            print(f"warning: {path} holds inf/NaN weights (a run that diverged): its actions are not finite, so "
+                  "every trial fails and counts as a fall", file=sys.stderr)
+    check_writable(out, "give another --out")
+
+
 def main(argv: list[str] | None = None) -> int:
     quiet_warp()
     cfg = tyro.cli(EvalConfig, args=sys.argv[1:] if argv is None else argv, description=__doc__)
@@ -47,12 +72,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     paths = [cfg.checkpoint, *cfg.compare]
     out = Path(cfg.out) if cfg.out else Path(cfg.checkpoint).resolve().parent / f"eval-{cfg.protocol}"
-    out.mkdir(parents=True, exist_ok=True)
     results, labels = [], report.policy_labels(paths)
     try:
+        check_inputs(cfg, paths, out)
         for i, path in enumerate(paths):
             result, raw = evaluate(cfg, path, record_worlds=cfg.video if i == 0 else 0)
             results.append(result)
+            out.mkdir(parents=True, exist_ok=True)
             name = "metrics.json" if i == 0 else f"metrics-{Path(path).stem}-{i}.json"
             report.write_metrics(out / name, result)
             if result["grid_shape"] is not None:

@@ -2,9 +2,13 @@
 
 Every field of `warpkick.config.StageConfig` is an option (`--help` lists them with their docs), e.g.
 `--sim.nworld 8192 --runner.max-minutes 20 --task.reward-weights ball_velocity 5.0`; `--init`,
-`--resume`, `--max-minutes`, `--iterations`, `--nworld` and `--device` are short for `--runner.init`,
-`--runner.resume`, `--runner.max-minutes`, `--runner.iterations`, `--sim.nworld` and `--sim.device`.
-The device is CUDA when there is one, else the CPU with a small configuration that finishes in minutes.
+`--resume`, `--max-minutes`, `--iterations`, `--nworld`, `--device` and `--overwrite` are short for
+`--runner.init`, `--runner.resume`, `--runner.max-minutes`, `--runner.iterations`, `--sim.nworld`,
+`--sim.device` and `--runner.overwrite`. The device is CUDA when there is one, else the CPU with a
+small configuration that checks in minutes that everything runs (a smoke run; it trains no policy).
+
+`--resume CKPT` continues the run of CKPT with its own config: only the options given here change it
+(each change is printed and recorded in the new run's parent.json), and it writes a new run folder.
 """
 
 from __future__ import annotations
@@ -16,12 +20,14 @@ import tyro
 
 from warpkick import quiet_warp
 from warpkick.config import STAGES, StageConfig, stage_config
-from warpkick.learn.checkpoint import CheckpointError
+from warpkick.learn.checkpoint import load_checkpoint
+from warpkick.learn.resume import resumed_config
 
 LATER_STAGES = ("distill", "adapt")
 # short forms of the runner options that every run uses
 ALIASES = {"--init": "--runner.init", "--resume": "--runner.resume", "--max-minutes": "--runner.max-minutes",
-           "--iterations": "--runner.iterations", "--nworld": "--sim.nworld", "--device": "--sim.device"}
+           "--iterations": "--runner.iterations", "--nworld": "--sim.nworld", "--device": "--sim.device",
+           "--overwrite": "--runner.overwrite"}
 
 
 def expand_aliases(argv: list[str]) -> list[str]:
@@ -32,7 +38,26 @@ def expand_aliases(argv: list[str]) -> list[str]:
     return out
 
 
+def given_fields(argv: list[str]) -> set[str]:
+    """The config fields named on the command line ('section.field'), whatever value they were given."""
+    fields = {"stage"} | {f"{section}.{name}" for section, values in StageConfig().to_dict().items()
+                          if isinstance(values, dict) for name in values}
+    given = set()
+    for arg in argv:
+        if not arg.startswith("--"):
+            continue
+        name = arg[2:].partition("=")[0].replace("-", "_")
+        section, _, field = name.rpartition(".")
+        if name not in fields and field.startswith("no_"):  # tyro's --section.no-flag of a bool
+            name = f"{section}.{field[3:]}"
+        if name in fields:
+            given.add(name)
+    return given
+
+
 def parse_config(argv: list[str]) -> StageConfig:
+    """The run's config: the stage defaults and the options, or, with --resume, the checkpoint's config
+    and the options. A ValueError (CheckpointError) says what is wrong with them."""
     argv = expand_aliases(argv)
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--stage", default="chase")
@@ -42,26 +67,35 @@ def parse_config(argv: list[str]) -> StageConfig:
         raise SystemExit(f"stage {known.stage!r} is not implemented yet; available: {', '.join(STAGES)}")
     if known.stage not in STAGES:
         raise SystemExit(f"unknown stage {known.stage!r}; available: {', '.join(STAGES)}")
-    from warpkick.sim.core import resolve_device
+    from warpkick.learn.runner import checked_device
 
-    defaults = stage_config(known.stage, resolve_device(known.device))
-    return tyro.cli(StageConfig, default=defaults, args=argv, description=__doc__)
+    defaults = stage_config(known.stage, checked_device(known.device))
+    cfg = tyro.cli(StageConfig, default=defaults, args=argv, description=__doc__)
+    if cfg.runner.resume:
+        cfg = resumed_config(cfg, given_fields(argv), load_checkpoint(cfg.runner.resume))
+    return cfg
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     quiet_warp()
-    cfg = parse_config(argv)
-    from warpkick.learn.runner import Runner
+    from warpkick.learn.run_folder import RunFolderError
+    from warpkick.learn.runner import NonFiniteError, Runner
 
-    print(f"[{cfg.stage}] building {cfg.sim.nworld} worlds (a first run compiles Warp kernels: about a minute)",
-          flush=True)
     try:
+        cfg = parse_config(argv)
         runner = Runner(cfg)
-    except (CheckpointError, ValueError) as e:
+    except ValueError as e:  # a bad option, checkpoint or run folder, found before anything is built or written
         print(f"error: {e}", file=sys.stderr)
         return 2
-    runner.learn()
+    try:
+        runner.learn()
+    except RunFolderError as e:  # another run took the folder while this one was being built
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except NonFiniteError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     return 0
 
 

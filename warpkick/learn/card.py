@@ -1,8 +1,10 @@
 """Write a checkpoint's card: `python -m warpkick.learn.card RUN_DIR --eval EVAL_DIR --out checkpoints/kick`.
 
-Copies the checkpoint, draws the learning curve from the run's metrics.jsonl and writes card.md:
+Copies the checkpoint, draws the learning curve from the run's metrics.jsonl and writes README.md:
 stage, config (the non-default fields and the full JSON), commit, GPU, wall time, env steps, the final
 training statistics and the evaluation's overall metrics, and the command that reproduces the run.
+A card already in --out (a shipped checkpoint) is replaced only with --overwrite, and an evaluation
+is accepted only if it evaluated this very checkpoint; both are checked before anything is written.
 """
 
 from __future__ import annotations
@@ -10,28 +12,28 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from warpkick.config import StageConfig, stage_config
-from warpkick.learn.checkpoint import load_checkpoint
+from warpkick.learn.checkpoint import file_digest, load_checkpoint
+from warpkick.learn.resume import config_changes
+from warpkick.learn.run_folder import check_writable
 
 CURVES = (("train/mean_step_reward", "mean reward per step"), ("episode/length_s", "episode length [s]"),
           ("episode/reached_ball_10s", "reached ball in 10 s"), ("episode/fell", "fell"),
           ("episode/goals", "goals per episode"), ("perf/env_steps_per_s", "env steps/s"))
 
 
+class CardError(ValueError):
+    """A card that would overwrite another or show an evaluation of another checkpoint."""
+
+
 def changed_fields(cfg: StageConfig) -> dict:
     """Fields that differ from the stage's CUDA defaults, as 'section.field': value."""
-    default = stage_config(cfg.stage, "cuda").to_dict()
-    out = {}
-    for section, values in cfg.to_dict().items():
-        if isinstance(values, dict):
-            for k, v in values.items():
-                if default[section].get(k) != v:
-                    out[f"{section}.{k}"] = v
-    return out
+    return {k: new for k, (_, new) in config_changes(stage_config(cfg.stage, "cuda").to_dict(), cfg.to_dict()).items()}
 
 
 def running_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -66,7 +68,7 @@ def plot_curves(rows: list[dict], path: Path, title: str) -> None:
 def cli_command(cfg: StageConfig) -> str:
     args = [f"--stage {cfg.stage}"]
     for key, value in changed_fields(cfg).items():
-        if key in ("runner.log_dir", "runner.run_name", "sim.device"):
+        if key in ("runner.log_dir", "runner.run_name", "runner.overwrite", "sim.device"):
             continue
         flag = "--" + key.replace("_", "-")
         if isinstance(value, (list, tuple)):
@@ -88,10 +90,37 @@ def eval_flags(c: dict) -> str:
     return flags + f" --seed {c['seed']}"
 
 
-def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "") -> Path:
+def read_evaluation(eval_dir: Path, ckpt_path: Path, ckpt: dict) -> dict:
+    """An evaluation's metrics.json, refused unless it evaluated `ckpt_path`: by the file's digest, or, for
+    evaluations that predate the digest, by the checkpoint's commit, iteration and env steps."""
+    if not (eval_dir / "metrics.json").is_file():
+        raise CardError(f"{eval_dir} holds no metrics.json: give a folder that python -m warpkick.eval wrote")
+    result = json.loads((eval_dir / "metrics.json").read_text())
+    if "checkpoint_sha256" in result:
+        same = result["checkpoint_sha256"] == file_digest(ckpt_path)
+    else:
+        same = (result["checkpoint_commit"], result["checkpoint_iteration"], result["checkpoint_env_steps"]) == (
+            ckpt["commit"], ckpt["iteration"], ckpt["env_steps"])
+    if not same:
+        raise CardError(f"{eval_dir} is an evaluation of {result['checkpoint']} (iteration "
+                        f"{result['checkpoint_iteration']}), not of {ckpt_path} (iteration {ckpt['iteration']}): "
+                        f"evaluate it with python -m warpkick.eval --checkpoint {ckpt_path}")
+    return result
+
+
+def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "", overwrite: bool = False) -> Path:
     ckpt_path = run_dir / "checkpoint.pt"
+    if not ckpt_path.is_file() or not (run_dir / "metrics.jsonl").is_file():
+        raise CardError(f"{run_dir} is not a run folder (it needs checkpoint.pt and metrics.jsonl): give runs/<run>")
     ckpt = load_checkpoint(ckpt_path)
     cfg = StageConfig.from_dict(ckpt["config"])
+    results = [read_evaluation(eval_dir, ckpt_path, ckpt) for eval_dir in eval_dirs]
+    shipped = (out / "README.md").exists() or ((out / "checkpoint.pt").exists()
+                                               and ckpt_path.resolve() != (out / "checkpoint.pt").resolve())
+    if shipped and not overwrite:
+        raise CardError(f"{out} already holds a card and checkpoint; give another --out, or --overwrite to replace "
+                        "them")
+    check_writable(out, "give another --out")
     out.mkdir(parents=True, exist_ok=True)
     if ckpt_path.resolve() != (out / "checkpoint.pt").resolve():
         shutil.copy(ckpt_path, out / "checkpoint.pt")
@@ -113,8 +142,7 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
         "| metric | value |", "|---|---|",
         *[f"| {k} | {v:.4g} |" for k, v in sorted(last.items()) if isinstance(v, (int, float))], "",
     ]
-    for eval_dir in eval_dirs:
-        result = json.loads((eval_dir / "metrics.json").read_text())
+    for eval_dir, result in zip(eval_dirs, results):
         o = result["overall"]
         c = result["config"]
         lines += [f"## Evaluation: {result['protocol']} protocol ({o['trials']} trials, {result['hardware']})", "",
@@ -137,16 +165,22 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "")
     return card
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--eval", type=Path, nargs="*", default=[])
     ap.add_argument("--notes", default="")
-    args = ap.parse_args()
-    print(write_card(args.run_dir, args.out, args.eval, args.notes))
+    ap.add_argument("--overwrite", action="store_true", help="replace the card and checkpoint already in --out")
+    args = ap.parse_args(argv)
+    try:
+        print(write_card(args.run_dir, args.out, args.eval, args.notes, args.overwrite))
+    except ValueError as e:  # CardError, CheckpointError, RunFolderError: found before anything is written
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
 

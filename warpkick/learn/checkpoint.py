@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
+import secrets
 import subprocess
-import tempfile
 from pathlib import Path
 
 import torch
@@ -48,23 +49,42 @@ def to_cpu(obj):
     return obj
 
 
+def all_finite(obj) -> bool:
+    """Whether every floating-point tensor in nested dicts / lists is free of inf and NaN."""
+    if isinstance(obj, torch.Tensor):
+        return not obj.is_floating_point() or bool(torch.isfinite(obj).all())
+    if isinstance(obj, dict):
+        return all(all_finite(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return all(all_finite(v) for v in obj)
+    return True
+
+
 def save_checkpoint(path: str | Path, payload: dict) -> None:
     """Write to a temporary file beside `path`, then rename: a crash never leaves a half-written file.
-    Tensors are stored on the CPU."""
+    Temporary files that a killed save left beside `path` are removed first (one run writes a folder, so
+    none is in use). Tensors are stored on the CPU; the file gets the usual mode (umask), not 0600."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    for orphan in path.parent.glob(f".{path.name}.*.tmp"):
+        orphan.unlink(missing_ok=True)
     payload = to_cpu({"format": FORMAT, **payload})
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
     try:
-        with os.fdopen(fd, "wb") as f:
+        with open(tmp, "xb") as f:
             torch.save(payload, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def file_digest(path: str | Path) -> str:
+    """SHA-256 of a file: what ties an evaluation to the exact checkpoint it evaluated."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:

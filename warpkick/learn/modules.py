@@ -65,7 +65,9 @@ class ActorCritic(nn.Module):
 
     def distribution(self, obs: torch.Tensor) -> Normal:
         mean = self.actor(obs)
-        return Normal(mean, self.log_std.exp().expand_as(mean))
+        # unchecked (as rsl_rl): a check reads the device each call, and a non-finite policy is caught once
+        # per update by PPO instead of by an exception in the middle of it
+        return Normal(mean, self.log_std.exp().expand_as(mean), validate_args=False)
 
     def act_inference(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor(obs)

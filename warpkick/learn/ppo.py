@@ -7,7 +7,9 @@ old and new policy, gradients are clipped by norm.
 
 The learning rate lives on the device as a 0-d tensor that the fused Adam step reads: the KL rule runs
 after every minibatch (as in rsl_rl) without a host read, so an update does not wait for the GPU 20
-times. The logged losses, rate and action std are read once per update.
+times. The logged losses, rate and action std are read once per update, with a flag that every
+minibatch's loss and gradient norm were finite (a non-finite one has already reached the parameters:
+the caller must not keep them).
 """
 
 from __future__ import annotations
@@ -28,10 +30,13 @@ def gaussian_kl(mu_old: torch.Tensor, std_old: torch.Tensor, mu: torch.Tensor, s
                      - 0.5, dim=-1)
 
 
+LR_MIN, LR_MAX = 1e-5, 1e-2
+
+
 def adapt_learning_rate(lr: torch.Tensor, kl: torch.Tensor, desired_kl: float) -> torch.Tensor:
-    """rsl_rl's rule: /1.5 when KL > 2 x target, x1.5 when KL < target / 2, kept in [1e-5, 1e-2]."""
-    lowered = torch.clamp(lr / 1.5, min=1e-5)
-    raised = torch.clamp(lr * 1.5, max=1e-2)
+    """rsl_rl's rule: /1.5 when KL > 2 x target, x1.5 when KL < target / 2, kept in [LR_MIN, LR_MAX]."""
+    lowered = torch.clamp(lr / 1.5, min=LR_MIN)
+    raised = torch.clamp(lr * 1.5, max=LR_MAX)
     return torch.where(kl > 2.0 * desired_kl, lowered, torch.where((kl > 0.0) & (kl < 0.5 * desired_kl), raised, lr))
 
 
@@ -55,6 +60,7 @@ class UpdateStats:
     kl: float
     learning_rate: float
     action_std: float
+    finite: bool
 
 
 class PPO:
@@ -99,6 +105,7 @@ class PPO:
     def update(self) -> UpdateStats:
         cfg = self.cfg
         totals = torch.zeros(4, device=self.storage.obs.device)
+        finite = torch.ones((), dtype=torch.bool, device=totals.device)
         n = 0
         for batch in self.storage.minibatches(cfg.num_mini_batches, cfg.num_learning_epochs):
             dist = self.policy.distribution(batch["obs"])
@@ -113,11 +120,13 @@ class PPO:
             loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+            grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+            finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
             self.optimizer.step()
             totals += torch.stack([surrogate.detach(), v_loss.detach(), entropy.detach(), kl.detach()])
             n += 1
         self.storage.clear()
-        logged = torch.cat([totals / n, self._lr.reshape(1), self.policy.action_std.detach().mean().reshape(1)])
-        s, v, e, k, lr, std = logged.tolist()  # the update's one host read
-        return UpdateStats(s, v, e, k, lr, std)
+        logged = torch.cat([totals / n, self._lr.reshape(1), self.policy.action_std.detach().mean().reshape(1),
+                            finite.reshape(1)])
+        s, v, e, k, lr, std, ok = logged.tolist()  # the update's one host read
+        return UpdateStats(s, v, e, k, lr, std, finite=ok == 1.0)

@@ -2,8 +2,11 @@
 
 One iteration = `steps_per_env` env steps of every world (no host copies inside), one PPO update,
 then one small read of the episode statistics. Logs go to TensorBoard and to `metrics.jsonl` in the
-run folder; `checkpoint.pt` there is rewritten atomically every `save_interval` iterations, at the end
-and when the wall-clock budget runs out, so `--runner.resume runs/<run>/checkpoint.pt` always works.
+run folder; `checkpoint.pt` there is rewritten atomically every `save_interval` iterations, at the end,
+on Ctrl-C, SIGTERM and when the wall-clock budget runs out, so `--resume runs/<run>/checkpoint.pt`
+always works. A policy with inf/NaN in it is never saved: the run stops and keeps its last good
+checkpoint. Whatever can be refused (config, checkpoints, run folder, device) is refused before the
+env is built and before anything is written.
 """
 
 from __future__ import annotations
@@ -14,13 +17,17 @@ import math
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
 from torch import nn
 
-from warpkick.config import StageConfig, validate
+from warpkick.config import StageConfig, stage_config, validate
+from warpkick.learn import run_folder
 from warpkick.learn.checkpoint import (
+    CheckpointError,
+    all_finite,
     check_compatible,
     current_commit,
     hardware_name,
@@ -28,12 +35,18 @@ from warpkick.learn.checkpoint import (
     save_checkpoint,
 )
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
-from warpkick.learn.ppo import PPO
+from warpkick.learn.ppo import LR_MIN, PPO
+from warpkick.learn.resume import continue_metrics, describe, lineage, resumed_run_name
 from warpkick.learn.storage import RolloutStorage
+from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
 # which stage may warm-start which
 INIT_FROM = {"chase": ("chase",), "kick": ("chase", "kick")}
+
+
+class NonFiniteError(RuntimeError):
+    """The loss, a gradient or the policy became inf / NaN: the run stops without saving that policy."""
 
 
 class Stopped(Exception):
@@ -70,6 +83,27 @@ def format_duration(seconds: float) -> str:
     return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
 
 
+def checked_device(name: str) -> str:
+    """The device a run will use ('auto' resolved), or a ValueError that says what to use instead."""
+    try:
+        return resolve_device(name)
+    except RuntimeError as e:
+        raise ValueError(str(e)) from None
+
+
+def smoke_run_note(stage: str, nworld: int, iterations: int, env_steps: int, last: dict) -> list[str]:
+    """What a run on the CPU showed, and what to run next: it is a check that everything runs, not training."""
+    episodes = (f"episodes of {last['episode/length_s']:.1f} s, {100 * last['episode/fell']:.0f} % falls"
+                if "episode/count" in last else "no episode ended")
+    gpu_worlds = stage_config(stage, "cuda").sim.nworld
+    return [(f"[{stage}] a CPU smoke run: {iterations} iterations x {nworld} worlds ({env_steps:,} env steps) "
+             f"show that simulation, PPO, logs and checkpoints work end to end; they train no policy (last "
+             f"iteration: {episodes}; a teacher needs tens of millions of steps)"),
+            (f"[{stage}] next: train on a GPU (the same command on a CUDA machine trains {gpu_worlds} worlds), or "
+             "evaluate the shipped teacher here: python -m warpkick.eval --checkpoint checkpoints/chase/checkpoint.pt "
+             "--protocol chase --episode-s 10 --trials 64 --device cpu")]
+
+
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
     """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
     there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
@@ -78,42 +112,67 @@ def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int)
 
 
 class Runner:
-    def __init__(self, cfg: StageConfig, run_dir: str | Path | None = None):
+    def __init__(self, cfg: StageConfig, run_dir: str | Path | None = None, clock: Callable[[], float] = time.time):
         validate(cfg)
-        self.cfg = cfg
-        torch.manual_seed(cfg.runner.seed)
+        self.cfg, self.clock = cfg, clock
+        r = cfg.runner
+        if r.resume and r.init:
+            raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
+        self.shapes = {"num_obs": StrikerEnv.num_obs, "num_critic_obs": StrikerEnv.num_critic_obs,
+                       "num_actions": StrikerEnv.num_actions}
+        parent = self._load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
+        warm = self._load(r.init, INIT_FROM[cfg.stage], f"warm-starting {cfg.stage!r}") if r.init else None
+        if parent and parent["iteration"] >= r.iterations:
+            raise ValueError(f"{r.resume} is at iteration {parent['iteration']}; raise --runner.iterations above it "
+                             "to continue")
+        self.run_dir = Path(run_dir) if run_dir else self._default_run_dir()
+        if parent and self.run_dir.resolve() == Path(r.resume).resolve().parent:
+            raise run_folder.RunFolderError(f"a resumed run writes a new folder, not {self.run_dir}, which holds the "
+                                            "checkpoint it resumes; leave out --runner.run-name or give another")
+        run_folder.check(self.run_dir, r.overwrite)
+        checked_device(cfg.sim.device)
+        self.lineage = lineage(r.resume, parent, cfg) if parent else None
+        if self.lineage:
+            print(f"[{cfg.stage}] resuming {r.resume} at iteration {parent['iteration']} into {self.run_dir}; config "
+                  f"changed from the checkpoint's: {describe(self.lineage['config_changes'])}", flush=True)
+        print(f"[{cfg.stage}] building {cfg.sim.nworld} worlds (a first run compiles Warp kernels: about a minute)",
+              flush=True)
+        torch.manual_seed(r.seed)
         self.env = StrikerEnv(cfg)
         self.device = self.env.torch_device
         self.policy, self.normalizer = build_policy(cfg, self.env.num_obs, self.env.num_actions)
         self.policy.to(self.device)
         self.normalizer.to(self.device)
-        self.storage = RolloutStorage(cfg.runner.steps_per_env, self.env.nworld, self.env.num_obs,
+        self.storage = RolloutStorage(r.steps_per_env, self.env.nworld, self.env.num_obs,
                                       self.env.num_critic_obs, self.env.num_actions, self.device)
         self.ppo = PPO(self.policy, cfg.ppo, self.storage)
         self.iteration = 0
         self.env_steps = 0
         self.wall_time_s = 0.0
-        self.run_dir = Path(run_dir) if run_dir else self._default_run_dir()
-        self.shapes = {"num_obs": self.env.num_obs, "num_critic_obs": self.env.num_critic_obs,
-                       "num_actions": self.env.num_actions}
-        if cfg.runner.resume and cfg.runner.init:
-            raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
-        if cfg.runner.resume:
-            self._resume(cfg.runner.resume)
-        elif cfg.runner.init:
-            self._init_from(cfg.runner.init)
+        self.saved_iteration: int | None = None
+        self.lr_floor_updates = 0
+        if parent:
+            self._resume(parent)
+        elif warm:
+            self._init_from(warm)
         self.writer = None
 
     def _default_run_dir(self) -> Path:
-        name = self.cfg.runner.run_name or f"{self.cfg.stage}-{time.strftime('%Y%m%d-%H%M%S')}"
-        return Path(self.cfg.runner.log_dir) / name
+        r, stamp = self.cfg.runner, time.strftime("%Y%m%d-%H%M%S")
+        name = r.run_name or (resumed_run_name(r.resume, stamp) if r.resume else f"{self.cfg.stage}-{stamp}")
+        return Path(r.log_dir) / name
 
     # --- checkpoints -----------------------------------------------------------------------------
 
-    def _resume(self, path: str) -> None:
-        ckpt = load_checkpoint(path, self.device)
-        check_compatible(ckpt, path, stages=(self.cfg.stage,), purpose=f"resuming {self.cfg.stage!r}",
-                         shapes=self.shapes)
+    def _load(self, path: str, stages: tuple[str, ...], purpose: str) -> dict:
+        ckpt = load_checkpoint(path)
+        check_compatible(ckpt, path, stages=stages, purpose=purpose, shapes=self.shapes)
+        if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
+            raise CheckpointError(f"{path} holds inf/NaN weights (a run that diverged); {purpose} needs an earlier "
+                                  "checkpoint")
+        return ckpt
+
+    def _resume(self, ckpt: dict) -> None:
         self.policy.load_state_dict(ckpt["policy"])
         self.normalizer.load_state_dict(ckpt["normalizer"])
         self.ppo.optimizer.load_state_dict(ckpt["optimizer"])
@@ -121,15 +180,8 @@ class Runner:
         self.iteration = ckpt["iteration"]
         self.env_steps = ckpt["env_steps"]
         self.wall_time_s = ckpt["wall_time_s"]
-        if not self.cfg.runner.run_name:
-            self.run_dir = Path(path).resolve().parent
-        if self.iteration >= self.cfg.runner.iterations:
-            raise ValueError(f"{path} is at iteration {self.iteration}; raise --runner.iterations above it to continue")
 
-    def _init_from(self, path: str) -> None:
-        ckpt = load_checkpoint(path, self.device)
-        check_compatible(ckpt, path, stages=INIT_FROM[self.cfg.stage], purpose=f"warm-starting {self.cfg.stage!r}",
-                         shapes=self.shapes)
+    def _init_from(self, ckpt: dict) -> None:
         self.policy.load_state_dict(ckpt["policy"])
         self.normalizer.load_state_dict(ckpt["normalizer"])
         # continue from the adapted learning rate: the default 1e-3 would take a few large steps
@@ -146,6 +198,7 @@ class Runner:
             "commit": current_commit(),
             "device": hardware_name(self.device),
             "shapes": self.shapes,
+            "parent": self.lineage,
             "policy": self.policy.state_dict(),
             "normalizer": self.normalizer.state_dict(),
             "optimizer": self.ppo.optimizer.state_dict(),
@@ -153,9 +206,24 @@ class Runner:
         }
 
     def save(self) -> Path:
+        """Write checkpoint.pt, unless the policy, normalizer or optimizer state holds an inf or NaN."""
+        payload = self.checkpoint_payload()
+        if not all_finite(payload):
+            raise NonFiniteError(self._not_saved(f"iteration {self.iteration}: the policy holds inf/NaN values"))
         path = self.run_dir / "checkpoint.pt"
-        save_checkpoint(path, self.checkpoint_payload())
+        save_checkpoint(path, payload)
+        self.saved_iteration = self.iteration
         return path
+
+    def _not_saved(self, what: str) -> str:
+        if self.saved_iteration is not None:
+            kept = f"the last good checkpoint, {self.run_dir / 'checkpoint.pt'} (iteration {self.saved_iteration}), is kept"
+        elif self.lineage:
+            kept = f"this run saved no checkpoint; the one it resumed, {self.cfg.runner.resume}, is untouched"
+        else:
+            kept = "this run saved no checkpoint"
+        return (f"{what}; stopped without saving it: {kept}. An inf/NaN reward, observation or a diverging update "
+                "causes this: check the reward weights and the config")
 
     # --- training --------------------------------------------------------------------------------
 
@@ -178,34 +246,61 @@ class Runner:
         return obs
 
     def learn(self) -> Path:
+        """Train to `runner.iterations` (or the budget, Ctrl-C, SIGTERM) and save; returns the checkpoint."""
         cfg = self.cfg
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        (self.run_dir / "config.json").write_text(cfg.to_json())
-        from torch.utils.tensorboard import SummaryWriter
+        with run_folder.claim(self.run_dir, cfg.runner.overwrite):
+            (self.run_dir / "config.json").write_text(cfg.to_json())
+            with (self.run_dir / "metrics.jsonl").open("w") as metrics_file:
+                if self.lineage:
+                    copied = continue_metrics(Path(cfg.runner.resume).parent, self.iteration, metrics_file)
+                    (self.run_dir / "parent.json").write_text(json.dumps({**self.lineage, "metrics_rows": copied},
+                                                                         indent=1, default=str))
+                from torch.utils.tensorboard import SummaryWriter
 
-        self.writer = SummaryWriter(str(self.run_dir))
-        metrics_file = (self.run_dir / "metrics.jsonl").open("a")
+                self.writer = SummaryWriter(str(self.run_dir))
+                try:
+                    last = self._train(metrics_file)
+                finally:
+                    self.writer.close()
+            path = self.save()
+        print(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}, {self.env_steps} env steps, "
+              f"{format_duration(self.wall_time_s)})", flush=True)
+        if self.lr_floor_updates:
+            print(f"[{cfg.stage}] the learning rate sat at the KL rule's floor ({LR_MIN:g}) after "
+                  f"{self.lr_floor_updates} of this session's updates", flush=True)
+        if self.device.type == "cpu":
+            for line in smoke_run_note(cfg.stage, self.env.nworld, self.iteration, self.env_steps, last):
+                print(line, flush=True)
+        return path
+
+    def _train(self, metrics_file) -> dict:
+        """The loop; returns the last logged row. Ctrl-C and SIGTERM end it as the budget does."""
+        cfg = self.cfg
         budget_s = cfg.runner.max_minutes * 60.0
-        start_iteration, session_start, first_iteration_s = self.iteration, time.time(), 0.0
+        start_iteration, session_start, first_iteration_s = self.iteration, self.clock(), 0.0
         steps_per_iteration = cfg.runner.steps_per_env * self.env.nworld
         print(f"[{cfg.stage}] {self.env.nworld} worlds on {self.env.device}, {steps_per_iteration} steps/iteration, "
               f"iterations {self.iteration}->{cfg.runner.iterations}, run dir {self.run_dir}", flush=True)
         obs = self.env.reset()
-        path = self.run_dir / "checkpoint.pt"
+        row: dict = {}
         with stop_on_sigterm():
             try:
                 while self.iteration < cfg.runner.iterations:
-                    t0 = time.time()
+                    t0 = self.clock()
                     obs = self.rollout(obs)
                     mean_reward = float(self.storage.rewards.mean())
                     self._sync()
-                    t1 = time.time()
+                    t1 = self.clock()
                     update = self.ppo.update()
                     self._sync()
-                    t2 = time.time()
+                    t2 = self.clock()
+                    if not update.finite:
+                        raise NonFiniteError(self._not_saved(f"iteration {self.iteration + 1}: the PPO loss or "
+                                                             "gradient is inf/NaN"))
                     self.iteration += 1
                     self.env_steps += steps_per_iteration
                     self.wall_time_s += t2 - t0
+                    self._note_learning_rate(update)
                     stats = self.env.episode_statistics()
                     row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_time_s": self.wall_time_s,
                            "perf/env_steps_per_s": steps_per_iteration / (t2 - t0),
@@ -215,7 +310,7 @@ class Runner:
                            "policy/kl": update.kl, "policy/learning_rate": update.learning_rate,
                            "policy/action_std": update.action_std, **stats}
                     self._log(row, metrics_file)
-                    elapsed = time.time() - session_start
+                    elapsed = self.clock() - session_start
                     done_its = self.iteration - start_iteration
                     if done_its == 1:
                         first_iteration_s = elapsed
@@ -226,7 +321,7 @@ class Runner:
                     if self.iteration % cfg.runner.log_interval == 0 or self.iteration == cfg.runner.iterations:
                         print(self._progress_line(row, eta), flush=True)
                     if self.iteration % cfg.runner.save_interval == 0:
-                        path = self.save()
+                        self.save()
                     # after the first iteration nothing is known of the steady rate: only stop past the budget
                     projected_s = elapsed + (iteration_s if done_its > 1 else 0.0)
                     if budget_s > 0 and projected_s > budget_s:
@@ -236,13 +331,17 @@ class Runner:
             except (KeyboardInterrupt, Stopped) as stop:
                 why = "stopped (SIGTERM)" if isinstance(stop, Stopped) else "interrupted"
                 print(f"[{cfg.stage}] {why} at iteration {self.iteration}; saving", flush=True)
-            finally:
-                path = self.save()
-                metrics_file.close()
-                self.writer.close()
-        print(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}, {self.env_steps} env steps, "
-              f"{format_duration(self.wall_time_s)})", flush=True)
-        return path
+        return row
+
+    def _note_learning_rate(self, update) -> None:
+        """Count the updates that end at the KL rule's floor, and say so the first time."""
+        if self.cfg.ppo.schedule != "adaptive" or update.learning_rate > LR_MIN * 1.001:
+            return
+        self.lr_floor_updates += 1
+        if self.lr_floor_updates == 1:
+            print(f"[{self.cfg.stage}] it {self.iteration}: the KL rule lowered the learning rate to its floor "
+                  f"{LR_MIN:g} (KL {update.kl:.3g}, target {self.cfg.ppo.desired_kl:g}): updates move the policy "
+                  "far more than the target allows", flush=True)
 
     def _log(self, row: dict, metrics_file) -> None:
         for key, value in row.items():

@@ -1,0 +1,78 @@
+"""Run folders: one run per folder, never mixed with another or lost to one.
+
+A folder that holds a run's files is refused unless `--overwrite` (which removes those files first, so
+no config or metrics of the old run stay beside the new checkpoint). While a run writes, it holds an
+flock on `.lock` in its folder: a second live run there is refused, and the kernel releases the lock
+when the process ends, even by kill -9, so a dead run never blocks its folder. `check` runs before
+anything is built; `claim` when the run starts writing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+LOCK = ".lock"
+RUN_FILES = ("checkpoint.pt", "config.json", "metrics.jsonl", "parent.json")
+EVENTS = "events.out.tfevents.*"
+
+
+class RunFolderError(ValueError):
+    """A run folder that cannot be used: not writable, holding another run, or in use by a live one."""
+
+
+def run_files(folder: Path) -> list[Path]:
+    """The files of a run in `folder` (an evaluation or a card beside them is not the run's)."""
+    if not folder.is_dir():
+        return []
+    return [folder / name for name in RUN_FILES if (folder / name).exists()] + sorted(folder.glob(EVENTS))
+
+
+def check_writable(folder: Path, hint: str) -> None:
+    """Refuse a folder that cannot be created or written, naming the part of its path that is in the way."""
+    existing = folder.absolute()
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise RunFolderError(f"cannot create {folder}: {existing} is a file, not a folder; {hint}")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise RunFolderError(f"cannot write {folder}: {existing} is not writable; {hint}")
+
+
+def _holds_a_run(folder: Path) -> RunFolderError:
+    names = ", ".join(p.name for p in run_files(folder)[:3])
+    return RunFolderError(f"run folder {folder} already holds a run ({names}); give another --runner.run-name, "
+                          f"continue it with --resume {folder / 'checkpoint.pt'} or replace it with --overwrite")
+
+
+def check(folder: Path, overwrite: bool) -> None:
+    """Before anything is built: the folder can be written and holds no run, unless it is to be overwritten."""
+    check_writable(folder, "give another --runner.log-dir")
+    if run_files(folder) and not overwrite:
+        raise _holds_a_run(folder)
+
+
+@contextlib.contextmanager
+def claim(folder: Path, overwrite: bool) -> Iterator[None]:
+    """Hold the folder for this run: lock it, then check again (another run may have started meanwhile)
+    and, when overwriting, remove the old run's files."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with (folder / LOCK).open("a+") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.seek(0)
+            raise RunFolderError(f"run folder {folder} is in use by a live run (process {lock.read().strip()}); "
+                                 "give another --runner.run-name") from None
+        if not overwrite and run_files(folder):
+            raise _holds_a_run(folder)
+        for path in run_files(folder):
+            path.unlink()
+        lock.seek(0)
+        lock.truncate()
+        lock.write(f"{os.getpid()}\n")
+        lock.flush()
+        yield

@@ -280,7 +280,7 @@ def validate(cfg: StageConfig) -> None:
     elif not 0.0 < sim.control_dt <= 0.1:
         problems.append(f"control period dt*substeps = {sim.control_dt:.4f} s is outside (0, 0.1]")
     lo, hi = cfg.control.delay_substeps
-    if not 0 <= lo <= hi < sim.substeps:
+    if sim.substeps >= 1 and not 0 <= lo <= hi < sim.substeps:
         problems.append(f"control.delay_substeps {cfg.control.delay_substeps} must satisfy 0 <= lo <= hi < substeps")
     if cfg.control.action_scale <= 0 or cfg.control.action_clip <= 0:
         problems.append("control.action_scale and control.action_clip must be > 0")

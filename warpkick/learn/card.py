@@ -122,9 +122,14 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "",
                         "them")
     check_writable(out, "give another --out")
     out.mkdir(parents=True, exist_ok=True)
+    for old in [out / "README.md", out / "learning_curve.png", *out.glob("eval-*")]:
+        if old.is_file():  # the replaced card's; eval-<protocol>/ folders are evaluations, kept
+            old.unlink()
     if ckpt_path.resolve() != (out / "checkpoint.pt").resolve():
         shutil.copy(ckpt_path, out / "checkpoint.pt")
-    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    logged = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    # rows logged after the checkpoint's save (a run killed between saves) are not the checkpoint's
+    rows = [row for row in logged if row["iteration"] <= ckpt["iteration"]]
     plot_curves(rows, out / "learning_curve.png", f"{cfg.stage}: {ckpt['device']}")
     last = {k: v for k, v in rows[-1].items() if k.startswith(("episode/", "train/", "perf/", "policy/"))}
     lines = [

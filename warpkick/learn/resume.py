@@ -4,7 +4,7 @@ The checkpoint's config is the base (a field it predates gets its stage default)
 the command line overrides it, even with a default value; the fields that say where and how this
 session runs (`SESSION`) are never taken from the checkpoint. The resumed run writes a new folder;
 `parent.json` there and `parent` in its checkpoints record the checkpoint it continued and every
-field that differs from that checkpoint's config. Its metrics.jsonl starts with the parent's rows up
+other field that differs from that checkpoint's config (config.json holds all of them). Its metrics.jsonl starts with the parent's rows up
 to the resumed iteration (rows the parent logged after its last save are left out), so the curve of a
 run is whole and no iteration appears twice.
 """
@@ -59,9 +59,9 @@ def resumed_run_name(checkpoint: str, stamp: str) -> str:
 
 def lineage(path: str, ckpt: dict, cfg: StageConfig) -> dict:
     """What a resumed run records of its parent (and, nested, of the parent's own parent)."""
+    changes = {k: v for k, v in config_changes(ckpt["config"], cfg.to_dict()).items() if k not in SESSION}
     return {"checkpoint": str(Path(path).resolve()), "iteration": ckpt["iteration"], "env_steps": ckpt["env_steps"],
-            "commit": ckpt["commit"], "config_changes": config_changes(ckpt["config"], cfg.to_dict()),
-            "parent": ckpt.get("parent")}
+            "commit": ckpt["commit"], "config_changes": changes, "parent": ckpt.get("parent")}
 
 
 def continue_metrics(parent_dir: Path, iteration: int, metrics_file) -> int:

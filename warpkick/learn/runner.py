@@ -91,14 +91,15 @@ def checked_device(name: str) -> str:
         raise ValueError(str(e)) from None
 
 
-def smoke_run_note(stage: str, nworld: int, iterations: int, env_steps: int, last: dict) -> list[str]:
+def smoke_run_note(stage: str, iterations: int, nworld: int, steps_per_env: int, last: dict) -> list[str]:
     """What a run on the CPU showed, and what to run next: it is a check that everything runs, not training."""
     episodes = (f"episodes of {last['episode/length_s']:.1f} s, {100 * last['episode/fell']:.0f} % falls"
                 if "episode/count" in last else "no episode ended")
     gpu_worlds = stage_config(stage, "cuda").sim.nworld
-    return [(f"[{stage}] a CPU smoke run: {iterations} iterations x {nworld} worlds ({env_steps:,} env steps) "
-             f"show that simulation, PPO, logs and checkpoints work end to end; they train no policy (last "
-             f"iteration: {episodes}; a teacher needs tens of millions of steps)"),
+    return [(f"[{stage}] this was a CPU smoke run ({iterations} iterations x {nworld} worlds x {steps_per_env} "
+             f"steps = {iterations * nworld * steps_per_env:,} env steps): it shows that simulation, PPO, logs and "
+             f"checkpoints work end to end, not a trained policy (last iteration: {episodes}; a teacher needs tens "
+             "of millions of steps)"),
             (f"[{stage}] next: train on a GPU (the same command on a CUDA machine trains {gpu_worlds} worlds), or "
              "evaluate the shipped teacher here: python -m warpkick.eval --checkpoint checkpoints/chase/checkpoint.pt "
              "--protocol chase --episode-s 10 --trials 64 --device cpu")]
@@ -258,6 +259,7 @@ class Runner:
                 from torch.utils.tensorboard import SummaryWriter
 
                 self.writer = SummaryWriter(str(self.run_dir))
+                start_iteration = self.iteration
                 try:
                     last = self._train(metrics_file)
                 finally:
@@ -269,7 +271,8 @@ class Runner:
             print(f"[{cfg.stage}] the learning rate sat at the KL rule's floor ({LR_MIN:g}) after "
                   f"{self.lr_floor_updates} of this session's updates", flush=True)
         if self.device.type == "cpu":
-            for line in smoke_run_note(cfg.stage, self.env.nworld, self.iteration, self.env_steps, last):
+            for line in smoke_run_note(cfg.stage, self.iteration - start_iteration, self.env.nworld,
+                                       cfg.runner.steps_per_env, last):
                 print(line, flush=True)
         return path
 

@@ -280,9 +280,12 @@ def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_the_readme_main_job_runs_to_completion(tmp_path):
+def test_the_readme_main_job_runs_to_completion(tmp_path, capsys):
     assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--runner.log-dir", str(tmp_path)]) == 0
     assert list(tmp_path.glob("chase-*/checkpoint.pt"))
+    last = capsys.readouterr().out.splitlines()[-2:]  # what it showed, and what to run next
+    assert "this was a CPU smoke run (10 iterations x 32 worlds x 24 steps" in last[0]
+    assert "python -m warpkick.eval --checkpoint checkpoints/chase/checkpoint.pt" in last[1]
 
 
 def test_time_per_iteration_leaves_out_the_compiling_first_iteration():

@@ -121,6 +121,7 @@ class Runner:
             raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
         self.shapes = {"num_obs": StrikerEnv.num_obs, "num_critic_obs": StrikerEnv.num_critic_obs,
                        "num_actions": StrikerEnv.num_actions}
+        # every refusal comes before the env is built (seconds on a CPU) and before anything is written
         parent = self._load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
         warm = self._load(r.init, INIT_FROM[cfg.stage], f"warm-starting {cfg.stage!r}") if r.init else None
         if parent and parent["iteration"] >= r.iterations:
@@ -255,7 +256,7 @@ class Runner:
                 if self.lineage:
                     copied = continue_metrics(Path(cfg.runner.resume).parent, self.iteration, metrics_file)
                     (self.run_dir / "parent.json").write_text(json.dumps({**self.lineage, "metrics_rows": copied},
-                                                                         indent=1, default=str))
+                                                                         indent=1))
                 from torch.utils.tensorboard import SummaryWriter
 
                 self.writer = SummaryWriter(str(self.run_dir))

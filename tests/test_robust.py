@@ -29,6 +29,15 @@ from warpkick.sim.env import StrikerEnv
 REPO = Path(__file__).resolve().parents[1]
 
 
+def killed_save(folder: Path) -> Path:
+    """The temporary file that kill -9 during a save leaves: its writer is gone."""
+    writer = subprocess.Popen(["true"])
+    writer.wait()
+    orphan = folder / f".checkpoint.pt.{writer.pid}-0abc.tmp"
+    orphan.write_bytes(b"half a checkpoint")
+    return orphan
+
+
 @pytest.fixture(scope="module")
 def parent_run(tmp_path_factory) -> Path:
     """A finished run with a non-default config, killed after logging an iteration it never saved."""
@@ -39,6 +48,7 @@ def parent_run(tmp_path_factory) -> Path:
     Runner(cfg).learn()
     with (tmp / "parent" / "metrics.jsonl").open("a") as f:
         f.write(json.dumps({"iteration": 3, "env_steps": 0}) + "\n")
+    killed_save(tmp / "parent")
     return tmp / "parent"
 
 
@@ -80,7 +90,7 @@ def test_resume_continues_the_run_it_resumes(parent_run, tmp_path, capsys):
     assert json.loads((path.parent / "config.json").read_text())["sim"]["dt"] == 0.005
     rows = [json.loads(line) for line in (path.parent / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2, 3]  # the parent's unsaved iteration 3 is not repeated
-    assert load_checkpoint(parent)["iteration"] == 2
+    assert load_checkpoint(parent)["iteration"] == 2 and not list(parent_run.glob(".checkpoint.pt.*.tmp"))
 
 
 def test_resuming_a_shipped_checkpoint_writes_a_new_run_folder(tmp_path, monkeypatch):
@@ -142,14 +152,15 @@ def test_overwrite_removes_the_old_runs_files_and_keeps_the_rest(tmp_path):
 
 
 def test_a_save_cleans_up_after_a_killed_one_and_writes_a_readable_file(tmp_path):
-    orphan = tmp_path / ".checkpoint.pt.1234-abcd.tmp"  # what kill -9 during a save leaves
-    orphan.write_bytes(b"half a checkpoint")
+    orphan = killed_save(tmp_path)
+    writing = tmp_path / f".checkpoint.pt.{os.getpid()}-0def.tmp"  # a live process's save in progress
+    writing.write_bytes(b"")
     umask = os.umask(0o022)
     try:
         save_checkpoint(tmp_path / "checkpoint.pt", {"iteration": 1})
     finally:
         os.umask(umask)
-    assert not orphan.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint.pt"]
+    assert not orphan.exists() and writing.exists()
     assert (tmp_path / "checkpoint.pt").stat().st_mode & 0o777 == 0o644
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import secrets
@@ -60,14 +61,34 @@ def all_finite(obj) -> bool:
     return True
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_orphans(path: str | Path) -> None:
+    """Remove the temporary files of saves of `path` that were killed mid-write (kill -9, a lost node):
+    those whose writing process (named in the file name) is gone."""
+    path = Path(path)
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        pid = tmp.name.removeprefix(f".{path.name}.").partition("-")[0]
+        if not (pid.isdigit() and _alive(int(pid))):
+            with contextlib.suppress(OSError):  # a folder that is not ours to clean
+                tmp.unlink()
+
+
 def save_checkpoint(path: str | Path, payload: dict) -> None:
-    """Write to a temporary file beside `path`, then rename: a crash never leaves a half-written file.
-    Temporary files that a killed save left beside `path` are removed first (one run writes a folder, so
-    none is in use). Tensors are stored on the CPU; the file gets the usual mode (umask), not 0600."""
+    """Write to a temporary file beside `path`, then rename: a crash never leaves a half-written file,
+    and what a killed save left is removed by the next one. Tensors are stored on the CPU; the file gets
+    the usual mode (umask), not 0600."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    for orphan in path.parent.glob(f".{path.name}.*.tmp"):
-        orphan.unlink(missing_ok=True)
+    remove_orphans(path)
     payload = to_cpu({"format": FORMAT, **payload})
     tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
     try:

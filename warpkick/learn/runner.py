@@ -32,6 +32,7 @@ from warpkick.learn.checkpoint import (
     current_commit,
     hardware_name,
     load_checkpoint,
+    remove_orphans,
     save_checkpoint,
 )
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
@@ -254,6 +255,7 @@ class Runner:
             (self.run_dir / "config.json").write_text(cfg.to_json())
             with (self.run_dir / "metrics.jsonl").open("w") as metrics_file:
                 if self.lineage:
+                    remove_orphans(cfg.runner.resume)  # a save of the parent killed mid-write
                     copied = continue_metrics(Path(cfg.runner.resume).parent, self.iteration, metrics_file)
                     (self.run_dir / "parent.json").write_text(json.dumps({**self.lineage, "metrics_rows": copied},
                                                                          indent=1))

@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -244,9 +245,13 @@ def test_the_cli_refuses_a_missing_gpu_and_unwritable_log_dirs(tmp_path, capsys,
     (tmp_path / "file").write_text("")
     assert cli_main(["--device", "cpu", "--runner.log-dir", str(tmp_path / "file" / "runs")]) == 2
     assert "file is a file, not a folder; give another --runner.log-dir" in error_line(capsys)
-    monkeypatch.setattr(os, "access", lambda path, mode: Path(path) != tmp_path)  # root writes anywhere
+    def read_only(prefix, dir):  # as a folder without write permission (root writes anywhere) or a read-only mount
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "mkdtemp", read_only)
     assert cli_main(["--device", "cpu", "--runner.log-dir", str(tmp_path / "runs")]) == 2
-    assert f"{tmp_path} is not writable; give another --runner.log-dir" in error_line(capsys)
+    assert f"{tmp_path} does not take new files (Permission denied); give another --runner.log-dir" in error_line(capsys)
+    assert not (tmp_path / "runs").exists()
 
 
 def test_eval_refuses_bad_input_before_evaluating_and_writes_no_folder(parent_run, tmp_path, capsys, monkeypatch):

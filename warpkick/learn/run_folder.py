@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -32,20 +33,26 @@ def run_files(folder: Path) -> list[Path]:
 
 
 def check_writable(folder: Path, hint: str) -> None:
-    """Refuse a folder that cannot be created or written, naming the part of its path that is in the way."""
+    """Refuse a folder that cannot be created or written, naming the part of its path that is in the way.
+    The test is a folder made and removed at once in its nearest existing parent: permissions alone miss
+    read-only mounts and /proc, and say nothing when running as root."""
     existing = folder.absolute()
     while not existing.exists():
         existing = existing.parent
     if not existing.is_dir():
         raise RunFolderError(f"cannot create {folder}: {existing} is a file, not a folder; {hint}")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise RunFolderError(f"cannot write {folder}: {existing} is not writable; {hint}")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".write-test-", dir=existing))
+    except OSError as e:
+        raise RunFolderError(f"cannot write {folder}: {existing} does not take new files ({e.strerror}); "
+                             f"{hint}") from None
 
 
 def _holds_a_run(folder: Path) -> RunFolderError:
     names = ", ".join(p.name for p in run_files(folder)[:3])
+    resume = f"continue it with --resume {folder / 'checkpoint.pt'}, " if (folder / "checkpoint.pt").exists() else ""
     return RunFolderError(f"run folder {folder} already holds a run ({names}); give another --runner.run-name, "
-                          f"continue it with --resume {folder / 'checkpoint.pt'} or replace it with --overwrite")
+                          f"{resume}or replace it with --overwrite")
 
 
 def check(folder: Path, overwrite: bool) -> None:

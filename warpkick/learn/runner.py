@@ -97,7 +97,8 @@ def smoke_run_note(stage: str, iterations: int, nworld: int, steps_per_env: int,
     episodes = (f"episodes of {last['episode/length_s']:.1f} s, {100 * last['episode/fell']:.0f} % falls"
                 if "episode/count" in last else "no episode ended")
     gpu_worlds = stage_config(stage, "cuda").sim.nworld
-    return [(f"[{stage}] this was a CPU smoke run ({iterations} iterations x {nworld} worlds x {steps_per_env} "
+    plural = "s" * (iterations != 1)
+    return [(f"[{stage}] this was a CPU smoke run ({iterations} iteration{plural} x {nworld} worlds x {steps_per_env} "
              f"steps = {iterations * nworld * steps_per_env:,} env steps): it shows that simulation, PPO, logs and "
              f"checkpoints work end to end, not a trained policy (last iteration: {episodes}; a teacher needs tens "
              "of millions of steps)"),

@@ -107,6 +107,14 @@ def test_resuming_a_shipped_checkpoint_writes_a_new_run_folder(tmp_path, monkeyp
     assert file_digest(shipped) == before and sorted(p.name for p in shipped.parent.iterdir()) == ["checkpoint.pt"]
 
 
+def test_no_run_writes_over_a_shipped_checkpoint(tmp_path, no_env):
+    shipped = tmp_path / "checkpoints" / "chase"
+    shipped.mkdir(parents=True)
+    (shipped / "README.md").write_text("a card")
+    with pytest.raises(RunFolderError, match="holds a card .*a shipped checkpoint, which no run writes over"):
+        Runner(tiny("chase", tmp_path / "checkpoints", "chase", overwrite=True))
+
+
 def test_resume_refuses_its_own_folder_a_diverged_checkpoint_and_init_together(parent_run, tmp_path, no_env):
     with pytest.raises(RunFolderError, match="a resumed run writes a new folder"):
         Runner(tiny("chase", parent_run.parent, "parent", resume=str(parent_run / "checkpoint.pt"), iterations=3,

@@ -4,9 +4,9 @@ The checkpoint's config is the base (a field it predates gets its stage default)
 the command line overrides it, even with a default value; the fields that say where and how this
 session runs (`SESSION`) are never taken from the checkpoint. The resumed run writes a new folder;
 `parent.json` there and `parent` in its checkpoints record the checkpoint it continued and every
-other field that differs from that checkpoint's config (config.json holds all of them). Its metrics.jsonl starts with the parent's rows up
-to the resumed iteration (rows the parent logged after its last save are left out), so the curve of a
-run is whole and no iteration appears twice.
+other field that differs from that checkpoint's config (config.json holds all of them). Its
+metrics.jsonl starts with the parent's rows up to the resumed iteration (rows the parent logged after
+its last save are left out), so the curve of a run is whole and no iteration appears twice.
 """
 
 from __future__ import annotations

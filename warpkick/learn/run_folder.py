@@ -1,7 +1,8 @@
 """Run folders: one run per folder, never mixed with another or lost to one.
 
 A folder that holds a run's files is refused unless `--overwrite` (which removes those files first, so
-no config or metrics of the old run stay beside the new checkpoint). While a run writes, it holds an
+no config or metrics of the old run stay beside the new checkpoint); one that holds a card (a shipped
+checkpoint) is refused always. While a run writes, it holds an
 flock on `.lock` in its folder: a second live run there is refused, and the kernel releases the lock
 when the process ends, even by kill -9, so a dead run never blocks its folder. `check` runs before
 anything is built; `claim` when the run starts writing.
@@ -17,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 LOCK = ".lock"
+CARD = "README.md"
 RUN_FILES = ("checkpoint.pt", "config.json", "metrics.jsonl", "parent.json")
 EVENTS = "events.out.tfevents.*"
 
@@ -48,18 +50,21 @@ def check_writable(folder: Path, hint: str) -> None:
                              f"{hint}") from None
 
 
-def _holds_a_run(folder: Path) -> RunFolderError:
-    names = ", ".join(p.name for p in run_files(folder)[:3])
-    resume = f"continue it with --resume {folder / 'checkpoint.pt'}, " if (folder / "checkpoint.pt").exists() else ""
-    return RunFolderError(f"run folder {folder} already holds a run ({names}); give another --runner.run-name, "
-                          f"{resume}or replace it with --overwrite")
+def _refuse_taken(folder: Path, overwrite: bool) -> None:
+    if (folder / CARD).exists():
+        raise RunFolderError(f"{folder} holds a card ({CARD}): a shipped checkpoint, which no run writes over; give "
+                             "another --runner.run-name (python -m warpkick.learn.card --overwrite replaces one)")
+    if run_files(folder) and not overwrite:
+        names = ", ".join(p.name for p in run_files(folder)[:3])
+        resume = f"continue it with --resume {folder / 'checkpoint.pt'}, " if (folder / "checkpoint.pt").exists() else ""
+        raise RunFolderError(f"run folder {folder} already holds a run ({names}); give another --runner.run-name, "
+                             f"{resume}or replace it with --overwrite")
 
 
 def check(folder: Path, overwrite: bool) -> None:
     """Before anything is built: the folder can be written and holds no run, unless it is to be overwritten."""
     check_writable(folder, "give another --runner.log-dir")
-    if run_files(folder) and not overwrite:
-        raise _holds_a_run(folder)
+    _refuse_taken(folder, overwrite)
 
 
 @contextlib.contextmanager
@@ -74,8 +79,7 @@ def claim(folder: Path, overwrite: bool) -> Iterator[None]:
             lock.seek(0)
             raise RunFolderError(f"run folder {folder} is in use by a live run (process {lock.read().strip()}); "
                                  "give another --runner.run-name") from None
-        if not overwrite and run_files(folder):
-            raise _holds_a_run(folder)
+        _refuse_taken(folder, overwrite)
         for path in run_files(folder):
             path.unlink()
         lock.seek(0)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
+import secrets
 import subprocess
-import tempfile
 from pathlib import Path
 
 import torch
@@ -48,23 +50,62 @@ def to_cpu(obj):
     return obj
 
 
+def all_finite(obj) -> bool:
+    """Whether every floating-point tensor in nested dicts / lists is free of inf and NaN."""
+    if isinstance(obj, torch.Tensor):
+        return not obj.is_floating_point() or bool(torch.isfinite(obj).all())
+    if isinstance(obj, dict):
+        return all(all_finite(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return all(all_finite(v) for v in obj)
+    return True
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_orphans(path: str | Path) -> None:
+    """Remove the temporary files of saves of `path` that were killed mid-write (kill -9, a lost node):
+    those whose writing process (named in the file name) is gone."""
+    path = Path(path)
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        pid = tmp.name.removeprefix(f".{path.name}.").partition("-")[0]
+        if not (pid.isdigit() and _alive(int(pid))):
+            with contextlib.suppress(OSError):  # a folder that is not ours to clean
+                tmp.unlink()
+
+
 def save_checkpoint(path: str | Path, payload: dict) -> None:
-    """Write to a temporary file beside `path`, then rename: a crash never leaves a half-written file.
-    Tensors are stored on the CPU."""
+    """Write to a temporary file beside `path`, then rename: a crash never leaves a half-written file,
+    and what a killed save left is removed by the next one. Tensors are stored on the CPU; the file gets
+    the usual mode (umask), not 0600."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_orphans(path)
     payload = to_cpu({"format": FORMAT, **payload})
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
     try:
-        with os.fdopen(fd, "wb") as f:
+        with open(tmp, "xb") as f:
             torch.save(payload, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def file_digest(path: str | Path) -> str:
+    """SHA-256 of a file: what ties an evaluation to the exact checkpoint it evaluated."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:

@@ -3,6 +3,7 @@ misses, reproducibility, the written files and the refusals."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -132,7 +133,11 @@ def test_real_world_protocol_plays_on_the_kid_size_field():
     ckpt = {"config": stage_cfg.to_dict()}
     real = protocol_stage_config(EvalConfig(protocol="real"), ckpt)
     assert (real.scene.field_length, real.scene.field_width, real.scene.goal_x) == (9.0, 6.0, 4.5)
-    assert real.scene.goal_width == 2.6 and real.sim == stage_cfg.sim and real.task == stage_cfg.task
+    assert real.scene.goal_width == 2.6 and real.sim == stage_cfg.sim and real.control == stage_cfg.control
+    # the training ball region is cut to the smaller field (the trials place the ball themselves)
+    assert real.task.ball_region_x == (-1.5, 4.5) and real.task.ball_region_y == (-3.0, 3.0)
+    assert dataclasses.replace(real.task, ball_region_x=stage_cfg.task.ball_region_x,
+                               ball_region_y=stage_cfg.task.ball_region_y) == stage_cfg.task
     trials = make_trials(EvalConfig(protocol="real"), real)
     np.testing.assert_allclose(trials.robot_pose[:, :2], np.tile([-2.0, 0.0], (15, 1)))  # 6.5 m in front
     np.testing.assert_allclose(trials.positions, [[0.0, 0.0], [1.0, 1.8], [1.0, -1.8], [-1.5, 2.5], [-1.5, -2.5]])

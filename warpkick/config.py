@@ -176,11 +176,14 @@ class TaskConfig:
     writes it). kick: -1. Unbounded, the chase gait's touches from a random side average below zero,
     which teaches the warm-started policy not to touch the ball; bounded, a random touch is worth about
     as much as none and a kick the wrong way still costs (-1 keeps an own-goal kick well below
-    standing in the reward landscape, where -0.5 left it close)."""
+    standing in the reward landscape, where -0.5 left it close). With the kick column's gait weights
+    the landscape shows this floor as a small effect (`unbounded` passes its ordering too)."""
     ball_velocity_window_s: float = 0.0
     """Credit the ball's velocity only this long [s] after a robot touch (0: always, as the paper).
-    kick: 2 s, long enough for a kick's roll into the goal; the random ball push every 4 s (a
-    disturbance, not the robot's doing) is then not rewarded unless the robot just touched the ball."""
+    kick: 2 s, long enough for most of a kick's roll into the goal; the random ball push every 4 s (a
+    disturbance, not the robot's doing) is then not rewarded unless the robot just touched the ball.
+    The landscape shows it costs a goalward kick a little of its value (`no-window` credits the whole
+    roll); it is there so that the pushes teach nothing."""
     reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
     """Overrides of the reward table's weights for this stage, by term name."""
 

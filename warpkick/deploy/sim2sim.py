@@ -1,0 +1,263 @@
+"""Sim-to-sim: an exported policy driven by the deploy runtime in the C MuJoCo backend, on the
+evaluation's protocols (`warpkick.eval.protocol`), one trial after another on the CPU.
+
+- `chase`: the ball uniform in the task's ball region, the robot 0.5-4 m from it (uniform by area)
+  with any heading, the command magnitudes and gait frequency uniform in the trained ranges, the
+  actuation delay uniform in `delay_substeps` (default: the trained range). A trial reaches when the
+  robot comes within 0.5 m of the ball inside `episode_s` (10 s); it ends at a fall (trunk below the
+  task's termination height) or when the ball leaves the field.
+- `real`: the paper's five ball positions x 3 trials, the robot 6.5 m in front of the goal facing it,
+  20 s: success (the ball crosses the goal line between the posts), kick accuracy (cosine between the
+  kicked ball's velocity and the ball->goal direction), falls.
+
+A student observes what it would on the robot: the ball through simulated detections and the
+runtime's perception transform, the goal through the learned odometry from the known start pose.
+The odometry can also run beside a teacher (which sees the true goal) to measure its goal error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from warpkick.deploy.backends.mujoco_sim import MujocoBackend
+from warpkick.deploy.exported import ExportedPolicy
+from warpkick.deploy.runtime import Command, ManualClock, Runtime
+from warpkick.eval.protocol import REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
+from warpkick.learn.checkpoint import current_commit
+
+REACH_DISTANCE = 0.5
+CHASE_ROBOT_ANNULUS = (0.5, 4.0)
+REAL_TRIALS_PER_POSITION = 3
+KICK_SPEED = 0.5
+TOUCH_WINDOW_TICKS = 10
+
+
+@dataclasses.dataclass
+class Sim2SimConfig:
+    policy: str
+    """Exported policy (.onnx or .pt from `python -m warpkick.learn.policy export`)."""
+    protocol: Literal["chase", "real"] = "chase"
+    trials: int = 200
+    """Chase trials (the real-world protocol always runs 5 positions x 3)."""
+    episode_s: float = 0.0
+    """Trial length [s]; 0 = the protocol's (chase 10 s, real 20 s)."""
+    delay_substeps: tuple[int, int] | None = None
+    """Actuation delay range [substeps], drawn per trial; default: the range the policy was trained with."""
+    odometry: str = ""
+    """Exported odometry (.onnx/.pt); a student needs it for its goal input, beside a teacher it is measured."""
+    seed: int = 0
+    out: str = ""
+    """Output folder (metrics.json, summary.md, logs/); default: sim2sim-<protocol> beside the policy."""
+    save_logs: int = 0
+    """Save the tick logs of the first N trials to out/logs/."""
+    overwrite: bool = False
+
+
+@dataclasses.dataclass
+class TrialSetup:
+    robot_pose: tuple[float, float, float]
+    ball_xy: tuple[float, float]
+    command: Command
+    delay_substeps: int
+    position: int = 0
+
+
+def chase_trials(n: int, metadata, delay: tuple[int, int], seed: int) -> list[TrialSetup]:
+    task = metadata.stage_config().task
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        ball = (rng.uniform(*task.ball_region_x), rng.uniform(*task.ball_region_y))
+        r = math.sqrt(rng.uniform(CHASE_ROBOT_ANNULUS[0] ** 2, CHASE_ROBOT_ANNULUS[1] ** 2))
+        phi = rng.uniform(-math.pi, math.pi)
+        robot = (ball[0] + r * math.cos(phi), ball[1] + r * math.sin(phi), rng.uniform(-math.pi, math.pi))
+        out.append(TrialSetup(robot, ball, sample_command(rng, metadata), int(rng.integers(delay[0], delay[1] + 1))))
+    return out
+
+
+def real_trials(metadata, delay: tuple[int, int], seed: int) -> list[TrialSetup]:
+    goal_x = metadata.stage_config().scene.goal_x
+    rng = np.random.default_rng(seed)
+    robot = (goal_x - REAL_WORLD_ROBOT_DISTANCE, 0.0, 0.0)
+    return [TrialSetup(robot, (goal_x - d, y), sample_command(rng, metadata), int(rng.integers(delay[0], delay[1] + 1)),
+                       position=i)
+            for i, (d, y) in enumerate(REAL_WORLD_BALLS) for _ in range(REAL_TRIALS_PER_POSITION)]
+
+
+def sample_command(rng: np.random.Generator, metadata) -> Command:
+    return Command(rng.uniform(*metadata.lin_speed), rng.uniform(*metadata.yaw_rate),
+                   rng.uniform(*metadata.gait_frequency))
+
+
+class TrialRecorder:
+    """The evaluation's per-trial metrics (`warpkick.kernels.evaluation`), from the simulator's truth
+    after every tick."""
+
+    def __init__(self, backend: MujocoBackend, horizon: int):
+        cfg = backend.cfg
+        self.backend = backend
+        self.horizon = horizon
+        self.goal_x, self.half_goal = cfg.scene.goal_x, 0.5 * cfg.scene.goal_width
+        self.goal_height, self.radius = cfg.scene.goal_height, cfg.scene.ball_radius
+        self.half_length, self.half_width = 0.5 * cfg.scene.field_length, 0.5 * cfg.scene.field_width
+        self.terminate_height = cfg.task.terminate_height
+        self.ball_prev = backend.ball_pos()
+        self.result = {"reach_step": None, "fell": False, "success": False, "kicked": False, "kick_cos": None,
+                       "max_ball_speed": 0.0, "ball_out": False, "steps": 0}
+        self.last_touch = -1
+
+    def __call__(self, runtime: Runtime) -> bool:
+        """Record the state after tick k (the env's step k); True ends the trial."""
+        k = runtime.tick_index - 1
+        if k == 0:
+            return False
+        b, r = self.backend, self.result
+        base, ball, ball_vel = b.base_pos(), b.ball_pos(), b.ball_vel()
+        r["steps"] = k
+        if base[2] < self.terminate_height:
+            r["fell"] = True
+            return True
+        if b.ball_robot_contact:
+            self.last_touch = k
+        if self._scored(self.ball_prev, ball):
+            r["success"] = True
+        self.ball_prev = ball
+        if abs(ball[0]) > self.half_length + self.radius or abs(ball[1]) > self.half_width + self.radius:
+            r["ball_out"] = True
+            return True
+        speed_xy = float(np.linalg.norm(ball_vel[:2]))
+        r["max_ball_speed"] = max(r["max_ball_speed"], float(np.linalg.norm(ball_vel)))
+        if not r["kicked"] and self.last_touch >= 0 and k - self.last_touch <= TOUCH_WINDOW_TICKS and speed_xy >= KICK_SPEED:
+            to_goal = np.array([self.goal_x, 0.0]) - ball[:2]
+            r["kicked"] = True
+            r["kick_cos"] = float(ball_vel[:2] @ to_goal / (speed_xy * max(np.linalg.norm(to_goal), 1e-6)))
+        if r["reach_step"] is None and np.linalg.norm(ball[:2] - base[:2]) < REACH_DISTANCE:
+            r["reach_step"] = k
+        return k >= self.horizon
+
+    def _scored(self, a: np.ndarray, b: np.ndarray) -> bool:
+        line = self.goal_x + self.radius
+        if not (a[0] < line <= b[0]):
+            return False
+        c = a + (line - a[0]) / max(b[0] - a[0], 1e-9) * (b - a)
+        return abs(c[1]) < self.half_goal and c[2] < self.goal_height
+
+
+def summarize(trials: list[dict], protocol: str, control_dt: float) -> dict:
+    n = len(trials)
+    reached = [t for t in trials if t["reach_step"] is not None and t["reach_step"] * control_dt <= 10.0 + 1e-9]
+    kicked = [t["kick_cos"] for t in trials if t["kicked"]]
+    out = {
+        "trials": n, "reach_10s": len(reached) / n, "falls": sum(t["fell"] for t in trials),
+        "fall_rate": sum(t["fell"] for t in trials) / n,
+        "mean_reach_time_s": float(np.mean([t["reach_step"] * control_dt for t in reached])) if reached else None,
+        "success_rate": sum(t["success"] for t in trials) / n,
+        "kick_accuracy": float(np.mean(kicked)) if kicked else None, "kick_rate": len(kicked) / n,
+        "late_ticks": sum(t["late_ticks"] for t in trials), "missed_ticks": sum(t["missed_ticks"] for t in trials),
+        "safety_stops": sum(bool(t["stop_reason"]) for t in trials),
+    }
+    errors = [t["goal_error_m"] for t in trials if t.get("goal_error_m") is not None]
+    if errors:
+        out["odometry_goal_error_m"] = {"mean": float(np.mean(errors)), "std": float(np.std(errors))}
+    if protocol == "real":
+        out["per_position"] = [
+            {"ball": list(map(float, REAL_WORLD_BALLS[p])),
+             "success": sum(t["success"] for t in trials if t["position"] == p),
+             "trials": sum(t["position"] == p for t in trials)}
+            for p in range(len(REAL_WORLD_BALLS))]
+    return out
+
+
+def run(cfg: Sim2SimConfig, policy: ExportedPolicy, odometry=None, progress=print) -> dict:
+    meta = policy.metadata
+    stage_cfg = meta.stage_config()
+    delay = tuple(cfg.delay_substeps or meta.delay_substeps)
+    if not 0 <= delay[0] <= delay[1] < meta.substeps:
+        raise ValueError(f"delay_substeps {delay} must satisfy 0 <= lo <= hi < substeps = {meta.substeps}")
+    episode_s = cfg.episode_s or (10.0 if cfg.protocol == "chase" else 20.0)
+    horizon = int(round(episode_s / meta.control_dt))
+    setups = (chase_trials(cfg.trials, meta, delay, cfg.seed) if cfg.protocol == "chase"
+              else real_trials(meta, delay, cfg.seed))
+    clock = ManualClock()
+    student = meta.input_name == "history"
+    backend = MujocoBackend(stage_cfg, clock, detector=student, seed=cfg.seed)
+    ball_input = goal_input = None
+    if student:
+        from warpkick.deploy.perception import BallObserver
+
+        if odometry is None:
+            raise ValueError(f"the {meta.stage!r} policy observes the goal: give --odometry (an exported odometry)")
+        ball_input = BallObserver(backend.camera, stage_cfg.perception, meta.control_dt, stage_cfg.scene.ball_radius)
+    tracker = None
+    if odometry is not None:
+        from warpkick.deploy.odometry.tracker import GoalTracker
+
+        # beside a teacher the tracker runs too: its estimate is logged, the teacher sees the true goal
+        tracker = goal_input = GoalTracker(odometry, goal_xy=(stage_cfg.scene.goal_x, 0.0))
+    runtime = Runtime(policy, backend, clock, setups[0].command, ball_input=ball_input, goal_input=goal_input)
+    trials, t0 = [], time.time()
+    logs_dir = Path(cfg.out) / "logs" if cfg.save_logs else None
+    for i, s in enumerate(setups):
+        backend.reset(s.robot_pose, s.ball_xy, s.delay_substeps, seed=cfg.seed * 100_003 + i)
+        if tracker is not None:
+            tracker.start_pose = s.robot_pose
+        runtime.reset(s.command)
+        recorder = TrialRecorder(backend, horizon)
+        stats = runtime.run(horizon + 1, recorder)
+        result = {**recorder.result, "position": s.position, "robot_pose": list(s.robot_pose),
+                  "ball": list(s.ball_xy), "command": dataclasses.asdict(s.command), "delay_substeps": s.delay_substeps,
+                  "late_ticks": stats.late, "missed_ticks": stats.missed, "stop_reason": stats.stop_reason}
+        if tracker is not None:
+            result["goal_error_m"] = tracker.goal_error(backend.base_pos(), backend.base_quat())
+        trials.append(result)
+        if logs_dir is not None and i < cfg.save_logs:
+            logs_dir.mkdir(parents=True, exist_ok=True)
+            runtime.log.save(logs_dir / f"trial-{i:04d}.npz")
+        if (i + 1) % 10 == 0 or i + 1 == len(setups):
+            rate = (i + 1) / (time.time() - t0)
+            s_ = summarize(trials, cfg.protocol, meta.control_dt)
+            progress(f"[sim2sim] {cfg.protocol}: {i + 1}/{len(setups)} trials, reach {100 * s_['reach_10s']:.1f} %, "
+                     f"success {100 * s_['success_rate']:.1f} %, falls {s_['falls']}, {rate:.2f} trials/s, "
+                     f"ETA {(len(setups) - i - 1) / rate:.0f} s", flush=True)
+    summary = summarize(trials, cfg.protocol, meta.control_dt)
+    return {
+        "policy": str(cfg.policy), "stage": meta.stage, "source_checkpoint": meta.source_checkpoint,
+        "train_commit": meta.train_commit, "commit": current_commit(), "protocol": cfg.protocol,
+        "hardware": f"cpu ({os.cpu_count()} cores), C MuJoCo, one trial at a time", "episode_s": episode_s,
+        "delay_substeps": list(delay), "control_dt": meta.control_dt, "sim_dt": meta.sim_dt,
+        "substeps": meta.substeps, "odometry": cfg.odometry or None, "seed": cfg.seed,
+        "wall_time_s": time.time() - t0, "summary": summary, "trials": trials,
+    }
+
+
+def summary_markdown(result: dict) -> str:
+    s = result["summary"]
+    rows = [("trials", s["trials"]), ("reach within 0.5 m in 10 s", f"{100 * s['reach_10s']:.1f} %"),
+            ("falls", s["falls"]), ("success (goal)", f"{100 * s['success_rate']:.1f} %"),
+            ("kick accuracy", "-" if s["kick_accuracy"] is None else f"{s['kick_accuracy']:.3f}"),
+            ("mean reach time", "-" if s["mean_reach_time_s"] is None else f"{s['mean_reach_time_s']:.2f} s"),
+            ("late ticks / missed slots", f"{s['late_ticks']} / {s['missed_ticks']}"),
+            ("safety stops", s["safety_stops"])]
+    if "odometry_goal_error_m" in s:
+        e = s["odometry_goal_error_m"]
+        rows.append(("odometry goal error at the end", f"{e['mean']:.3f} +- {e['std']:.3f} m"))
+    lines = [f"# Sim-to-sim: `{result['policy']}` ({result['stage']}), {result['protocol']} protocol", "",
+             (f"C MuJoCo through the deploy runtime, dt {result['sim_dt']} s x {result['substeps']}, actuation delay "
+             f"{result['delay_substeps']} substeps, {result['episode_s']:g} s trials, seed {result['seed']}, "
+             f"commit `{result['commit']}`, {result['hardware']}, {result['wall_time_s']:.0f} s."), "",
+             "| metric | value |", "|---|---|", *[f"| {k} | {v} |" for k, v in rows]]
+    return "\n".join(lines) + "\n"
+
+
+def write(result: dict, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(result, indent=1))
+    (out / "summary.md").write_text(summary_markdown(result))

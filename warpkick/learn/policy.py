@@ -198,7 +198,7 @@ def make_metadata(ckpt: dict, path: str | Path, kind: PolicyKind) -> PolicyMetad
         delay_substeps=tuple(cfg.control.delay_substeps), lin_speed=tuple(t.lin_speed), yaw_rate=tuple(t.yaw_rate),
         gait_frequency=tuple(t.gait_frequency), source_checkpoint=str(path), source_sha256=file_sha256(path),
         iteration=int(ckpt.get("iteration", 0)), train_commit=str(ckpt.get("commit", "unknown")),
-        export_commit=current_commit(), config=cfg.to_dict(),
+        export_commit=current_commit(), config=json.loads(cfg.to_json()),
     )
 
 

@@ -100,8 +100,8 @@ class MujocoBackend:
     # --- the backend interface -----------------------------------------------------------------
 
     def read_state(self) -> RobotState:
-        half = 0.5 * self.model.opt.timestep
-        while self.data.time + half <= self.clock.now() - self.t0:
+        dt = self.model.opt.timestep
+        while self.data.time + dt <= self.clock.now() - self.t0 + 1e-9:  # every whole substep up to now
             self.substep()
         self.ball_robot_contact = self._ball_touches_robot()
         detections = self._detect() if self.detector else ()

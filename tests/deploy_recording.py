@@ -1,0 +1,56 @@
+"""States, observations and actions of the shipped chase teacher in the training env (cpu device),
+recorded once per test process for the deploy and export tests."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from warpkick.config import StageConfig
+from warpkick.learn.checkpoint import load_checkpoint
+from warpkick.learn.policy import load_policy
+
+CHASE = Path(__file__).resolve().parents[1] / "checkpoints" / "chase" / "checkpoint.pt"
+
+
+def chase_config(nworld: int) -> StageConfig:
+    cfg = StageConfig.from_dict(load_checkpoint(CHASE)["config"])
+    cfg.sim.nworld = nworld
+    cfg.sim.device = "cpu"
+    cfg.randomization.enabled = False  # nominal dynamics: the privileged mass / CoM / push parts are known
+    return cfg
+
+
+@functools.lru_cache(maxsize=1)
+def record_chase_teacher(nworld: int = 8, steps: int = 125) -> dict[str, np.ndarray]:
+    """Per step k (before the action): qpos, qvel, the env's teacher and student observations, the
+    perceived ball and goal, the ordered student history, then the action applied."""
+    from warpkick.sim.env import StrikerEnv
+
+    env = StrikerEnv(chase_config(nworld))
+    policy = load_policy(CHASE)
+    obs = env.reset()
+    t = env.task
+    out = {k: [] for k in ("qpos", "qvel", "teacher_obs", "student_obs", "ball_obs", "goal_obs", "history", "action",
+                           "done")}
+    command = {"lin_speed": t.lin_speed.numpy().copy(), "yaw_rate": t.yaw_rate.numpy().copy(),
+               "gait_frequency": t.gait_frequency.numpy().copy()}
+    done = np.zeros(nworld, bool)
+    with torch.no_grad():
+        for _ in range(steps):
+            out["qpos"].append(env.core.data.qpos.numpy().copy())
+            out["qvel"].append(env.core.data.qvel.numpy().copy())
+            out["teacher_obs"].append(obs.numpy().copy())
+            out["student_obs"].append(env.student_obs.numpy().copy())
+            out["ball_obs"].append(t.ball_obs_base.numpy().copy())
+            out["goal_obs"].append(t.goal_obs_base.numpy().copy())
+            out["history"].append(env.student_history().numpy().copy())
+            out["done"].append(done)
+            action = policy(obs)
+            out["action"].append(action.numpy().copy())
+            obs, _, done_t, _ = env.step(action)
+            done = done_t.numpy().copy()
+    return {**{k: np.array(v) for k, v in out.items()}, **command}

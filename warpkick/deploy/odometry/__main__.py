@@ -127,10 +127,55 @@ def run_train(args: Train) -> int:
                "total_wall_time_s": time.time() - t0, "hardware": f"cpu ({os.cpu_count()} cores)",
                "command": "python -m warpkick.deploy.odometry " + " ".join(sys.argv[1:]), **metadata}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    (out / "README.md").write_text(card(metrics, args))
     f = result["final_position_error_m"]
     print(f"[odometry] position error after {args.cycles} cycles: {f['mean']:.3f} +- {f['std']:.3f} m "
           f"(paper {odometry_train.PAPER_ERROR_M[0]} +- {odometry_train.PAPER_ERROR_M[1]} m); wrote {out}", flush=True)
     return 0
+
+
+def card(m: dict, args: Train) -> str:
+    f, y = m["final_position_error_m"], m["final_yaw_error_rad"]
+    paper = odometry_train.PAPER_ERROR_M
+    return f"""# Learned leg-inertial odometry
+
+A temporal-convolution network on the last 50 frames (1 s) of gravity, gyro, joint positions and
+velocities that predicts the trunk's SE(2) pose change per control period (and over its window);
+the deploy runtime composes it every tick from a known start pose into the goal estimate a student
+observes (`warpkick/deploy/odometry/`). Files: `odometry.onnx` and `odometry.pt` (TorchScript), each
+with its metadata; `metrics.json`; `training.jsonl` (losses); `error.png`.
+
+- trained on: {m['train_data']} of the `chase` teacher ({m['rollout_policy']}) through the deploy runtime
+  in C MuJoCo (dt 0.005 s x 4, actuation delay 0-3 substeps drawn per trajectory, nominal dynamics)
+- evaluated on: {m['eval_data']} (held out: another seed), each {args.cycles} chase cycles (a ball
+  placed 0.5-4 m away, chased to within 0.5 m, four times), {m['duration_s']['mean']:.1f} s and
+  {m['distance_m']['mean']:.1f} m on average
+- commit: `{m['commit']}`; hardware: {m['hardware']}; training {m['train_wall_time_s'] / 60:.1f} min,
+  everything (recording, training, evaluation) {m['total_wall_time_s'] / 60:.1f} min
+- reproduce: `{m['command']}`
+
+## Result
+
+| metric | value |
+|---|---|
+| trunk position error at the end of {args.cycles} cycles | **{f['mean']:.3f} +- {f['std']:.3f} m** (median {f['median']:.3f}, 90th percentile {f['p90']:.3f}) |
+| paper (four kick cycles, real robot) | {paper[0]} +- {paper[1]} m |
+| heading error at the end | {y['mean']:.4f} +- {y['std']:.4f} rad |
+| position error averaged over each trajectory | {m['mean_position_error_m']:.3f} m |
+| final error / distance walked | {100 * m['error_per_distance']:.2f} % |
+
+![error over time](error.png)
+
+The error is measured as the runtime produces it: the exported ONNX network run through
+`GoalTracker` one tick at a time from the true start pose. Simulation only: the data has no IMU
+noise or bias, no foot slip beyond MuJoCo's and the teacher's own gait; on the robot expect more.
+
+## Training config
+
+```json
+{json.dumps(m['train_config'], indent=1)}
+```
+"""
 
 
 def run_evaluate(args: Evaluate) -> int:

@@ -124,6 +124,7 @@ def run_train(args: Train) -> int:
                                                     f"{args.cycles} chase cycles (C MuJoCo, chase teacher)")
     metrics = {**odometry_train.public(result), "train_data": odometry_train.describe(train_data),
                "eval_data": odometry_train.describe(eval_data), "train_wall_time_s": train_s,
+               "recording_wall_time_s": float(train_data["wall_time_s"] + eval_data["wall_time_s"]),
                "total_wall_time_s": time.time() - t0, "hardware": f"cpu ({os.cpu_count()} cores)",
                "command": "python -m warpkick.deploy.odometry " + " ".join(sys.argv[1:]), **metadata}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
@@ -145,20 +146,23 @@ the deploy runtime composes it every tick from a known start pose into the goal 
 observes (`warpkick/deploy/odometry/`). Files: `odometry.onnx` and `odometry.pt` (TorchScript), each
 with its metadata; `metrics.json`; `training.jsonl` (losses); `error.png`.
 
-- trained on: {m['train_data']} of the `chase` teacher ({m['rollout_policy']}) through the deploy runtime
-  in C MuJoCo (dt 0.005 s x 4, actuation delay 0-3 substeps drawn per trajectory, nominal dynamics)
-- evaluated on: {m['eval_data']} (held out: another seed), each {args.cycles} chase cycles (a ball
-  placed 0.5-4 m away, chased to within 0.5 m, four times), {m['duration_s']['mean']:.1f} s and
-  {m['distance_m']['mean']:.1f} m on average
-- commit: `{m['commit']}`; hardware: {m['hardware']}; training {m['train_wall_time_s'] / 60:.1f} min,
-  everything (recording, training, evaluation) {m['total_wall_time_s'] / 60:.1f} min
+- training data: {m['train_data']}, rollouts of the `chase` teacher
+  ({m['rollout_policy']}) through the deploy runtime in C MuJoCo (dt 0.005 s x 4, an actuation delay
+  of 0-3 substeps drawn per trajectory, nominal dynamics), {args.cycles} chase cycles each: a ball
+  placed 0.5-4 m from the robot, chased to within 0.5 m, then the next
+- evaluation data: {m['eval_data']}, recorded the same way with another seed
+  ({m['duration_s']['mean']:.1f} s and {m['distance_m']['mean']:.1f} m per trajectory on average)
+- commit `{m['commit']}`, {m['hardware']}: recording {m['recording_wall_time_s'] / 60:.1f} min,
+  training {m['train_wall_time_s'] / 60:.1f} min, all {m['total_wall_time_s'] / 60:.1f} min
+  (recordings are cached in --data-dir and reused)
 - reproduce: `{m['command']}`
 
 ## Result
 
 | metric | value |
 |---|---|
-| trunk position error at the end of {args.cycles} cycles | **{f['mean']:.3f} +- {f['std']:.3f} m** (median {f['median']:.3f}, 90th percentile {f['p90']:.3f}) |
+| trunk position error at the end of {args.cycles} cycles | **{f['mean']:.3f} +- {f['std']:.3f} m** |
+| median / 90th percentile of it | {f['median']:.3f} / {f['p90']:.3f} m |
 | paper (four kick cycles, real robot) | {paper[0]} +- {paper[1]} m |
 | heading error at the end | {y['mean']:.4f} +- {y['std']:.4f} rad |
 | position error averaged over each trajectory | {m['mean_position_error_m']:.3f} m |
@@ -168,7 +172,7 @@ with its metadata; `metrics.json`; `training.jsonl` (losses); `error.png`.
 
 The error is measured as the runtime produces it: the exported ONNX network run through
 `GoalTracker` one tick at a time from the true start pose. Simulation only: the data has no IMU
-noise or bias, no foot slip beyond MuJoCo's and the teacher's own gait; on the robot expect more.
+noise or bias and no foot slip beyond MuJoCo's, and one policy's gait; on the robot expect more.
 
 ## Training config
 

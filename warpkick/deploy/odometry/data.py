@@ -82,5 +82,5 @@ def record(policy: ExportedPolicy, trajectories: int, cycles: int, seed: int, cy
             progress(f"[odometry record] {n}/{trajectories} trajectories ({offsets[-1]} ticks, {dropped} dropped), "
                      f"{rate:.2f}/s, ETA {(trajectories - n) / rate:.0f} s", flush=True)
     return {"frames": np.concatenate(frames), "poses": np.concatenate(poses), "offsets": np.array(offsets),
-            "dropped": np.array(dropped), "control_dt": np.array(meta.control_dt),
+            "dropped": np.array(dropped), "control_dt": np.array(meta.control_dt), "wall_time_s": np.array(time.time() - t0),
             "policy": np.array(str(policy.path)), "seed": np.array(seed)}

@@ -3,9 +3,10 @@
     python -m benchmarks.deploy_tick --odometry checkpoints/odometry/odometry.onnx --out benchmarks/results/deploy_tick.json
 
 The process is pinned to one core with one torch / onnxruntime thread. A `Runtime.tick` reads a
-recorded simulator state (no physics inside the timing), builds the observation, runs the policy,
-updates the odometry's goal estimate and logs the tick; each part is also timed alone, and the
-perception transform (head forward kinematics), which runs on the ticks a detection arrives. The
+recorded simulator state (no physics inside the timing), updates the odometry's goal estimate,
+builds the observation, runs the policy and logs the tick; each part is also timed alone
+(`goal_tracker` = odometry network + history + SE(2) update), and the perception transform (head
+forward kinematics), which runs on the ticks a detection arrives. The
 policy is the shipped chase teacher (the only trained policy; a student's Conv1D network will cost
 more), exported on the fly to ONNX and TorchScript.
 """
@@ -52,6 +53,16 @@ class StateReplay:
 
     def damp(self):
         raise RuntimeError("the benchmark's state should never stop the robot")
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def timings_ms(fn, repeats: int, warmup: int = 200) -> dict:
@@ -103,14 +114,16 @@ def main() -> None:
             results[f"policy_{fmt}"] = timings_ms(lambda p=policies[fmt], o=obs: p(o), args.repeats)
             history = tracker.history.ordered()
             results[f"odometry_{fmt}"] = timings_ms(lambda o=odometries[fmt], h=history: o(h), args.repeats)
-        state = replay.read_state()
+            state = replay.read_state()
+            results[f"goal_tracker_{fmt}"] = timings_ms(lambda t=tracker, s=state: t.update(s), args.repeats)
+        no_goal = Runtime(policies["onnx"], replay, clock, Command.middle(meta))
         results["observation"] = timings_ms(
-            lambda: runtime.builder.build(runtime.observation_parts(state, clock.now())), args.repeats)
+            lambda: no_goal.builder.build(no_goal.observation_parts(state, clock.now())), args.repeats)
         observer = BallObserver(sim.camera, meta.stage_config().perception, meta.control_dt)
         detection = BallDetection(0.0, 640.0, 400.0, 2.0)
         results["perception_transform"] = timings_ms(lambda: observer.ball_in_base(detection, state.joint_pos),
                                                      args.repeats // 5)
-    out = {"hardware": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores (pinned to core "
+    out = {"hardware": f"{cpu_model()}, {os.cpu_count()} cores (pinned to core "
                        f"{args.core}, 1 thread)", "commit": current_commit(), "checkpoint": args.checkpoint,
            "odometry": args.odometry, "budget_ms": BUDGET_MS, "results": results}
     print("| what | median ms | p99 ms | max ms |\n|---|---|---|---|")

@@ -185,7 +185,8 @@ class Runtime:
         if GOAL_INPUT in names and goal_input is None:
             raise ValueError(f"the {meta.stage!r} policy observes the goal: give the runtime a goal input "
                              "(odometry.GoalTracker)")
-        self.privileged_names = tuple(n for n in names if n not in (*PROPRIOCEPTION, BALL_INPUT, GOAL_INPUT))
+        self.privileged_names = tuple(f.name for f in meta.observation_layout
+                                      if f.name not in (*PROPRIOCEPTION, BALL_INPUT, GOAL_INPUT))
         self.ball_input = ball_input
         self.goal_input = goal_input
         self.command = command

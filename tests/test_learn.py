@@ -154,6 +154,8 @@ def test_a_short_chase_run_writes_a_checkpoint_and_logs(chase_run):
     assert ckpt["stage"] == "chase" and ckpt["iteration"] == 2 and ckpt["env_steps"] == 2 * 8 * 4
     assert all(t.device.type == "cpu" for t in ckpt["policy"].values())  # loads on any machine
     assert ckpt["config"]["sim"]["nworld"] == 4 and ckpt["commit"]
+    # the reward weights it trained with, per second, in full (the config holds only overrides)
+    assert ckpt["reward_weights"]["feet_swing"] == pytest.approx(3.0) and len(ckpt["reward_weights"]) == 25
     rows = [json.loads(line) for line in (tmp / "chase" / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2] and rows[-1]["perf/env_steps_per_s"] > 0
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp / "chase").iterdir())

@@ -176,10 +176,10 @@ def test_a_save_cleans_up_after_a_killed_one_and_writes_a_readable_file(tmp_path
 def test_card_keeps_a_shipped_card_and_refuses_another_checkpoints_evaluation(parent_run, tmp_path, capsys):
     shipped = tmp_path / "checkpoints" / "chase"
     shutil.copytree(REPO / "checkpoints" / "chase", shipped)
-    before = {p.name: file_digest(p) for p in shipped.iterdir()}
+    before = {p.relative_to(shipped): file_digest(p) for p in shipped.rglob("*") if p.is_file()}
     assert card_main([str(parent_run), "--out", str(shipped)]) == 2
     assert "already holds a card and checkpoint; give another --out, or --overwrite" in error_line(capsys)
-    assert {p.name: file_digest(p) for p in shipped.iterdir()} == before
+    assert {p.relative_to(shipped): file_digest(p) for p in shipped.rglob("*") if p.is_file()} == before
     old_eval, new_eval = tmp_path / "old-eval", tmp_path / "new-eval"
     old_eval.mkdir()
     shutil.copy(shipped / "eval-chase-metrics.json", old_eval / "metrics.json")  # of the shipped checkpoint

@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from warpkick.config import StageConfig, stage_config, validate
+from warpkick.kernels.rewards import TERM_NAMES
 from warpkick.learn import run_folder
 from warpkick.learn.checkpoint import (
     CheckpointError,
@@ -202,6 +203,8 @@ class Runner:
             "commit": current_commit(),
             "device": hardware_name(self.device),
             "shapes": self.shapes,
+            # the weights per second it trained with: the config names only overrides of the table
+            "reward_weights": dict(zip(TERM_NAMES, (self.env.task.step_weight_np / self.cfg.sim.control_dt).tolist())),
             "parent": self.lineage,
             "policy": self.policy.state_dict(),
             "normalizer": self.normalizer.state_dict(),

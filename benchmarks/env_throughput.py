@@ -51,21 +51,19 @@ def bench(nworld: int, steps: int, dt: float, substeps: int) -> dict:
 
     def core_step():
         core.control_step()
-        task.extract_state()
-        task.terminate_and_record()
-        core.begin_reset(task.done)
-        task.reset(task.done)
-        core.end_reset()
+        task.read_state()
+        task.record_episodes()
+        core.reset_worlds(task.state.episode.done, task.start_episodes)
 
     row = {"nworld": nworld, "dt": dt, "substeps": substeps}
     with wp.ScopedDevice(env.device):
         env.actions.zero_()
         seconds = timed_replays(GraphedCall(core_step, env.device, True), steps)
         row["core_env_steps_per_s"] = steps * nworld / seconds
-        seconds = timed_replays(env._step, steps)
+        seconds = timed_replays(env._graphed_step, steps)
         row["env_env_steps_per_s"] = steps * nworld / seconds
     row["contacts_per_world"] = float(core.data.nacon.numpy()[0]) / nworld
-    row["bad_world_steps"], _ = core.read_health()
+    row["bad_world_steps"], _ = env.read_health()
     del env
     torch.cuda.empty_cache()
     return row

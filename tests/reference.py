@@ -124,12 +124,12 @@ def in_swing(phase, center, freq, swing_period):
 
 
 def reward_terms(s: dict, p: dict) -> dict[str, np.ndarray]:
-    """`s` holds the per-world inputs of `compute_rewards` (named as there), `p` the parameters."""
+    """`s` holds the fields of `rewards.RewardInputs`' groups by name (as the kernel reads them), `p` the parameters."""
     v = s["base_lin_vel_world"]
     yaw = yaw_of(s["base_quat"])
     contact = (s["foot_contact_count"] > 0).astype(np.float64)
     phase, freq = s["gait_phase"], s["gait_frequency"]
-    jv, jp, tau = s["joint_vel"], s["joint_pos"], s["torque_in"]
+    jv, jp, tau = s["joint_vel"], s["joint_pos"], s["torque"]
     left_sw = in_swing(phase, 0.25, freq, p["swing_period"])
     right_sw = in_swing(phase, 0.75, freq, p["swing_period"])
     to_goal = p["goal_pos"][None] - s["ball_pos"][:, :2]
@@ -163,8 +163,8 @@ def reward_terms(s: dict, p: dict) -> dict[str, np.ndarray]:
         "joint_pos_limits": np.sum((jp > p["joint_upper"]) | (jp < p["joint_lower"]), 1).astype(float),
         "collision": s["collision_count"].astype(float),
         "feet_slip": np.sum(contact * np.sum(s["feet_vel"] ** 2, 2), 1),
-        "feet_yaw": np.sum(wrap(s["feet_yaw_in"] - yaw[:, None]) ** 2, 1),
-        "feet_roll": np.sum(s["feet_roll_in"] ** 2, 1),
+        "feet_yaw": np.sum(wrap(s["feet_yaw"] - yaw[:, None]) ** 2, 1),
+        "feet_roll": np.sum(s["feet_roll"] ** 2, 1),
         "feet_distance": np.maximum(p["feet_distance_ref"] - np.abs(lateral), 0.0),
     }
 

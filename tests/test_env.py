@@ -36,13 +36,13 @@ def zeros(env):
 def test_shapes_and_zero_copy_views(kick_env):
     env = kick_env
     obs = env.reset()
-    assert obs.shape == (4, observations.TEACHER_DIM) and env.student_obs.shape == (4, observations.STUDENT_DIM)
+    assert obs.shape == (4, observations.TEACHER_DIM) and env.observations["student"].shape == (4, observations.STUDENT_DIM)
     out = env.step(zeros(env))
-    assert out[0] is env.obs and out[1].shape == (4,) and out[2].dtype == torch.bool
+    assert out[0] is env.observations["teacher"] and out[1].shape == (4,) and out[2].dtype == torch.bool
     assert torch.isfinite(out[0]).all()
-    qpos = env.state["qpos"]
+    qpos = env.physics["qpos"]
     assert qpos.data_ptr() == env.core.data.qpos.ptr  # a view, not a copy
-    assert env.student_history().shape == (4, observations.HISTORY_LENGTH, observations.STUDENT_DIM)
+    assert env.observations["history"].shape == (4, observations.HISTORY_LENGTH, observations.STUDENT_DIM)
     with pytest.raises(ValueError, match="actions must have shape"):
         env.step(torch.zeros(3, 23))
 
@@ -53,7 +53,7 @@ def test_ball_out_of_the_field_is_replaced_without_ending_the_episode(kick_env):
     env.step(zeros(env))
     q = env.core.data.qpos.numpy()
     b = env.core.index.ball_qposadr
-    origin = env.task.ball_origin.numpy().copy()
+    origin = env.state.task.ball.ball_origin.numpy().copy()
     q[:, b:b + 3] = (8.5, 5.5, 0.11)  # past the corner of the field
     env.core.data.qpos.assign(q)
     _, _, done, _ = env.step(zeros(env))
@@ -62,7 +62,7 @@ def test_ball_out_of_the_field_is_replaced_without_ending_the_episode(kick_env):
     assert np.all(np.abs(ball[:, 0]) <= 7.0) and np.all(np.abs(ball[:, 1]) <= 4.5)
     d = np.linalg.norm(ball - origin, axis=1)
     assert np.all((d >= 0.5 - 1e-4) & (d <= 2.0 + 1e-4))
-    assert np.all(env.task.replaced.numpy() == 1)
+    assert np.all(env.state.task.ball.replaced.numpy() == 1)
 
 
 def test_falls_end_episodes_and_time_outs_are_flagged():
@@ -72,7 +72,7 @@ def test_falls_end_episodes_and_time_outs_are_flagged():
     done, time_out = flags[4]
     assert done.all() and time_out.all()  # 5 steps = 0.1 s
     assert not any(d.any() for d, _ in flags[:4])
-    assert np.all(env.core.episode_step.numpy() == 0)  # reset in place
+    assert np.all(env.state.core.clock.episode_step.numpy() == 0)  # reset in place
     env2 = make_env("chase", nworld=2)
     env2.reset()
     q = env2.core.data.qpos.numpy()
@@ -92,7 +92,7 @@ def test_a_nan_world_is_reported_and_reset_the_others_untouched():
     _, _, done, time_out = env.step(zeros(env))
     assert done.tolist() == [False, True, False] and not time_out.any()
     assert np.isfinite(env.core.data.qpos.numpy()).all() and np.isfinite(env.core.data.qvel.numpy()).all()
-    assert np.isfinite(env.obs.numpy()).all()
+    assert np.isfinite(env.observations["teacher"].numpy()).all()
     stats = env.episode_statistics()
     assert stats["health/bad_world_steps"] == 1 and stats["episode/bad_world"] == 1.0
 
@@ -107,11 +107,10 @@ def test_changing_one_weight_changes_the_reward_by_that_term_only():
     state = (env.core.data.qpos.numpy().copy(), env.core.data.qvel.numpy().copy())
 
     def reward_after(weights):
-        env.task.set_reward_weights(weights)
-        env.core.reset(qpos=state[0], qvel=state[1])
-        env.task.observe()
+        env.set_reward_weights(weights)
+        env.set_state(state[0], state[1])
         env.step(actions)
-        return env.reward.numpy().copy(), env.task.terms.numpy().copy()
+        return env.reward.numpy().copy(), env.scorer.scores.terms.numpy().copy()
 
     base, terms = reward_after({})
     k = rewards.TERM_NAMES.index("ball_velocity")

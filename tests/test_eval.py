@@ -90,7 +90,7 @@ def env_with_ball(ball_xy, ball_vel, nworld):
     cfg.task.ball_push_interval_s = 0.0
     env = StrikerEnv(cfg)
     robot = np.tile([0.0, 0.0, 0.0], (nworld, 1))  # far from the ball
-    env.task.fix_placements(np.asarray(ball_xy, np.float32), robot.astype(np.float32))
+    env.fix_placements(np.asarray(ball_xy, np.float32), robot.astype(np.float32))
     env.reset()
     q = env.core.data.qvel.numpy()
     q[:, env.core.index.ball_dofadr: env.core.index.ball_dofadr + 3] = ball_vel
@@ -101,14 +101,10 @@ def env_with_ball(ball_xy, ball_vel, nworld):
 def test_a_ball_rolled_into_the_goal_scores_and_one_past_the_post_does_not():
     # rolling at 4 m/s from 1 m in front of the line: in the goal, and 0.2 m outside the far post
     env = env_with_ball([[6.0, 0.3], [6.0, 1.6]], [[4.0, 0.0, 0.0], [4.0, 0.0, 0.0]], 2)
-    record = wp.zeros((2, col.NUM_COLUMNS), dtype=float)
-    launch(col.start_trials, 2, [], [record])
+    record = col.start(2, "cpu")
     for step in range(1, 40):
         env.step(torch.zeros(2, 23))
-        launch(col.accumulate_trials, 2, [
-            env.task.ball_pos, env.task.ball_vel, env.task.base_pos, env.task.base_ang_vel_base, env.core.power_abs,
-            env.core.ball_robot_count, env.task.scored, env.task.replaced, env.task.done, env.task.time_out,
-            env.task.goal_pos, step, DT, 0.5, 10, 0.5], [record])
+        col.accumulate(env.state, wp.vec2(7.0, 0.0), step, DT, 0.5, 10, 0.5, record)
     r = record.numpy()
     np.testing.assert_array_equal(r[:, col.SUCCESS], [1.0, 0.0])
     assert np.all(r[:, col.ACTIVE] == 0)  # both balls left the field: both trials are over

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import reference as ref
 import warp as wp
-from kernel_utils import arr, launch, vec_arr, vj
+from kernel_utils import arr, launch, vj
 
 from warpkick.kernels import rewards
 from warpkick.kernels.types import NUM_JOINTS
@@ -23,74 +23,65 @@ PARAMS = dict(control_dt=DT, tracking_sigma=0.25, base_height_target=0.68, swing
               left_shoulder_pitch=t1.JOINT_NAMES.index("Left_Shoulder_Pitch"),
               right_shoulder_pitch=t1.JOINT_NAMES.index("Right_Shoulder_Pitch"), goal_pos=np.array([7.0, 0.0]))
 
-# inputs of compute_rewards in kernel order (name, kind): kind = vec dims, 'f' float, 'i' int, 'i2' (n, 2) int
-INPUTS = [("target_lin_vel_world", 2), ("target_yaw_rate", "f"), ("base_pos", 3), ("base_quat", 4),
-          ("base_lin_vel_world", 3), ("base_lin_vel_world_prev", 3), ("base_ang_vel_world", 3),
-          ("base_ang_vel_world_prev", 3), ("base_lin_vel_base", 3), ("base_ang_vel_base", 3), ("gravity_base", 3),
-          ("joint_pos", NUM_JOINTS), ("joint_vel", NUM_JOINTS), ("joint_vel_prev", NUM_JOINTS),
-          ("torque_in", NUM_JOINTS), ("action", NUM_JOINTS), ("action_prev", NUM_JOINTS), ("foot_contact_count", "i2"),
-          ("feet_pos", (2, 3)), ("feet_vel", (2, 3)), ("feet_yaw_in", 2), ("feet_roll_in", 2), ("collision_count", "i"),
-          ("gait_phase", "f"), ("gait_frequency", "f"), ("ball_in_fov", "f"), ("ball_pos", 3), ("ball_vel", 3),
-          ("steps_since_touch", "i")]
+def fields() -> dict[str, tuple[str, object]]:
+    """Every field the reward terms may read: name -> (its group in `RewardInputs`, its declaration)."""
+    return {name: (group, f) for group, struct in rewards.RewardInputs.vars.items()
+            for name, f in struct.type.fields.items()}
 
 
 def random_state(seed: int) -> dict[str, np.ndarray]:
+    """Random values of every field of `RewardInputs`' groups (by its declaration), then plausible ones
+    where a term needs them."""
     rng = np.random.default_rng(seed)
     s = {}
-    for name, kind in INPUTS:
-        if kind == "f":
-            s[name] = rng.uniform(-1, 1, N)
-        elif kind == "i":
-            s[name] = rng.integers(0, 4, N)
-        elif kind == "i2":
-            s[name] = rng.integers(0, 3, (N, 2))
-        elif isinstance(kind, tuple):
-            s[name] = rng.normal(size=(N, *kind))
+    for name, (_, f) in fields().items():
+        shape = (N, *f.shape)
+        if f.dtype is int:
+            s[name] = rng.integers(0, 3 if f.shape else 4, shape)
+        elif f.dtype is float:
+            s[name] = rng.uniform(-1, 1, shape)
         else:
-            s[name] = rng.normal(size=(N, kind))
+            s[name] = rng.normal(size=(*shape, f.dtype._length_))
     s["base_quat"] = ref.random_quat(rng, N)
     s["base_pos"][:, 2] = rng.uniform(0.4, 0.8, N)
     s["gait_phase"] = rng.uniform(0, 1, N)
     s["gait_frequency"] = np.where(rng.uniform(size=N) < 0.2, 0.0, rng.uniform(1, 2, N))
     s["ball_in_fov"] = (rng.uniform(size=N) < 0.5).astype(float)
-    s["torque_in"] = rng.uniform(-1.5, 1.5, (N, NUM_JOINTS)) * t1.EFFORT_LIMIT
+    s["torque"] = rng.uniform(-1.5, 1.5, (N, NUM_JOINTS)) * t1.EFFORT_LIMIT
     s["joint_pos"] = t1.DEFAULT_JOINT_POS + rng.normal(scale=1.0, size=(N, NUM_JOINTS))
-    s["feet_yaw_in"] = rng.uniform(-np.pi, np.pi, (N, 2))
+    s["feet_yaw"] = rng.uniform(-np.pi, np.pi, (N, 2))
     s["ball_vel"] *= 4.0
     return s
 
 
-def to_warp(s: dict, requires_grad: bool = False) -> list:
-    out = []
-    for name, kind in INPUTS:
-        x = s[name]
-        if kind == "f":
-            out.append(arr(x, float, requires_grad))
-        elif kind == "i":
-            out.append(arr(x, int))
-        elif kind == "i2":
-            out.append(wp.array(x.astype(np.int32), dtype=int, device="cpu"))
-        else:
-            out.append(vec_arr(x, requires_grad))
-    return out
+def to_warp(s: dict, requires_grad: bool = False) -> tuple[rewards.RewardInputs, dict[str, wp.array]]:
+    """The kernel's input struct from `random_state`'s values, and the arrays by field name."""
+    inputs, arrays = rewards.RewardInputs(), {}
+    groups = {group: struct.type() for group, struct in rewards.RewardInputs.vars.items()}
+    for name, (group, f) in fields().items():
+        grad = requires_grad and f.dtype is not int
+        x = np.asarray(s[name], dtype=np.int32 if f.dtype is int else np.float32)
+        arrays[name] = wp.array(x, dtype=f.dtype, shape=(N, *f.shape), device="cpu", requires_grad=grad)
+        setattr(groups[group], name, arrays[name])
+    for group, value in groups.items():
+        setattr(inputs, group, value)
+    return inputs, arrays
 
 
 def params_struct(params: dict = PARAMS) -> rewards.RewardParams:
     p = rewards.RewardParams()
     for k, v in params.items():
-        if k == "goal_pos":
-            continue
-        setattr(p, k, vj(v) if isinstance(v, np.ndarray) else v)
+        setattr(p, k, wp.vec2(*v) if k == "goal_pos" else vj(v) if isinstance(v, np.ndarray) else v)
     return p
 
 
 def run(s: dict, weights: np.ndarray, only_positive: int, requires_grad=False, params: dict = PARAMS):
-    inputs = to_warp(s, requires_grad)
+    inputs, arrays = to_warp(s, requires_grad)
     outs = [wp.zeros((N, rewards.NUM_TERMS), dtype=float, requires_grad=requires_grad)] + [
         wp.zeros(N, dtype=float, requires_grad=requires_grad) for _ in range(3)]
     wp.launch(rewards.compute_rewards, dim=N, device="cpu",
-              inputs=[*inputs, wp.vec2(7.0, 0.0), params_struct(params), arr(weights), only_positive], outputs=outs)
-    return inputs, outs
+              inputs=[inputs, params_struct(params), arr(weights), only_positive], outputs=outs)
+    return arrays, outs
 
 
 # the paper's ball-velocity term: unbounded below, credited always
@@ -144,7 +135,7 @@ def test_weights_are_the_papers_scaled_by_dt_and_overridable():
 
 SMOOTH = {"chase_lin_vel": ["base_lin_vel_world"], "chase_ang_vel": ["base_ang_vel_base"],
           "ball_velocity": ["ball_vel", "ball_pos"], "base_height": ["base_pos"], "orientation": ["gravity_base"],
-          "torque": ["torque_in"], "action_rate": ["action", "action_prev"], "lin_vel_z": ["base_lin_vel_base"],
+          "torque": ["torque"], "action_rate": ["action", "action_prev"], "lin_vel_z": ["base_lin_vel_base"],
           "joint_acceleration": ["joint_vel"], "base_acceleration": ["base_lin_vel_world"],
           "upper_body_symmetry": ["joint_pos"]}
 
@@ -152,7 +143,7 @@ SMOOTH = {"chase_lin_vel": ["base_lin_vel_world"], "chase_ang_vel": ["base_ang_v
 @pytest.mark.parametrize("term", sorted(SMOOTH))
 def test_smooth_terms_are_differentiable(term):
     s = random_state(4)
-    s["torque_in"] = np.clip(s["torque_in"], -0.9 * t1.EFFORT_LIMIT, 0.9 * t1.EFFORT_LIMIT)
+    s["torque"] = np.clip(s["torque"], -0.9 * t1.EFFORT_LIMIT, 0.9 * t1.EFFORT_LIMIT)
     s["ball_vel"] *= 0.2  # stay below the 6 m/s cap, where ball_velocity is smooth
     k = rewards.TERM_NAMES.index(term)
     weights = np.zeros(rewards.NUM_TERMS, np.float32)
@@ -162,9 +153,8 @@ def test_smooth_terms_are_differentiable(term):
         inputs, (_terms, task, regu, _total) = run(s, weights, 0, requires_grad=True, params=PAPER_BALL_VELOCITY)
     out = task if rewards.REWARD_TABLE[k].group == "task" else regu
     tape.backward(grads={out: wp.ones(N, dtype=float, device="cpu")})
-    names = [n for n, _ in INPUTS]
     for name in SMOOTH[term]:
-        grad = inputs[names.index(name)].grad.numpy().reshape(N, -1)
+        grad = inputs[name].grad.numpy().reshape(N, -1)
         x = s[name].reshape(N, -1)
         for col in range(min(x.shape[1], 3)):
             eps = 1e-3

@@ -26,7 +26,7 @@ def stepped_env():
 
     for _ in range(8):
         env.step(torch.tensor(rng.normal(scale=0.3, size=(6, 23)), dtype=torch.float32))
-    env.task.extract_state()  # the state of the current Data, as the next step's rewards will see it
+    env.task.read_state()  # the state of the current Data, as the next step's rewards will see it
     return env
 
 
@@ -41,43 +41,44 @@ def c_mujoco_state(env, w):
 
 @pytest.mark.parametrize("w", [0, 3, 5])
 def test_extract_state_matches_c_mujoco(stepped_env, w):
-    env, task = stepped_env, stepped_env.task
+    env, task = stepped_env, stepped_env.state.task
     m, d = c_mujoco_state(env, w)
     quat = d.qpos[3:7]
-    np.testing.assert_allclose(task.base_pos.numpy()[w], d.qpos[:3], atol=1e-5)
-    np.testing.assert_allclose(task.base_quat.numpy()[w], quat / np.linalg.norm(quat), atol=1e-5)
-    np.testing.assert_allclose(task.base_lin_vel_base.numpy()[w], ref.rotate_inv(quat, d.qvel[:3]), atol=1e-4)
-    np.testing.assert_allclose(task.base_ang_vel_world.numpy()[w], ref.rotate(quat, d.qvel[3:6]), atol=1e-4)
-    np.testing.assert_allclose(task.gravity_base.numpy()[w], ref.rotate_inv(quat, [0, 0, -1.0]), atol=1e-5)
+    np.testing.assert_allclose(task.robot.base_pos.numpy()[w], d.qpos[:3], atol=1e-5)
+    np.testing.assert_allclose(task.robot.base_quat.numpy()[w], quat / np.linalg.norm(quat), atol=1e-5)
+    np.testing.assert_allclose(task.robot.base_lin_vel_base.numpy()[w], ref.rotate_inv(quat, d.qvel[:3]), atol=1e-4)
+    np.testing.assert_allclose(task.robot.base_ang_vel_world.numpy()[w], ref.rotate(quat, d.qvel[3:6]), atol=1e-4)
+    np.testing.assert_allclose(task.robot.gravity_base.numpy()[w], ref.rotate_inv(quat, [0, 0, -1.0]), atol=1e-5)
     qadr = [m.joint(n).qposadr[0] for n in t1.JOINT_NAMES]
-    np.testing.assert_allclose(task.joint_pos.numpy()[w], d.qpos[qadr], atol=1e-6)
+    np.testing.assert_allclose(task.robot.joint_pos.numpy()[w], d.qpos[qadr], atol=1e-6)
     for i, foot in enumerate(t1.FEET):
         b = m.body(foot).id
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, b, vel, 0)  # (rot, lin) at the body frame
-        np.testing.assert_allclose(task.feet_pos.numpy()[w, i], d.xpos[b], atol=1e-5)
-        np.testing.assert_allclose(task.feet_vel.numpy()[w, i], vel[3:], atol=2e-4)
-        np.testing.assert_allclose(task.feet_yaw.numpy()[w, i], ref.yaw_of(d.xquat[b]), atol=1e-4)
-        np.testing.assert_allclose(task.feet_roll.numpy()[w, i], ref.roll_of(d.xquat[b]), atol=1e-4)
+        np.testing.assert_allclose(task.robot.feet_pos.numpy()[w, i], d.xpos[b], atol=1e-5)
+        np.testing.assert_allclose(task.robot.feet_vel.numpy()[w, i], vel[3:], atol=2e-4)
+        np.testing.assert_allclose(task.robot.feet_yaw.numpy()[w, i], ref.yaw_of(d.xquat[b]), atol=1e-4)
+        np.testing.assert_allclose(task.robot.feet_roll.numpy()[w, i], ref.roll_of(d.xquat[b]), atol=1e-4)
     cam = m.site(t1.HEAD_CAMERA).id
-    np.testing.assert_allclose(task.camera_pos.numpy()[w], d.site_xpos[cam], atol=1e-5)
-    np.testing.assert_allclose(task.camera_rot.numpy()[w], d.site_xmat[cam].reshape(3, 3), atol=1e-5)
+    np.testing.assert_allclose(task.camera.camera_pos.numpy()[w], d.site_xpos[cam], atol=1e-5)
+    np.testing.assert_allclose(task.camera.camera_rot.numpy()[w], d.site_xmat[cam].reshape(3, 3), atol=1e-5)
     vel = np.zeros(6)
     mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, cam, vel, 0)
-    np.testing.assert_allclose(task.camera_lin_vel.numpy()[w], vel[3:], atol=2e-4)
-    np.testing.assert_allclose(task.camera_ang_vel.numpy()[w], vel[:3], atol=2e-4)
+    np.testing.assert_allclose(task.camera.camera_lin_vel.numpy()[w], vel[3:], atol=2e-4)
+    np.testing.assert_allclose(task.camera.camera_ang_vel.numpy()[w], vel[:3], atol=2e-4)
     ball = m.joint(scene.BALL_JOINT)
-    np.testing.assert_allclose(task.ball_pos.numpy()[w], d.qpos[ball.qposadr[0]: ball.qposadr[0] + 3], atol=1e-5)
+    np.testing.assert_allclose(task.ball.ball_pos.numpy()[w], d.qpos[ball.qposadr[0]: ball.qposadr[0] + 3], atol=1e-5)
 
 
 def test_contact_classes_match_the_c_mujoco_contact_list(stepped_env):
     env, core = stepped_env, stepped_env.core
     mujoco_warp.forward(core.model, core.data)  # collide the current state, as mj_forward does below
-    core.classify_contacts()
-    core.ball_robot_count.zero_()
-    core.count_ball_touches()
+    counts = core.state.contacts
+    contacts.classify(core.m, core.data, counts)
+    counts.ball_robot_count.zero_()
+    contacts.add_ball_touches(core.m, core.data, counts)
     klass = core.index.geom_class
-    assert core.foot_contact_count.numpy().sum() > 0  # the robots stand: the comparison is not vacuous
+    assert counts.foot_contact_count.numpy().sum() > 0  # the robots stand: the comparison is not vacuous
     for w in range(env.nworld):
         m, d = c_mujoco_state(env, w)
         feet, collisions, ball = np.zeros(2, int), 0, 0
@@ -94,8 +95,8 @@ def test_contact_classes_match_the_c_mujoco_contact_list(stepped_env):
                 collisions += 1
             elif contacts.GEOM_BALL in (a, b) and (a in robot or b in robot):
                 ball += 1
-        np.testing.assert_array_equal(core.foot_contact_count.numpy()[w], feet)
-        assert core.collision_count.numpy()[w] == collisions and core.ball_robot_count.numpy()[w] == ball
+        np.testing.assert_array_equal(counts.foot_contact_count.numpy()[w], feet)
+        assert counts.collision_count.numpy()[w] == collisions and counts.ball_robot_count.numpy()[w] == ball
     m = core.mjm
     assert klass[m.geom(scene.FLOOR).id] == contacts.GEOM_FLOOR and klass[m.geom(scene.BALL).id] == contacts.GEOM_BALL
     assert klass[m.geom("left_foot_2").id] == contacts.GEOM_LEFT_FOOT and klass[m.geom("head").id] == contacts.GEOM_ROBOT

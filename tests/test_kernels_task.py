@@ -215,10 +215,11 @@ def test_ball_push_fires_every_interval_and_only_then():
     fired = []
     for t in range(1001):
         qvel = arr(np.zeros((n, 35)))
-        bv, pushed = vec_arr(np.zeros((n, 3))), wp.zeros(n, dtype=int)
-        launch(ball.ball_push, n, [29, 0, arr([t], int), arr(np.full(n, t), int), interval, 0.1], [qvel, bv, pushed])
-        if pushed.numpy().any():
-            assert pushed.numpy().all()
+        bv = vec_arr(np.zeros((n, 3)))
+        launch(ball.ball_push, n, [29, 0, arr([t], int), arr(np.full(n, t), int), interval, 0.1], [qvel, bv])
+        pushed = np.any(qvel.numpy() != 0, axis=1)
+        if pushed.any():
+            assert pushed.all()
             fired.append(t)
             v = qvel.numpy()[:, 29:31]
             key = ref.rng_key(0, STREAM_BALL_PUSH, t, np.arange(n))
@@ -233,10 +234,9 @@ def test_ball_push_fires_every_interval_and_only_then():
 def test_goal_detection_between_the_posts_only():
     prev = np.array([[7.0, 0.0, 0.11], [7.0, 1.5, 0.11], [7.0, 0.5, 2.0], [6.0, 0.0, 0.11], [7.2, 0.0, 0.11]])
     now = np.array([[7.3, 0.1, 0.11], [7.3, 1.5, 0.11], [7.3, 0.5, 2.0], [6.5, 0.0, 0.11], [7.4, 0.0, 0.11]])
-    scored, goals = wp.zeros(5, dtype=int), arr(np.ones(5, int), int)
-    launch(ball.detect_goals, 5, [vec_arr(prev), vec_arr(now), 7.0, 1.3, 1.8, 0.11], [scored, goals])
+    scored = wp.zeros(5, dtype=int)
+    launch(ball.detect_goals, 5, [vec_arr(prev), vec_arr(now), 7.0, 1.3, 1.8, 0.11], [scored])
     np.testing.assert_array_equal(scored.numpy(), [1, 0, 0, 0, 0])  # wide, over the bar, short, already in
-    np.testing.assert_array_equal(goals.numpy(), [2, 1, 1, 1, 1])
 
 
 # --- observations ---------------------------------------------------------------------------------

@@ -111,14 +111,14 @@ def test_dropped_robot_lands_on_both_feet_c_mujoco():
 def test_dropped_robot_lands_on_both_feet_mujoco_warp():
     core = SimCore(core_config(2))
     core.reset(qpos=t1.standing_qpos(core.mjm, clearance=0.02))
-    core.action.zero_()
+    core.state.actuation.action.zero_()
     heights = []
     for step in range(25):  # 0.5 s of 50 Hz control steps
         core.control_step()
-        assert core.collision_count.numpy().sum() == 0, f"step {step}: a non-foot robot geom touches something"
+        assert core.state.contacts.collision_count.numpy().sum() == 0, f"step {step}: a non-foot robot geom touches something"
         if step >= 5:
             heights.append(core.data.qpos.numpy()[:, 2])
-    assert np.all(core.foot_contact_count.numpy() > 0)
+    assert np.all(core.state.contacts.foot_contact_count.numpy() > 0)
     heights = np.array(heights)
     assert LANDING_BAND[0] < heights.min() and heights.max() < LANDING_BAND[1]
 
@@ -172,7 +172,7 @@ def test_reset_by_mask_changes_exactly_the_masked_worlds():
     assert np.all(v[mask] == 0)
     np.testing.assert_array_equal(q[~mask], before_q[~mask])
     np.testing.assert_array_equal(v[~mask], before_v[~mask])
-    assert np.all(core.episode_step.numpy()[mask] == 0) and np.all(core.episode_step.numpy()[~mask] == 3)
+    assert np.all(core.state.clock.episode_step.numpy()[mask] == 0) and np.all(core.state.clock.episode_step.numpy()[~mask] == 3)
 
 
 def test_randomization_is_per_world_in_range_and_reproducible():
@@ -191,7 +191,7 @@ def test_randomization_is_per_world_in_range_and_reproducible():
     assert len(np.unique(mass[:, ix.trunk_body])) == 16  # every world differs
     offset = a.model.body_ipos.numpy()[:, ix.trunk_body] - m0.body_ipos[ix.trunk_body]
     assert np.all(np.abs(offset) <= r.trunk_com_offset[1] + 1e-6)
-    np.testing.assert_allclose(a.trunk_com_offset.numpy(), offset, atol=1e-6)
+    np.testing.assert_allclose(a.state.world.trunk_com_offset.numpy(), offset, atol=1e-6)
     friction = a.model.dof_frictionloss.numpy()[:, ix.joint_dofadr]
     assert np.all((friction >= r.joint_friction[0]) & (friction <= r.joint_friction[1]))
     foot = a.model.pair_friction.numpy()[:, ix.foot_pairs, 0] / m0.pair_friction[ix.foot_pairs, 0]
@@ -206,9 +206,9 @@ def test_randomization_is_per_world_in_range_and_reproducible():
         assert not np.array_equal(getattr(a.model, name).numpy(), getattr(c.model, name).numpy())
     # per-episode actuation draws
     a.reset()
-    kp = a.kp.numpy() / t1.KP
+    kp = a.state.actuation.kp.numpy() / t1.KP
     assert np.all((kp >= r.kp_scale[0]) & (kp <= r.kp_scale[1])) and len(np.unique(kp[:, 0])) == 16
-    delay = a.delay_substeps.numpy()
+    delay = a.state.actuation.delay_substeps.numpy()
     lo, hi = cfg.control.delay_substeps
     assert np.all((delay >= lo) & (delay <= hi)) and len(np.unique(delay)) > 1
 
@@ -226,7 +226,7 @@ def test_push_moves_the_trunk():
         core.reset()
         for _ in range(10):
             core.control_step()
-    force = pushed.push_force.numpy()
+    force = pushed.state.pushes.push_force.numpy()
     assert np.all(np.linalg.norm(force[:, :2], axis=1) > 0)
     xfrc = pushed.data.xfrc_applied.numpy()[:, pushed.index.trunk_body]
     np.testing.assert_allclose(xfrc[:, :3], force, atol=1e-5)
@@ -248,6 +248,6 @@ def test_constraint_overflow_flags_the_world():
     core = SimCore(core_config(2, njmax=8))
     core.reset()
     core.control_step()
-    assert np.all(core.bad.numpy() != 0)
+    assert np.all(core.state.health.bad.numpy() != 0)
     bad, _ = core.read_health()
     assert bad == 2

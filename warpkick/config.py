@@ -42,6 +42,10 @@ class SimConfig:
     def control_dt(self) -> float:
         return self.dt * self.substeps
 
+    def steps(self, seconds: float) -> int:
+        """A duration in control steps (0 stays 0)."""
+        return int(round(seconds / self.control_dt))
+
 
 @dataclasses.dataclass
 class SceneConfig:

@@ -120,20 +120,22 @@ def score_behaviour(cfg: LandscapeConfig, behaviour: str, driver, env_cfg: Stage
     """One rollout of a behaviour; per design: reward/s as trained, raw/s, and per weighted term/s."""
     env = StrikerEnv(env_cfg)
     ball_xy, robot_pose = placements(behaviour, env.nworld, env_cfg, np.random.default_rng(cfg.seed))
-    env.task.fix_placements(ball_xy, robot_pose)
-    scorers = {name: env.task.add_scorer(design) for name, design in designs.items()}
-    guide = torch_view(env.task.add_scorer(variant_config("kick", "default", "cpu")).heading_error)
+    env.fix_placements(ball_xy, robot_pose)
+    scorers = {name: env.add_scorer(design) for name, design in designs.items()}
+    guide = torch_view(env.add_scorer(variant_config("kick", "default", "cpu")).target.heading_error)
     weights = {name: torch.as_tensor(s.step_weight_np, device=env.torch_device) for name, s in scorers.items()}
-    views = {name: (torch_view(s.reward), torch_view(s.task_reward), torch_view(s.regularization_reward),
-                    torch_view(s.terms)) for name, s in scorers.items()}
+    views = {name: (torch_view(s.scores.reward), torch_view(s.scores.task_reward),
+                    torch_view(s.scores.regularization_reward), torch_view(s.scores.terms))
+             for name, s in scorers.items()}
     sums = {name: torch.zeros(2 + rewards.NUM_TERMS, device=env.torch_device) for name in scorers}
-    ball_pos, touches = torch_view(env.task.ball_pos), torch_view(env.core.ball_robot_count)
-    qvel = env.state["qvel"]
-    dof = env.core.index.ball_dofadr
+    ball_pos = torch_view(env.state.task.ball.ball_pos)
+    touches = torch_view(env.state.core.contacts.ball_robot_count)
+    qvel = env.physics["qvel"]
+    dof = env.index.ball_dofadr
     goal = torch.tensor([env_cfg.scene.goal_x, 0.0], device=env.torch_device)
     kick_to = goal if behaviour == "kick_goalward" else -goal
     obs = env.reset()
-    steps = env.core.steps(cfg.seconds)
+    steps = env.steps(cfg.seconds)
     falls = 0
     step_rewards = {name: torch.zeros(steps, env.nworld, device=env.torch_device) for name in scorers}
     dones = torch.zeros(steps, env.nworld, device=env.torch_device)

@@ -167,25 +167,21 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     stage_cfg = eval_stage_config(cfg, base, n)
     env = StrikerEnv(stage_cfg)
     if cfg.protocol != "chase":
-        env.task.fix_placements(trials.ball_xy, trials.robot_pose)
+        env.fix_placements(trials.ball_xy, trials.robot_pose)
     obs = env.reset()
-    record = wp.zeros((n, evaluation.NUM_COLUMNS), dtype=float, device=env.device)
-    wp.launch(evaluation.start_trials, dim=n, outputs=[record], device=env.device)
-    horizon = env.core.steps(cfg.episode_s)
-    ball_start = env.task.ball_pos.numpy()[:, :2].copy()
+    record = evaluation.start(n, env.device)
+    horizon = env.steps(cfg.episode_s)
+    ball_start = env.state.task.ball.ball_pos.numpy()[:, :2].copy()
+    goal = wp.vec2(stage_cfg.scene.goal_x, 0.0)
     qpos_frames = []
     t0 = time.time()
     with torch.no_grad():
         for step in range(1, horizon + 1):
             obs, _, _, _ = env.step(policy.act_inference(normalizer(obs)))
-            wp.launch(evaluation.accumulate_trials, dim=n, device=env.device, inputs=[
-                env.task.ball_pos, env.task.ball_vel, env.task.base_pos, env.task.base_ang_vel_base,
-                env.core.power_abs, env.core.ball_robot_count, env.task.scored, env.task.replaced, env.task.done,
-                env.task.time_out, env.task.goal_pos, step, stage_cfg.sim.control_dt, cfg.kick_speed,
-                cfg.touch_window, cfg.near_distance,
-            ], outputs=[record])
+            evaluation.accumulate(env.state, goal, step, stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window,
+                                  cfg.near_distance, record)
             if record_worlds:
-                qpos_frames.append(env.core.data.qpos.numpy()[:record_worlds].copy())
+                qpos_frames.append(env.physics["qpos"].numpy()[:record_worlds].copy())
             if step % 50 == 0:
                 active = int(record.numpy()[:, evaluation.ACTIVE].sum())
                 rate = step * n / (time.time() - t0)
@@ -194,7 +190,7 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
                 if active == 0:
                     break
     wall = time.time() - t0
-    health, _ = env.core.read_health()
+    health, _ = env.read_health()
     return {"record": record.numpy().copy(), "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,
             "steps": step, "wall_time_s": wall, "ball_start": ball_start, "bad_world_steps": health,
-            "qpos_frames": np.array(qpos_frames), "mjm": env.core.mjm, "device": str(device)}
+            "qpos_frames": np.array(qpos_frames), "mjm": env.mjm, "device": str(device)}

@@ -12,6 +12,10 @@
   or a re-placement), for the ball-velocity reward's credit window.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import warp as wp
 
 from warpkick.kernels.geometry import PI
@@ -22,9 +26,14 @@ from warpkick.kernels.random import (
     rng_key,
     uniform_range,
 )
+from warpkick.kernels.types import NOT_TOUCHED, Ball, Clock, Contacts, Placement, Robot, RobotModel
+
+if TYPE_CHECKING:
+    import mujoco_warp as mjw
+
+    from warpkick.config import StageConfig
 
 REPLACE_CANDIDATES = 16
-NOT_TOUCHED = wp.constant(1 << 30)
 
 
 @wp.func
@@ -157,13 +166,10 @@ def ball_push(
     # In/Out:
     qvel: wp.array2d(dtype=float),
     ball_vel: wp.array(dtype=wp.vec3),
-    # Out:
-    pushed: wp.array(dtype=int),
 ):
     """Adds U[-v, v] per horizontal axis to the ball's velocity at steps k * interval, k >= 1."""
     w = wp.tid()
     t = episode_step[w]
-    pushed[w] = 0
     if interval_steps <= 0 or t <= 0 or t % interval_steps != 0:
         return
     key = rng_key(seed, STREAM_BALL_PUSH, counter[0], w)
@@ -171,7 +177,6 @@ def ball_push(
     qvel[w, ball_dofadr + 0] = qvel[w, ball_dofadr + 0] + dv[0]
     qvel[w, ball_dofadr + 1] = qvel[w, ball_dofadr + 1] + dv[1]
     ball_vel[w] = ball_vel[w] + dv
-    pushed[w] = 1
 
 
 @wp.kernel
@@ -185,7 +190,6 @@ def detect_goals(
     ball_radius: float,
     # Out:
     scored: wp.array(dtype=int),
-    goals: wp.array(dtype=int),
 ):
     w = wp.tid()
     line = goal_x + ball_radius
@@ -199,7 +203,6 @@ def detect_goals(
         if wp.abs(c[1]) < goal_half_width and c[2] < goal_height:
             hit = 1
     scored[w] = hit
-    goals[w] = goals[w] + hit
 
 
 @wp.kernel
@@ -217,3 +220,35 @@ def track_touches(
         steps_since_touch[w] = NOT_TOUCHED
     else:
         steps_since_touch[w] = wp.min(steps_since_touch[w] + 1, NOT_TOUCHED)
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+
+def place(mask: wp.array, cfg: StageConfig, seed: int, clock: Clock, placement: Placement, ball: Ball) -> None:
+    """Where the masked worlds' new episodes put the ball and the robot."""
+    t = cfg.task
+    wp.launch(sample_placement, dim=mask.shape[0], device=mask.device, inputs=[
+        seed, clock.counter, mask, wp.vec2(*t.ball_region_x), wp.vec2(*t.ball_region_y), wp.vec2(*t.robot_annulus),
+        placement.placement_mode, placement.fixed_ball, placement.fixed_robot,
+    ], outputs=[ball.ball_origin, placement.robot_xy, placement.robot_yaw])
+
+
+def events(m: RobotModel, d: mjw.Data, cfg: StageConfig, seed: int, clock: Clock, contacts: Contacts, robot: Robot,
+           ball: Ball) -> None:
+    """This step's goal, out-of-field re-placement, ball push and touch count, in that order."""
+    sc, t = cfg.scene, cfg.task
+    n, device = ball.ball_pos.shape[0], ball.ball_pos.device
+    wp.launch(detect_goals, dim=n, device=device, inputs=[
+        ball.ball_pos_prev, ball.ball_pos, sc.goal_x, 0.5 * sc.goal_width, sc.goal_height, sc.ball_radius,
+    ], outputs=[ball.scored])
+    wp.launch(replace_out_of_field, dim=n, device=device, inputs=[
+        m.ball_qposadr, m.ball_dofadr, sc.ball_radius, seed, clock.counter, 0.5 * sc.field_length,
+        0.5 * sc.field_width, wp.vec2(*t.replace_annulus), t.robot_annulus[0], ball.ball_origin, robot.base_pos,
+    ], outputs=[d.qpos, d.qvel, ball.ball_pos, ball.ball_vel, ball.replaced])
+    wp.launch(ball_push, dim=n, device=device, inputs=[
+        m.ball_dofadr, seed, clock.counter, clock.episode_step, cfg.sim.steps(t.ball_push_interval_s),
+        t.ball_push_speed,
+    ], outputs=[d.qvel, ball.ball_vel])
+    wp.launch(track_touches, dim=n, device=device, inputs=[contacts.ball_robot_count, ball.replaced],
+              outputs=[ball.steps_since_touch])

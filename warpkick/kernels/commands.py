@@ -9,10 +9,18 @@ arrives moving toward the goal (`approach_point`). `yaw_deadband` > 0 commands n
 is below it (0 is the paper's plain sign).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import warp as wp
 
 from warpkick.kernels.geometry import wrap_to_pi, yaw_of
 from warpkick.kernels.random import STREAM_COMMANDS, rng_key, uniform_range
+from warpkick.kernels.types import Ball, ChaseTarget, Clock, Commands, Robot
+
+if TYPE_CHECKING:
+    from warpkick.config import StageConfig, TaskConfig
 
 APPROACH_BALL = 0
 APPROACH_BEHIND_BALL = 1
@@ -116,3 +124,22 @@ def sample_commands(
     gait_phase[w] = 0.0
     gait_obs[w] = wp.where(f > 1.0e-8, wp.vec2(1.0, 0.0), wp.vec2(0.0, 0.0))  # (cos, sin) of phase 0
     command[w] = wp.vec3(lin_speed[w], 0.0, yaw_rate[w])
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+
+def sample(mask: wp.array, cfg: StageConfig, seed: int, clock: Clock, c: Commands) -> None:
+    """The masked worlds' new episode commands and gait."""
+    t = cfg.task
+    wp.launch(sample_commands, dim=mask.shape[0], device=mask.device, inputs=[
+        seed, clock.counter, mask, wp.vec2(*t.lin_speed), wp.vec2(*t.yaw_rate), wp.vec2(*t.gait_frequency),
+    ], outputs=[c.lin_speed, c.yaw_rate, c.gait_frequency, c.gait_phase, c.gait_obs, c.command])
+
+
+def chase(task: TaskConfig, goal_pos: wp.vec2, robot: Robot, ball: Ball, c: Commands, target: ChaseTarget) -> None:
+    """The tracking targets of a reward design (`task`: its approach and deadband)."""
+    wp.launch(chase_commands, dim=robot.base_pos.shape[0], device=robot.base_pos.device, inputs=[
+        robot.base_pos, robot.base_quat, ball.ball_pos, goal_pos, c.lin_speed, c.yaw_rate, task.yaw_deadband,
+        APPROACH_MODES[task.approach], task.approach_gain, task.approach_clearance,
+    ], outputs=[target.target_lin_vel_world, target.target_yaw_rate, target.heading_error])

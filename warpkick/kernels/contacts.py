@@ -1,6 +1,15 @@
 """Who touches what: foot contacts, penalized collisions and ball touches from MJWarp's contact list."""
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import warp as wp
+
+from warpkick.kernels.types import Contacts, RobotModel
+
+if TYPE_CHECKING:
+    import mujoco_warp as mjw
 
 # geom classes (the sim builds a per-geom table of these)
 GEOM_OTHER = 0
@@ -71,3 +80,22 @@ def count_ball_touches(
     b = geom_class[g[1]]
     if (a == GEOM_BALL and is_robot(b)) or (b == GEOM_BALL and is_robot(a)):
         wp.atomic_add(ball_robot_count, contact_worldid[i], 1)
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+
+def classify(m: RobotModel, d: mjw.Data, c: Contacts) -> None:
+    """Foot contacts and penalized collisions of the current contact list."""
+    c.foot_contact_count.zero_()
+    c.collision_count.zero_()
+    wp.launch(classify_contacts, dim=d.naconmax, device=c.collision_count.device, inputs=[
+        m.geom_class, d.nacon, d.contact.geom, d.contact.worldid,
+    ], outputs=[c.foot_contact_count, c.collision_count])
+
+
+def add_ball_touches(m: RobotModel, d: mjw.Data, c: Contacts) -> None:
+    """Adds the current contact list's ball-robot contacts to `ball_robot_count`."""
+    wp.launch(count_ball_touches, dim=d.naconmax, device=c.ball_robot_count.device, inputs=[
+        m.geom_class, d.nacon, d.contact.geom, d.contact.worldid,
+    ], outputs=[c.ball_robot_count])

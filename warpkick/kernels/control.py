@@ -1,8 +1,15 @@
 """Actions to joint targets, and the PD torque that runs every physics substep."""
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import warp as wp
 
-from warpkick.kernels.types import NUM_JOINTS, vecj
+from warpkick.kernels.types import NUM_JOINTS, Actuation, Clock, Pushes, RobotModel, vecj
+
+if TYPE_CHECKING:
+    import mujoco_warp as mjw
 
 
 @wp.kernel
@@ -104,3 +111,32 @@ def reset_actuation(
     episode_step[w] = 0
     push_force[w] = wp.vec3(0.0)
     push_torque[w] = wp.vec3(0.0)
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+
+def targets_from_actions(m: RobotModel, a: Actuation, action_scale: float, action_clip: float) -> None:
+    wp.launch(actions_to_targets, dim=a.action.shape[0], device=a.action.device,
+              inputs=[a.action, m.default_joint_pos, action_scale, action_clip],
+              outputs=[a.q_target_prev, a.q_target, a.power_abs])
+
+
+def pd_substep(m: RobotModel, d: mjw.Data, a: Actuation, substep: int, substeps: int) -> None:
+    """The PD torques of one physics substep, into `d.ctrl`."""
+    wp.launch(pd_torque, dim=a.action.shape[0], device=a.action.device, inputs=[
+        m.joint_qposadr, m.joint_dofadr, m.effort_limit, d.qpos, d.qvel, substep, substeps, a.q_target,
+        a.q_target_prev, a.kp, a.kd, a.delay_substeps,
+    ], outputs=[d.ctrl, a.torque, a.power_abs])
+
+
+def advance_clock(clock: Clock) -> None:
+    wp.launch(advance_counters, dim=clock.episode_step.shape[0], device=clock.counter.device,
+              inputs=[clock.episode_step, clock.counter])
+
+
+def hold_default_pose(m: RobotModel, mask: wp.array, a: Actuation, clock: Clock, pushes: Pushes) -> None:
+    """The actuation of a reset world (`reset_actuation`)."""
+    wp.launch(reset_actuation, dim=a.action.shape[0], device=a.action.device, inputs=[mask, m.default_joint_pos],
+              outputs=[a.action, a.q_target, a.q_target_prev, clock.episode_step, pushes.push_force,
+                       pushes.push_torque])

@@ -1,13 +1,49 @@
 """Episode bookkeeping: terminations, per-episode sums and the statistics of finished episodes."""
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import warp as wp
 
-from warpkick.kernels.ball import NOT_TOUCHED
-from warpkick.kernels.types import vecj
+from warpkick.kernels.rewards import NUM_TERMS
+from warpkick.kernels.types import (
+    NOT_TOUCHED,
+    Actuation,
+    Ball,
+    Clock,
+    Contacts,
+    Health,
+    Robot,
+    env_wide,
+    per_world,
+    state_group,
+    vecj,
+)
+
+if TYPE_CHECKING:
+    from warpkick.config import StageConfig
 
 # per-episode statistics kept after the weighted reward-term sums, in this order
 EPISODE_EXTRAS = ("length_s", "fell", "timed_out", "reached_ball_10s", "goals", "ball_touch_steps",
                   "ball_replacements", "bad_world")
+EPISODE_COLUMNS = NUM_TERMS + len(EPISODE_EXTRAS)
+# the chase criterion: within REACH_DISTANCE [m] of the ball inside REACH_TIME_S [s]
+REACH_DISTANCE = 0.5
+REACH_TIME_S = 10.0
+
+
+@state_group
+class Episode:
+    """Terminations and the running per-episode statistics (`bookkeeping`)."""
+
+    done = per_world(bool, "the episode ended this step (the world has been reset for the next one)")
+    time_out = per_world(bool, "it ended at the time limit (bootstrapped by the learner), not by a fall")
+    episode_sums = per_world(float, "this episode's weighted reward-term sums, then EPISODE_EXTRAS", EPISODE_COLUMNS)
+    reach_step = per_world(int, "the episode step the robot first came within REACH_DISTANCE of the ball (0: not)")
+    finished_sums = env_wide(float, "episode_sums summed over the episodes ended since the host last read them",
+                             EPISODE_COLUMNS)
+    finished_count = env_wide(int, "episodes ended since the host last read them", 1)
 
 
 @wp.kernel
@@ -73,7 +109,6 @@ def clear_episode(
     reset: wp.array(dtype=bool),
     episode_sums: wp.array2d(dtype=float),
     reach_step: wp.array(dtype=int),
-    goals: wp.array(dtype=int),
     steps_since_touch: wp.array(dtype=int),
 ):
     w = wp.tid()
@@ -82,7 +117,6 @@ def clear_episode(
     for i in range(episode_sums.shape[1]):
         episode_sums[w, i] = 0.0
     reach_step[w] = 0
-    goals[w] = 0
     steps_since_touch[w] = NOT_TOUCHED
 
 
@@ -105,3 +139,30 @@ def remember_previous(
     joint_vel_prev[w] = joint_vel[w]
     action_prev[w] = action[w]
     ball_pos_prev[w] = ball_pos[w]
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+
+def record(cfg: StageConfig, clock: Clock, health: Health, contacts: Contacts, robot: Robot, ball: Ball,
+           terms: wp.array, step_weight: wp.array, episode: Episode) -> None:
+    """This step's terminations and statistics (`terms`, `step_weight`: the env's reward design)."""
+    wp.launch(bookkeeping, dim=robot.base_pos.shape[0], device=robot.base_pos.device, inputs=[
+        robot.base_pos, ball.ball_pos, clock.episode_step, health.bad, terms, step_weight, ball.scored,
+        contacts.ball_robot_count, ball.replaced, cfg.task.terminate_height, cfg.sim.steps(cfg.task.episode_length_s),
+        cfg.sim.steps(REACH_TIME_S), REACH_DISTANCE, cfg.sim.control_dt,
+    ], outputs=[episode.done, episode.time_out, episode.episode_sums, episode.reach_step, episode.finished_sums,
+                episode.finished_count])
+
+
+def clear(mask: wp.array, episode: Episode, ball: Ball) -> None:
+    wp.launch(clear_episode, dim=mask.shape[0], device=mask.device, inputs=[mask],
+              outputs=[episode.episode_sums, episode.reach_step, ball.steps_since_touch])
+
+
+def remember(robot: Robot, a: Actuation, ball: Ball) -> None:
+    """prev <- now, for the next step's accelerations, action rate and goal-line crossing."""
+    wp.launch(remember_previous, dim=robot.base_pos.shape[0], device=robot.base_pos.device, inputs=[
+        robot.base_lin_vel_world, robot.base_ang_vel_world, robot.joint_vel, a.action, ball.ball_pos,
+    ], outputs=[robot.base_lin_vel_world_prev, robot.base_ang_vel_world_prev, robot.joint_vel_prev, robot.action_prev,
+                ball.ball_pos_prev])

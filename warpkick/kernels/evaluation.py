@@ -15,7 +15,14 @@ a fall, or the time limit. While it is active, each step updates:
 - reach: the first step the robot is within `near_distance` of the ball (the chase metric)
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import warp as wp
+
+if TYPE_CHECKING:
+    from warpkick.sim.env import WorldState
 
 # columns of the per-trial record
 ACTIVE = 0
@@ -101,3 +108,24 @@ def start_trials(record: wp.array2d(dtype=float)):
     record[w, ACTIVE] = 1.0
     record[w, REACH_STEP] = -1.0
     record[w, LAST_TOUCH_STEP] = -1.0
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+
+def start(nworld: int, device) -> wp.array:
+    """A fresh record, (nworld, NUM_COLUMNS): every trial active."""
+    record = wp.zeros((nworld, NUM_COLUMNS), dtype=float, device=device)
+    wp.launch(start_trials, dim=nworld, outputs=[record], device=device)
+    return record
+
+
+def accumulate(state: WorldState, goal_pos: wp.vec2, step: int, control_dt: float, kick_speed: float,
+               touch_window: int, near_distance: float, record: wp.array) -> None:
+    """Add env step `step` (1, 2, ...) of an env's `state` to the record."""
+    c, t = state.core, state.task
+    wp.launch(accumulate_trials, dim=record.shape[0], device=record.device, inputs=[
+        t.ball.ball_pos, t.ball.ball_vel, t.robot.base_pos, t.robot.base_ang_vel_base, c.actuation.power_abs,
+        c.contacts.ball_robot_count, t.ball.scored, t.ball.replaced, t.episode.done, t.episode.time_out, goal_pos,
+        step, control_dt, kick_speed, touch_window, near_distance,
+    ], outputs=[record])

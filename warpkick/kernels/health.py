@@ -1,6 +1,15 @@
 """Detect worlds whose simulation can no longer be trusted, so they are reported and reset."""
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import warp as wp
+
+from warpkick.kernels.types import Health
+
+if TYPE_CHECKING:
+    import mujoco_warp as mjw
 
 BAD_NONFINITE = 1
 BAD_CONSTRAINTS = 2  # nefc > njmax: constraints were dropped
@@ -44,3 +53,10 @@ def check_worlds(
     bad[w] = flags
     if flags != 0:
         wp.atomic_add(bad_total, 0, 1)
+
+
+def check(d: mjw.Data, h: Health, constraint_overflow_bits: int, contact_overflow_bits: int,
+          max_abs_qvel: float) -> None:
+    wp.launch(check_worlds, dim=h.bad.shape[0], device=h.bad.device, inputs=[
+        d.qpos, d.qvel, d.overflow, constraint_overflow_bits, contact_overflow_bits, max_abs_qvel,
+    ], outputs=[h.bad, h.bad_total, h.contact_overflow_total])

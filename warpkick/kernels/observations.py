@@ -1,9 +1,11 @@
-"""Observation vectors (paper: Summary of Observation Space) and the student's history ring buffer.
+"""Observation groups (paper: Summary of Observation Space), written every step inside the env's graph.
 
-The layouts below are the documentation: `(name, dims, scale, note)` in vector order. The teacher's
-actor and critic both read `TEACHER_LAYOUT` (proprioception, commands, gait and the privileged state);
-a student frame (`STUDENT_LAYOUT`) has the same proprioception, commands and gait plus the *perceived*
-ball and goal positions; the student policy reads the last `HISTORY_LENGTH` frames.
+The layouts below are the documentation: `(name, dims, scale, note)` in vector order. Three groups
+(`Observations`): `teacher` (`TEACHER_LAYOUT`: proprioception, commands, gait and the privileged state;
+the teacher's actor and critic read it), `student` (the newest `STUDENT_LAYOUT` frame: the same
+proprioception, commands and gait plus the *perceived* ball and goal positions) and `history` (the
+last `HISTORY_LENGTH` student frames in time order, oldest first, which the student policy reads).
+The frames go into a ring buffer, and one copy per step puts them in time order.
 Positions and velocities of the ball and goal are in the robot base frame, (x, y).
 """
 
@@ -12,7 +14,20 @@ from __future__ import annotations
 import warp as wp
 
 from warpkick.kernels.geometry import quat_rotate_inv
-from warpkick.kernels.types import NUM_JOINTS, vecj
+from warpkick.kernels.types import (
+    NUM_JOINTS,
+    Actuation,
+    Ball,
+    Commands,
+    Perception,
+    Pushes,
+    Robot,
+    RobotModel,
+    WorldParams,
+    per_world,
+    state_group,
+    vecj,
+)
 
 HISTORY_LENGTH = 50
 
@@ -49,6 +64,22 @@ STUDENT_LAYOUT = _PROPRIO + (
 TEACHER_DIM = sum(d for _, d, _, _ in TEACHER_LAYOUT)
 STUDENT_DIM = sum(d for _, d, _, _ in STUDENT_LAYOUT)
 PROPRIO_DIM = sum(d for _, d, _, _ in _PROPRIO)
+
+
+GROUPS = ("teacher", "student", "history")
+
+
+@state_group
+class Observations:
+    """What the policies read, one group per field of `GROUPS`, and the ring buffer behind `history`."""
+
+    teacher = per_world(float, "the teacher's observation, TEACHER_LAYOUT", TEACHER_DIM)
+    student = per_world(float, "the student's newest frame, STUDENT_LAYOUT", STUDENT_DIM)
+    history = per_world(float, "the last HISTORY_LENGTH student frames in time order: [:, -1] is `student`",
+                        HISTORY_LENGTH, STUDENT_DIM)
+    history_ring = per_world(float, "the same frames as a ring buffer: the newest at history_head - 1",
+                             HISTORY_LENGTH, STUDENT_DIM)
+    history_head = per_world(int, "the ring's slot for the next frame")
 
 
 def layout_slices(layout) -> dict[str, slice]:
@@ -205,3 +236,30 @@ def ordered_history(
     src = (history_head[w] + k) % history.shape[1]
     for f in range(history.shape[2]):
         out[w, k, f] = history[w, src, f]
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+
+def clear(mask: wp.array, obs: Observations) -> None:
+    """Empty the masked worlds' history (a new episode's starts from zeros)."""
+    wp.launch(clear_history, dim=obs.history_ring.shape[:2], device=mask.device, inputs=[mask],
+              outputs=[obs.history_ring, obs.history_head])
+
+
+def observe(m: RobotModel, goal_pos: wp.vec2, robot: Robot, commands: Commands, a: Actuation, world: WorldParams,
+            pushes: Pushes, ball: Ball, perception: Perception, obs: Observations) -> None:
+    """Every observation group of the current state."""
+    n, device = robot.base_pos.shape[0], robot.base_pos.device
+    wp.launch(teacher_observation, dim=n, device=device, inputs=[
+        commands.command, commands.gait_obs, robot.gravity_base, robot.base_ang_vel_base, robot.joint_pos,
+        robot.joint_vel, a.action, m.default_joint_pos, world.trunk_mass_scale, world.trunk_com_offset,
+        robot.base_pos, robot.base_quat, robot.base_lin_vel_base, pushes.push_force, pushes.push_torque,
+        ball.ball_pos, ball.ball_vel, goal_pos, world.ball_mass, world.ball_friction,
+    ], outputs=[obs.teacher])
+    wp.launch(student_observation, dim=n, device=device, inputs=[
+        commands.command, commands.gait_obs, robot.gravity_base, robot.base_ang_vel_base, robot.joint_pos,
+        robot.joint_vel, a.action, m.default_joint_pos, perception.ball_obs_base, perception.goal_obs_base,
+    ], outputs=[obs.history_ring, obs.history_head, obs.student])
+    wp.launch(ordered_history, dim=obs.history.shape[:2], device=device, inputs=[obs.history_ring, obs.history_head],
+              outputs=[obs.history])

@@ -9,6 +9,11 @@
   a torque N(0, s_t) per axis, held for `duration` steps every `interval` steps.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
 import warp as wp
 
 from warpkick.kernels.random import (
@@ -20,7 +25,13 @@ from warpkick.kernels.random import (
     uniform,
     uniform_range,
 )
-from warpkick.kernels.types import NUM_JOINTS, vecj
+from warpkick.kernels.types import NUM_JOINTS, Actuation, Clock, Pushes, RobotModel, WorldParams, vecj
+
+if TYPE_CHECKING:
+    import mujoco
+    import mujoco_warp as mjw
+
+    from warpkick.config import StageConfig
 
 BODY_DRAWS = 4  # mass scale + 3 CoM offsets per body
 DOF_DRAW_BASE = 1 << 12
@@ -190,3 +201,57 @@ def apply_push(
     f = push_force[w]
     tau = push_torque[w]
     xfrc_applied[w, trunk_body] = wp.spatial_vector(f[0], f[1], f[2], tau[0], tau[1], tau[2])
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+_vec5 = wp.types.vector(length=5, dtype=float)
+
+
+def randomize_worlds(mjm: mujoco.MjModel, m: RobotModel, foot_pairs: np.ndarray, ball_pairs: np.ndarray,
+                     model: mjw.Model, cfg: StageConfig, seed: int, world: WorldParams) -> None:
+    """Writes every world's randomized model fields from the nominal `mjm` (the caller then runs
+    `mujoco_warp.set_const`)."""
+    r = cfg.randomization
+    ranges = ModelRanges()
+    ranges.trunk_mass_scale = wp.vec2(*r.trunk_mass_scale)
+    ranges.link_mass_scale = wp.vec2(*r.link_mass_scale)
+    ranges.trunk_com_offset = wp.vec2(*r.trunk_com_offset)
+    ranges.link_com_offset = wp.vec2(*r.link_com_offset)
+    ranges.joint_friction = wp.vec2(*r.joint_friction)
+    ranges.foot_friction_scale = wp.vec2(*r.foot_friction_scale)
+    ranges.ball_mass_scale = wp.vec2(*r.ball_mass_scale)
+    ranges.ball_friction_scale = wp.vec2(*r.ball_friction_scale)
+    device = world.ball_mass.device
+    with wp.ScopedDevice(device):
+        wp.launch(randomize_model, dim=world.ball_mass.shape[0], inputs=[
+            wp.array(mjm.body_mass, dtype=float), wp.array(mjm.body_ipos, dtype=wp.vec3),
+            wp.array(mjm.body_inertia, dtype=wp.vec3), wp.array(mjm.pair_friction, dtype=_vec5), m.joint_dofadr,
+            wp.array(foot_pairs, dtype=int), wp.array(ball_pairs, dtype=int), m.trunk_body, m.ball_body, seed, ranges,
+        ], outputs=[
+            model.body_mass, model.body_ipos, model.body_inertia, model.dof_frictionloss, model.pair_friction,
+            world.trunk_mass_scale, world.trunk_com_offset, world.ball_mass, world.ball_friction,
+        ])
+
+
+def sample_episode_actuation(m: RobotModel, mask: wp.array, cfg: StageConfig, seed: int, clock: Clock,
+                             a: Actuation, pushes: Pushes) -> None:
+    r = cfg.randomization
+    ranges = ActuationRanges()
+    ranges.kp_scale = wp.vec2(*r.kp_scale)
+    ranges.kd_scale = wp.vec2(*r.kd_scale)
+    ranges.delay_substeps = wp.vec2i(*cfg.control.delay_substeps)
+    ranges.push_interval_steps = cfg.sim.steps(r.push_interval_s)
+    wp.launch(sample_actuation, dim=a.kp.shape[0], device=a.kp.device, inputs=[
+        m.kp, m.kd, seed, clock.counter, mask, ranges, int(r.enabled),
+    ], outputs=[a.kp, a.kd, a.delay_substeps, pushes.push_phase])
+
+
+def push_trunk(m: RobotModel, d: mjw.Data, cfg: StageConfig, seed: int, clock: Clock, pushes: Pushes) -> None:
+    """This step's trunk push, into `d.xfrc_applied`."""
+    r = cfg.randomization
+    interval = cfg.sim.steps(r.push_interval_s) if r.enabled else 0
+    wp.launch(apply_push, dim=pushes.push_phase.shape[0], device=pushes.push_phase.device, inputs=[
+        m.trunk_body, seed, clock.counter, clock.episode_step, pushes.push_phase, interval,
+        cfg.sim.steps(r.push_duration_s), r.push_force_std, r.push_torque_std,
+    ], outputs=[pushes.push_force, pushes.push_torque, d.xfrc_applied])

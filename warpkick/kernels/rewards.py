@@ -22,43 +22,33 @@ import numpy as np
 import warp as wp
 
 from warpkick.kernels.geometry import to_heading_frame, wrap_to_pi, yaw_of
-from warpkick.kernels.types import NUM_JOINTS, vecj
+from warpkick.kernels.types import (
+    NUM_JOINTS,
+    Actuation,
+    Ball,
+    ChaseTarget,
+    Commands,
+    Contacts,
+    Perception,
+    Robot,
+    per_world,
+    state_group,
+    vecj,
+)
 
 
 @wp.struct
-class RewardState:
-    target_lin_vel_world: wp.vec2
-    target_yaw_rate: float
-    base_lin_vel_world: wp.vec3
-    base_lin_vel_world_prev: wp.vec3
-    base_ang_vel_world: wp.vec3
-    base_ang_vel_world_prev: wp.vec3
-    base_lin_vel_base: wp.vec3
-    base_ang_vel_base: wp.vec3
-    base_height: float
-    base_yaw: float
-    gravity_base: wp.vec3
-    joint_pos: vecj
-    joint_vel: vecj
-    joint_vel_prev: vecj
-    torque: vecj
-    action: vecj
-    action_prev: vecj
-    feet_contact: wp.vec2
-    left_foot_pos: wp.vec3
-    right_foot_pos: wp.vec3
-    left_foot_vel: wp.vec3
-    right_foot_vel: wp.vec3
-    feet_yaw: wp.vec2
-    feet_roll: wp.vec2
-    collisions: float
-    gait_phase: float
-    gait_frequency: float
-    ball_in_fov: float
-    ball_pos: wp.vec3
-    ball_vel: wp.vec3
-    steps_since_touch: int
-    goal_pos: wp.vec2
+class RewardInputs:
+    """The state groups a reward term may read (`s.robot.joint_vel[w]`, ...): a term over a new field of
+    one of them is that field's declaration and the term, nothing else."""
+
+    robot: Robot
+    ball: Ball
+    commands: Commands
+    perception: Perception
+    actuation: Actuation
+    contacts: Contacts
+    target: ChaseTarget
 
 
 @wp.struct
@@ -78,20 +68,34 @@ class RewardParams:
     upper_body_mask: vecj
     left_shoulder_pitch: int
     right_shoulder_pitch: int
+    goal_pos: wp.vec2
+
+
+@wp.func
+def base_yaw(s: RewardInputs, w: int) -> float:
+    return yaw_of(s.robot.base_quat[w])
+
+
+@wp.func
+def feet_contact(s: RewardInputs, w: int) -> wp.vec2:
+    """(left, right) 1 where the foot touches the floor."""
+    c = s.contacts.foot_contact_count
+    return wp.vec2(wp.where(c[w, 0] > 0, 1.0, 0.0), wp.where(c[w, 1] > 0, 1.0, 0.0))
 
 
 # --- task terms ---------------------------------------------------------------------------------
 
 
 @wp.func
-def chase_lin_vel(s: RewardState, p: RewardParams) -> float:
-    e = s.target_lin_vel_world - wp.vec2(s.base_lin_vel_world[0], s.base_lin_vel_world[1])
+def chase_lin_vel(s: RewardInputs, w: int, p: RewardParams) -> float:
+    v = s.robot.base_lin_vel_world[w]
+    e = s.target.target_lin_vel_world[w] - wp.vec2(v[0], v[1])
     return wp.exp(-wp.dot(e, e) / p.tracking_sigma)
 
 
 @wp.func
-def chase_ang_vel(s: RewardState, p: RewardParams) -> float:
-    e = s.target_yaw_rate - s.base_ang_vel_base[2]
+def chase_ang_vel(s: RewardInputs, w: int, p: RewardParams) -> float:
+    e = s.target.target_yaw_rate[w] - s.robot.base_ang_vel_base[w][2]
     return wp.exp(-e * e / p.tracking_sigma)
 
 
@@ -101,36 +105,39 @@ def in_swing(phase: float, center: float, frequency: float, swing_period: float)
 
 
 @wp.func
-def feet_swing(s: RewardState, p: RewardParams) -> float:
-    left = in_swing(s.gait_phase, 0.25, s.gait_frequency, p.swing_period) and s.feet_contact[0] < 0.5
-    right = in_swing(s.gait_phase, 0.75, s.gait_frequency, p.swing_period) and s.feet_contact[1] < 0.5
+def feet_swing(s: RewardInputs, w: int, p: RewardParams) -> float:
+    phase, frequency, contact = s.commands.gait_phase[w], s.commands.gait_frequency[w], feet_contact(s, w)
+    left = in_swing(phase, 0.25, frequency, p.swing_period) and contact[0] < 0.5
+    right = in_swing(phase, 0.75, frequency, p.swing_period) and contact[1] < 0.5
     return wp.where(left, 1.0, 0.0) + wp.where(right, 1.0, 0.0)
 
 
 @wp.func
-def arm_swing(s: RewardState, p: RewardParams) -> float:
+def arm_swing(s: RewardInputs, w: int, p: RewardParams) -> float:
     # while a leg swings forward the opposite arm swings forward (negative shoulder-pitch velocity)
-    right_arm_fwd = s.joint_vel[p.right_shoulder_pitch] < 0.0
-    left_arm_fwd = s.joint_vel[p.left_shoulder_pitch] < 0.0
-    left = in_swing(s.gait_phase, 0.25, s.gait_frequency, p.swing_period) and right_arm_fwd
-    right = in_swing(s.gait_phase, 0.75, s.gait_frequency, p.swing_period) and left_arm_fwd
+    phase, frequency, qd = s.commands.gait_phase[w], s.commands.gait_frequency[w], s.robot.joint_vel[w]
+    right_arm_fwd = qd[p.right_shoulder_pitch] < 0.0
+    left_arm_fwd = qd[p.left_shoulder_pitch] < 0.0
+    left = in_swing(phase, 0.25, frequency, p.swing_period) and right_arm_fwd
+    right = in_swing(phase, 0.75, frequency, p.swing_period) and left_arm_fwd
     return wp.where(left, 1.0, 0.0) + wp.where(right, 1.0, 0.0)
 
 
 @wp.func
-def head_tracking_ball(s: RewardState, p: RewardParams) -> float:
-    return s.ball_in_fov
+def head_tracking_ball(s: RewardInputs, w: int, p: RewardParams) -> float:
+    return s.perception.ball_in_fov[w]
 
 
 @wp.func
-def ball_velocity(s: RewardState, p: RewardParams) -> float:
+def ball_velocity(s: RewardInputs, w: int, p: RewardParams) -> float:
     """The paper's min(6, v . d), floored at `min_ball_speed_reward` and, when `ball_credit_steps` > 0,
     zero unless the robot touched the ball within that many steps (see TaskConfig.ball_velocity_*)."""
-    if p.ball_credit_steps > 0 and s.steps_since_touch > p.ball_credit_steps:
+    if p.ball_credit_steps > 0 and s.ball.steps_since_touch[w] > p.ball_credit_steps:
         return 0.0
-    to_goal = s.goal_pos - wp.vec2(s.ball_pos[0], s.ball_pos[1])
+    ball, vel = s.ball.ball_pos[w], s.ball.ball_vel[w]
+    to_goal = p.goal_pos - wp.vec2(ball[0], ball[1])
     d = to_goal / wp.max(wp.length(to_goal), 1.0e-6)
-    v = wp.dot(wp.vec2(s.ball_vel[0], s.ball_vel[1]), d)
+    v = wp.dot(wp.vec2(vel[0], vel[1]), d)
     return wp.clamp(v, p.min_ball_speed_reward, p.max_ball_speed_reward)
 
 
@@ -138,122 +145,132 @@ def ball_velocity(s: RewardState, p: RewardParams) -> float:
 
 
 @wp.func
-def survival(s: RewardState, p: RewardParams) -> float:
+def survival(s: RewardInputs, w: int, p: RewardParams) -> float:
     return 1.0
 
 
 @wp.func
-def base_height(s: RewardState, p: RewardParams) -> float:
-    e = p.base_height_target - s.base_height
+def base_height(s: RewardInputs, w: int, p: RewardParams) -> float:
+    e = p.base_height_target - s.robot.base_pos[w][2]
     return e * e
 
 
 @wp.func
-def orientation(s: RewardState, p: RewardParams) -> float:
-    return s.gravity_base[0] * s.gravity_base[0] + s.gravity_base[1] * s.gravity_base[1]
+def orientation(s: RewardInputs, w: int, p: RewardParams) -> float:
+    g = s.robot.gravity_base[w]
+    return g[0] * g[0] + g[1] * g[1]
 
 
 @wp.func
-def torque(s: RewardState, p: RewardParams) -> float:
-    return wp.dot(s.torque, s.torque)
+def torque(s: RewardInputs, w: int, p: RewardParams) -> float:
+    tau = s.actuation.torque[w]
+    return wp.dot(tau, tau)
 
 
 @wp.func
-def torque_tiredness(s: RewardState, p: RewardParams) -> float:
+def torque_tiredness(s: RewardInputs, w: int, p: RewardParams) -> float:
+    tau = s.actuation.torque[w]
     r = float(0.0)
     for j in range(NUM_JOINTS):
-        x = wp.min(wp.abs(s.torque[j] / p.effort_limit[j]), 1.0)
+        x = wp.min(wp.abs(tau[j] / p.effort_limit[j]), 1.0)
         r += x * x
     return r
 
 
 @wp.func
-def power(s: RewardState, p: RewardParams) -> float:
+def power(s: RewardInputs, w: int, p: RewardParams) -> float:
+    tau, qd = s.actuation.torque[w], s.robot.joint_vel[w]
     r = float(0.0)
     for j in range(NUM_JOINTS):
-        r += wp.max(s.torque[j] * s.joint_vel[j], 0.0)
+        r += wp.max(tau[j] * qd[j], 0.0)
     return r
 
 
 @wp.func
-def lin_vel_z(s: RewardState, p: RewardParams) -> float:
-    return s.base_lin_vel_base[2] * s.base_lin_vel_base[2]
+def lin_vel_z(s: RewardInputs, w: int, p: RewardParams) -> float:
+    v = s.robot.base_lin_vel_base[w]
+    return v[2] * v[2]
 
 
 @wp.func
-def ang_vel_xy(s: RewardState, p: RewardParams) -> float:
-    return s.base_ang_vel_base[0] * s.base_ang_vel_base[0] + s.base_ang_vel_base[1] * s.base_ang_vel_base[1]
+def ang_vel_xy(s: RewardInputs, w: int, p: RewardParams) -> float:
+    omega = s.robot.base_ang_vel_base[w]
+    return omega[0] * omega[0] + omega[1] * omega[1]
 
 
 @wp.func
-def joint_velocity(s: RewardState, p: RewardParams) -> float:
-    return wp.dot(s.joint_vel, s.joint_vel)
+def joint_velocity(s: RewardInputs, w: int, p: RewardParams) -> float:
+    qd = s.robot.joint_vel[w]
+    return wp.dot(qd, qd)
 
 
 @wp.func
-def joint_acceleration(s: RewardState, p: RewardParams) -> float:
-    acc = (s.joint_vel - s.joint_vel_prev) / p.control_dt
+def joint_acceleration(s: RewardInputs, w: int, p: RewardParams) -> float:
+    acc = (s.robot.joint_vel[w] - s.robot.joint_vel_prev[w]) / p.control_dt
     return wp.dot(acc, acc)
 
 
 @wp.func
-def base_acceleration(s: RewardState, p: RewardParams) -> float:
-    lin = (s.base_lin_vel_world - s.base_lin_vel_world_prev) / p.control_dt
-    ang = (s.base_ang_vel_world - s.base_ang_vel_world_prev) / p.control_dt
+def base_acceleration(s: RewardInputs, w: int, p: RewardParams) -> float:
+    lin = (s.robot.base_lin_vel_world[w] - s.robot.base_lin_vel_world_prev[w]) / p.control_dt
+    ang = (s.robot.base_ang_vel_world[w] - s.robot.base_ang_vel_world_prev[w]) / p.control_dt
     return wp.dot(lin, lin) + wp.dot(ang, ang)
 
 
 @wp.func
-def action_rate(s: RewardState, p: RewardParams) -> float:
-    da = s.action - s.action_prev
+def action_rate(s: RewardInputs, w: int, p: RewardParams) -> float:
+    da = s.actuation.action[w] - s.robot.action_prev[w]
     return wp.dot(da, da)
 
 
 @wp.func
-def upper_body_symmetry(s: RewardState, p: RewardParams) -> float:
+def upper_body_symmetry(s: RewardInputs, w: int, p: RewardParams) -> float:
+    q = s.robot.joint_pos[w]
     r = float(0.0)
     for j in range(NUM_JOINTS):
-        e = s.joint_pos[j] - p.default_joint_pos[j]
+        e = q[j] - p.default_joint_pos[j]
         r += p.upper_body_mask[j] * e * e
     return r
 
 
 @wp.func
-def joint_pos_limits(s: RewardState, p: RewardParams) -> float:
+def joint_pos_limits(s: RewardInputs, w: int, p: RewardParams) -> float:
+    q = s.robot.joint_pos[w]
     r = float(0.0)
     for j in range(NUM_JOINTS):
-        if s.joint_pos[j] > p.joint_upper[j] or s.joint_pos[j] < p.joint_lower[j]:
+        if q[j] > p.joint_upper[j] or q[j] < p.joint_lower[j]:
             r += 1.0
     return r
 
 
 @wp.func
-def collision(s: RewardState, p: RewardParams) -> float:
-    return s.collisions
+def collision(s: RewardInputs, w: int, p: RewardParams) -> float:
+    return float(s.contacts.collision_count[w])
 
 
 @wp.func
-def feet_slip(s: RewardState, p: RewardParams) -> float:
-    return s.feet_contact[0] * wp.dot(s.left_foot_vel, s.left_foot_vel) + s.feet_contact[1] * wp.dot(
-        s.right_foot_vel, s.right_foot_vel
-    )
+def feet_slip(s: RewardInputs, w: int, p: RewardParams) -> float:
+    contact, left, right = feet_contact(s, w), s.robot.feet_vel[w, 0], s.robot.feet_vel[w, 1]
+    return contact[0] * wp.dot(left, left) + contact[1] * wp.dot(right, right)
 
 
 @wp.func
-def feet_yaw(s: RewardState, p: RewardParams) -> float:
-    el = wrap_to_pi(s.feet_yaw[0] - s.base_yaw)
-    er = wrap_to_pi(s.feet_yaw[1] - s.base_yaw)
+def feet_yaw(s: RewardInputs, w: int, p: RewardParams) -> float:
+    yaw, feet = base_yaw(s, w), s.robot.feet_yaw[w]
+    el = wrap_to_pi(feet[0] - yaw)
+    er = wrap_to_pi(feet[1] - yaw)
     return el * el + er * er
 
 
 @wp.func
-def feet_roll(s: RewardState, p: RewardParams) -> float:
-    return wp.dot(s.feet_roll, s.feet_roll)
+def feet_roll(s: RewardInputs, w: int, p: RewardParams) -> float:
+    roll = s.robot.feet_roll[w]
+    return wp.dot(roll, roll)
 
 
 @wp.func
-def feet_distance(s: RewardState, p: RewardParams) -> float:
-    lateral = to_heading_frame(s.base_yaw, s.left_foot_pos - s.right_foot_pos)[1]
+def feet_distance(s: RewardInputs, w: int, p: RewardParams) -> float:
+    lateral = to_heading_frame(base_yaw(s, w), s.robot.feet_pos[w, 0] - s.robot.feet_pos[w, 1])[1]
     return wp.max(p.feet_distance_ref - wp.abs(lateral), 0.0)
 
 
@@ -342,39 +359,20 @@ def markdown_table() -> str:
     return "\n".join(rows)
 
 
+@state_group
+class Scores:
+    """One reward design's scores of the current state (the env's own, and any other design a tool adds)."""
+
+    terms = per_world(float, "every term's raw value r_i, REWARD_TABLE order", NUM_TERMS)
+    task_reward = per_world(float, "sum of the task terms' w_i dt r_i")
+    regularization_reward = per_world(float, "sum of the regularization terms' w_i dt r_i")
+    reward = per_world(float, "their total, clipped at zero where the design says so (what the learner gets)")
+
+
 @wp.kernel
 def compute_rewards(
-    # In: commands and task state
-    target_lin_vel_world: wp.array(dtype=wp.vec2),
-    target_yaw_rate: wp.array(dtype=float),
-    base_pos: wp.array(dtype=wp.vec3),
-    base_quat: wp.array(dtype=wp.quat),
-    base_lin_vel_world: wp.array(dtype=wp.vec3),
-    base_lin_vel_world_prev: wp.array(dtype=wp.vec3),
-    base_ang_vel_world: wp.array(dtype=wp.vec3),
-    base_ang_vel_world_prev: wp.array(dtype=wp.vec3),
-    base_lin_vel_base: wp.array(dtype=wp.vec3),
-    base_ang_vel_base: wp.array(dtype=wp.vec3),
-    gravity_base: wp.array(dtype=wp.vec3),
-    joint_pos: wp.array(dtype=vecj),
-    joint_vel: wp.array(dtype=vecj),
-    joint_vel_prev: wp.array(dtype=vecj),
-    torque_in: wp.array(dtype=vecj),
-    action: wp.array(dtype=vecj),
-    action_prev: wp.array(dtype=vecj),
-    foot_contact_count: wp.array2d(dtype=int),
-    feet_pos: wp.array2d(dtype=wp.vec3),
-    feet_vel: wp.array2d(dtype=wp.vec3),
-    feet_yaw_in: wp.array(dtype=wp.vec2),
-    feet_roll_in: wp.array(dtype=wp.vec2),
-    collision_count: wp.array(dtype=int),
-    gait_phase: wp.array(dtype=float),
-    gait_frequency: wp.array(dtype=float),
-    ball_in_fov: wp.array(dtype=float),
-    ball_pos: wp.array(dtype=wp.vec3),
-    ball_vel: wp.array(dtype=wp.vec3),
-    steps_since_touch: wp.array(dtype=int),
-    goal_pos: wp.vec2,
+    # In:
+    s: RewardInputs,
     params: RewardParams,
     step_weight: wp.array(dtype=float),
     only_positive: int,
@@ -385,46 +383,10 @@ def compute_rewards(
     reward: wp.array(dtype=float),
 ):
     w = wp.tid()
-    s = RewardState()
-    s.target_lin_vel_world = target_lin_vel_world[w]
-    s.target_yaw_rate = target_yaw_rate[w]
-    s.base_lin_vel_world = base_lin_vel_world[w]
-    s.base_lin_vel_world_prev = base_lin_vel_world_prev[w]
-    s.base_ang_vel_world = base_ang_vel_world[w]
-    s.base_ang_vel_world_prev = base_ang_vel_world_prev[w]
-    s.base_lin_vel_base = base_lin_vel_base[w]
-    s.base_ang_vel_base = base_ang_vel_base[w]
-    s.base_height = base_pos[w][2]
-    s.base_yaw = yaw_of(base_quat[w])
-    s.gravity_base = gravity_base[w]
-    s.joint_pos = joint_pos[w]
-    s.joint_vel = joint_vel[w]
-    s.joint_vel_prev = joint_vel_prev[w]
-    s.torque = torque_in[w]
-    s.action = action[w]
-    s.action_prev = action_prev[w]
-    s.feet_contact = wp.vec2(
-        wp.where(foot_contact_count[w, 0] > 0, 1.0, 0.0), wp.where(foot_contact_count[w, 1] > 0, 1.0, 0.0)
-    )
-    s.left_foot_pos = feet_pos[w, 0]
-    s.right_foot_pos = feet_pos[w, 1]
-    s.left_foot_vel = feet_vel[w, 0]
-    s.right_foot_vel = feet_vel[w, 1]
-    s.feet_yaw = feet_yaw_in[w]
-    s.feet_roll = feet_roll_in[w]
-    s.collisions = float(collision_count[w])
-    s.gait_phase = gait_phase[w]
-    s.gait_frequency = gait_frequency[w]
-    s.ball_in_fov = ball_in_fov[w]
-    s.ball_pos = ball_pos[w]
-    s.ball_vel = ball_vel[w]
-    s.steps_since_touch = steps_since_touch[w]
-    s.goal_pos = goal_pos
-
     task = float(0.0)
     regularization = float(0.0)
     for i in range(wp.static(NUM_TERMS)):
-        r = wp.static(_FUNCS[i])(s, params)
+        r = wp.static(_FUNCS[i])(s, w, params)
         terms[w, i] = r
         if wp.static(_IS_TASK[i]):
             task += step_weight[i] * r
@@ -455,3 +417,17 @@ def advance_gait(
     gait_phase[w] = phase
     on = wp.where(f > 1.0e-8, 1.0, 0.0)
     gait_obs[w] = on * wp.vec2(wp.cos(6.283185307179586 * phase), wp.sin(6.283185307179586 * phase))
+
+
+# --- launchers --------------------------------------------------------------------------------------
+
+
+def gait(control_dt: float, commands: Commands) -> None:
+    wp.launch(advance_gait, dim=commands.gait_phase.shape[0], device=commands.gait_phase.device,
+              inputs=[commands.gait_frequency, control_dt], outputs=[commands.gait_phase, commands.gait_obs])
+
+
+def score(s: RewardInputs, params: RewardParams, step_weight: wp.array, only_positive: bool, out: Scores) -> None:
+    wp.launch(compute_rewards, dim=out.reward.shape[0], device=out.reward.device,
+              inputs=[s, params, step_weight, int(only_positive)],
+              outputs=[out.terms, out.task_reward, out.regularization_reward, out.reward])

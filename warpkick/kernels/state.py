@@ -4,10 +4,17 @@
 rewards, commands, perception and observations read, so those kernels never touch MuJoCo's layout.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import warp as wp
 
 from warpkick.kernels.geometry import quat_rotate, quat_rotate_inv, roll_of, yaw_of
-from warpkick.kernels.types import NUM_JOINTS, vecj
+from warpkick.kernels.types import NUM_JOINTS, Ball, Camera, Robot, RobotModel, vecj
+
+if TYPE_CHECKING:
+    import mujoco_warp as mjw
 
 
 @wp.func
@@ -101,3 +108,15 @@ def extract_state(
     camera_rot[w] = site_xmat[w, camera_site]
     camera_lin_vel[w] = point_velocity(cvel[w, head_body], com_root, cam)
     camera_ang_vel[w] = wp.spatial_top(cvel[w, head_body])
+
+
+def extract(m: RobotModel, d: mjw.Data, robot: Robot, ball: Ball, camera: Camera) -> None:
+    wp.launch(extract_state, dim=d.qpos.shape[0], device=d.qpos.device, inputs=[
+        m.joint_qposadr, m.joint_dofadr, m.trunk_body, m.foot_bodies, m.head_body, m.camera_site, m.ball_qposadr,
+        m.ball_dofadr, d.qpos, d.qvel, d.xpos, d.xquat, d.cvel, d.subtree_com, d.site_xpos, d.site_xmat,
+    ], outputs=[
+        robot.base_pos, robot.base_quat, robot.base_lin_vel_world, robot.base_ang_vel_world, robot.base_lin_vel_base,
+        robot.base_ang_vel_base, robot.gravity_base, robot.joint_pos, robot.joint_vel, robot.feet_pos,
+        robot.feet_vel, robot.feet_yaw, robot.feet_roll, ball.ball_pos, ball.ball_vel, camera.camera_pos,
+        camera.camera_rot, camera.camera_lin_vel, camera.camera_ang_vel,
+    ])

@@ -1,11 +1,12 @@
 """The batched T1 + ball simulation on mujoco-warp: the environment core the tasks plug into.
 
-`SimCore` owns the MuJoCo model, the MJWarp `Model`/`Data` for `nworld` worlds and the per-world
-actuation state. One control step (`control_step`) is: trunk pushes, actions -> joint targets, then
-`substeps` x (Warp PD kernel -> `mujoco_warp.step`), then a health check. A masked reset
-(`begin_reset` ... task writes the new state ... `end_reset`) restarts only the worlds in the mask,
-in place, never by rebuilding Data. Every launch here is graph-capturable: the env records a whole
-step once as a CUDA graph (`GraphedCall`) and replays it.
+`SimCore` owns the MuJoCo model, the MJWarp `Model`/`Data` for `nworld` worlds and the core's state
+(`sim.state.CoreState`: actuation, pushes, clock, contacts, health, the randomized model). One control
+step (`control_step`) is: trunk pushes, actions -> joint targets, then `substeps` x (Warp PD kernel ->
+`mujoco_warp.step`), then contacts, a health check and the clock. `reset_worlds` is the one reset
+sequence: it restarts only the worlds in the mask, in place, never by rebuilding Data, with the new
+state written by whoever asks (the task's placements, or given states). Every launch here is
+graph-capturable: the env records a whole step once as a CUDA graph (`GraphedCall`) and replays it.
 
 Model-level domain randomization (masses, CoMs, joint friction, foot and ball friction, ball mass) is
 written once into batched model fields and followed by `mujoco_warp.set_const`, so the derived
@@ -25,8 +26,9 @@ import warp as wp
 
 from warpkick.config import StageConfig
 from warpkick.kernels import contacts, control, health, randomization, reset
-from warpkick.kernels.types import NUM_JOINTS, vecj
+from warpkick.kernels.types import NUM_JOINTS, RobotModel, vecj
 from warpkick.sim import scene, t1
+from warpkick.sim.state import CoreState, allocate
 
 BATCHED_MODEL_FIELDS = ("body_mass", "body_ipos", "body_inertia", "body_subtreemass", "body_invweight0",
                         "dof_invweight0", "dof_frictionloss", "pair_friction", "actuator_acc0")
@@ -154,181 +156,92 @@ class SimCore:
         mjd = mujoco.MjData(self.mjm)
         mjd.qpos[:] = self.standing_qpos
         mujoco.mj_forward(self.mjm, mjd)
-        n = self.nworld
+        n, ix = self.nworld, self.index
         with wp.ScopedDevice(self.device):
             self.model = mjw.put_model(self.mjm, batch_sizes={f: n for f in BATCHED_MODEL_FIELDS})
             self.model.opt.warn_overflow = 0  # overflows are checked and reported by check_worlds
             self.data = mjw.put_data(self.mjm, mjd, nworld=n, nconmax=cfg.sim.nconmax, njmax=cfg.sim.njmax)
-            ix = self.index
-            self.joint_qposadr = wp.array(ix.joint_qposadr, dtype=int)
-            self.joint_dofadr = wp.array(ix.joint_dofadr, dtype=int)
-            self.geom_class = wp.array(ix.geom_class, dtype=int)
-            self.action = wp.zeros(n, dtype=vecj)
-            self.q_target = wp.array(np.tile(t1.DEFAULT_JOINT_POS, (n, 1)), dtype=vecj)
-            self.q_target_prev = wp.clone(self.q_target)
-            self.kp = wp.array(np.tile(t1.KP, (n, 1)), dtype=vecj)
-            self.kd = wp.array(np.tile(t1.KD, (n, 1)), dtype=vecj)
-            self.delay_substeps = wp.zeros(n, dtype=int)
-            self.torque = wp.zeros(n, dtype=vecj)
-            self.power_abs = wp.zeros(n, dtype=float)
-            self.push_phase = wp.zeros(n, dtype=int)
-            self.push_force = wp.zeros(n, dtype=wp.vec3)
-            self.push_torque = wp.zeros(n, dtype=wp.vec3)
-            self.episode_step = wp.zeros(n, dtype=int)
-            self.counter = wp.zeros(1, dtype=int)
-            self.reset_mask = wp.zeros(n, dtype=bool)
-            self.bad = wp.zeros(n, dtype=int)
-            self.bad_total = wp.zeros(1, dtype=int)
-            self.contact_overflow_total = wp.zeros(1, dtype=int)
-            self.foot_contact_count = wp.zeros((n, 2), dtype=int)
-            self.collision_count = wp.zeros(n, dtype=int)
-            self.ball_robot_count = wp.zeros(n, dtype=int)  # summed over the last control step's substeps
-            self.trunk_mass_scale = wp.ones(n, dtype=float)
-            self.trunk_com_offset = wp.zeros(n, dtype=wp.vec3)
-            self.ball_mass = wp.full(n, float(self.mjm.body_mass[ix.ball_body]), dtype=float)
-            self.ball_friction = wp.full(n, float(self.mjm.pair_friction[ix.ball_pairs[0], 0]), dtype=float)
-        self.default_joint_pos = vecj(*t1.DEFAULT_JOINT_POS.tolist())
-        self.effort_limit = vecj(*t1.EFFORT_LIMIT.tolist())
-        self.kp0 = vecj(*t1.KP.tolist())
-        self.kd0 = vecj(*t1.KD.tolist())
+            self.m = RobotModel(
+                joint_qposadr=wp.array(ix.joint_qposadr, dtype=int), joint_dofadr=wp.array(ix.joint_dofadr, dtype=int),
+                geom_class=wp.array(ix.geom_class, dtype=int), trunk_body=ix.trunk_body, head_body=ix.head_body,
+                foot_bodies=wp.vec2i(*ix.foot_bodies), camera_site=ix.camera_site, ball_body=ix.ball_body,
+                ball_qposadr=ix.ball_qposadr, ball_dofadr=ix.ball_dofadr, default_joint_pos=_vecj(t1.DEFAULT_JOINT_POS),
+                joint_lower=_vecj(t1.JOINT_RANGE[:, 0]), joint_upper=_vecj(t1.JOINT_RANGE[:, 1]),
+                effort_limit=_vecj(t1.EFFORT_LIMIT), kp=_vecj(t1.KP), kd=_vecj(t1.KD),
+                standing_height=float(self.standing_qpos[2]))
+            self.state = allocate(CoreState, n, self.device)
+        a, world = self.state.actuation, self.state.world
+        a.q_target.assign(np.tile(t1.DEFAULT_JOINT_POS, (n, 1)))
+        a.q_target_prev.assign(np.tile(t1.DEFAULT_JOINT_POS, (n, 1)))
+        a.kp.assign(np.tile(t1.KP, (n, 1)))
+        a.kd.assign(np.tile(t1.KD, (n, 1)))
+        world.ball_mass.fill_(float(self.mjm.body_mass[ix.ball_body]))
+        world.ball_friction.fill_(float(self.mjm.pair_friction[ix.ball_pairs[0], 0]))
         if cfg.randomization.enabled:
-            self.randomize_model()
-
-    # --- randomization ---------------------------------------------------------------------------
-
-    def randomize_model(self) -> None:
-        r = self.cfg.randomization
-        ranges = randomization.ModelRanges()
-        ranges.trunk_mass_scale = wp.vec2(*r.trunk_mass_scale)
-        ranges.link_mass_scale = wp.vec2(*r.link_mass_scale)
-        ranges.trunk_com_offset = wp.vec2(*r.trunk_com_offset)
-        ranges.link_com_offset = wp.vec2(*r.link_com_offset)
-        ranges.joint_friction = wp.vec2(*r.joint_friction)
-        ranges.foot_friction_scale = wp.vec2(*r.foot_friction_scale)
-        ranges.ball_mass_scale = wp.vec2(*r.ball_mass_scale)
-        ranges.ball_friction_scale = wp.vec2(*r.ball_friction_scale)
-        m, ix = self.mjm, self.index
-        vec5 = wp.types.vector(length=5, dtype=float)
-        with wp.ScopedDevice(self.device):
-            wp.launch(randomization.randomize_model, dim=self.nworld, inputs=[
-                wp.array(m.body_mass, dtype=float), wp.array(m.body_ipos, dtype=wp.vec3),
-                wp.array(m.body_inertia, dtype=wp.vec3), wp.array(m.pair_friction, dtype=vec5),
-                self.joint_dofadr, wp.array(ix.foot_pairs, dtype=int),
-                wp.array(ix.ball_pairs, dtype=int), ix.trunk_body, ix.ball_body, self.seed, ranges,
-            ], outputs=[
-                self.model.body_mass, self.model.body_ipos, self.model.body_inertia, self.model.dof_frictionloss,
-                self.model.pair_friction, self.trunk_mass_scale, self.trunk_com_offset, self.ball_mass,
-                self.ball_friction,
-            ])
-            mjw.set_const(self.model, self.data)
-
-    def sample_actuation(self, mask: wp.array) -> None:
-        r = self.cfg.randomization
-        ranges = randomization.ActuationRanges()
-        ranges.kp_scale = wp.vec2(*r.kp_scale)
-        ranges.kd_scale = wp.vec2(*r.kd_scale)
-        ranges.delay_substeps = wp.vec2i(*self.cfg.control.delay_substeps)
-        ranges.push_interval_steps = self.steps(r.push_interval_s)
-        wp.launch(randomization.sample_actuation, dim=self.nworld, device=self.device, inputs=[
-            self.kp0, self.kd0, self.seed, self.counter, mask, ranges, int(r.enabled),
-        ], outputs=[self.kp, self.kd, self.delay_substeps, self.push_phase])
-
-    def steps(self, seconds: float) -> int:
-        """A duration in control steps (0 stays 0)."""
-        return int(round(seconds / self.cfg.sim.control_dt))
+            randomization.randomize_worlds(self.mjm, self.m, ix.foot_pairs, ix.ball_pairs, self.model, cfg, self.seed,
+                                           world)
+            with wp.ScopedDevice(self.device):
+                mjw.set_const(self.model, self.data)
 
     # --- the control step ------------------------------------------------------------------------
 
     def control_step(self) -> None:
-        """Pushes, targets from `self.action`, `substeps` x (PD + physics), contacts, health."""
-        cfg, d, m = self.cfg, self.data, self.model
-        r = cfg.randomization
-        push_interval = self.steps(r.push_interval_s) if r.enabled else 0
-        wp.launch(randomization.apply_push, dim=self.nworld, device=self.device, inputs=[
-            self.index.trunk_body, self.seed, self.counter, self.episode_step, self.push_phase, push_interval,
-            self.steps(r.push_duration_s), r.push_force_std, r.push_torque_std,
-        ], outputs=[self.push_force, self.push_torque, d.xfrc_applied])
-        wp.launch(control.actions_to_targets, dim=self.nworld, device=self.device, inputs=[
-            self.action, self.default_joint_pos, cfg.control.action_scale, cfg.control.action_clip,
-        ], outputs=[self.q_target_prev, self.q_target, self.power_abs])
-        self.ball_robot_count.zero_()
+        """Pushes, targets from the actions, `substeps` x (PD + physics), contacts, health, the clock."""
+        cfg, m, d, s = self.cfg, self.m, self.data, self.state
+        randomization.push_trunk(m, d, cfg, self.seed, s.clock, s.pushes)
+        control.targets_from_actions(m, s.actuation, cfg.control.action_scale, cfg.control.action_clip)
+        s.contacts.ball_robot_count.zero_()
         for k in range(cfg.sim.substeps):
-            wp.launch(control.pd_torque, dim=self.nworld, device=self.device, inputs=[
-                self.joint_qposadr, self.joint_dofadr, self.effort_limit, d.qpos, d.qvel, k, cfg.sim.substeps,
-                self.q_target, self.q_target_prev, self.kp, self.kd, self.delay_substeps,
-            ], outputs=[d.ctrl, self.torque, self.power_abs])
-            mjw.step(m, d)
-            self.count_ball_touches()
-        self.classify_contacts()
-        wp.launch(health.check_worlds, dim=self.nworld, device=self.device, inputs=[
-            d.qpos, d.qvel, d.overflow, CONSTRAINT_OVERFLOW, CONTACT_OVERFLOW, MAX_ABS_QVEL,
-        ], outputs=[self.bad, self.bad_total, self.contact_overflow_total])
-        wp.launch(control.advance_counters, dim=self.nworld, device=self.device,
-                  inputs=[self.episode_step, self.counter])
-
-    def classify_contacts(self) -> None:
-        """Foot contacts and penalized collisions of the current contact list."""
-        d = self.data
-        self.foot_contact_count.zero_()
-        self.collision_count.zero_()
-        wp.launch(contacts.classify_contacts, dim=d.naconmax, device=self.device, inputs=[
-            self.geom_class, d.nacon, d.contact.geom, d.contact.worldid,
-        ], outputs=[self.foot_contact_count, self.collision_count])
-
-    def count_ball_touches(self) -> None:
-        """Adds the current contact list's ball-robot contacts to `ball_robot_count`."""
-        d = self.data
-        wp.launch(contacts.count_ball_touches, dim=d.naconmax, device=self.device, inputs=[
-            self.geom_class, d.nacon, d.contact.geom, d.contact.worldid,
-        ], outputs=[self.ball_robot_count])
+            control.pd_substep(m, d, s.actuation, k, cfg.sim.substeps)
+            mjw.step(self.model, d)
+            contacts.add_ball_touches(m, d, s.contacts)
+        contacts.classify(m, d, s.contacts)
+        health.check(d, s.health, CONSTRAINT_OVERFLOW, CONTACT_OVERFLOW, MAX_ABS_QVEL)
+        control.advance_clock(s.clock)
 
     # --- masked reset ----------------------------------------------------------------------------
 
-    def begin_reset(self, mask: wp.array) -> None:
-        """Clear the masked worlds' Data (time, forces, warm starts, overflow flags) and actuation state;
-        the caller then writes their new qpos/qvel and calls `end_reset`."""
+    def reset_worlds(self, mask: wp.array, write_state: Callable[[wp.array], None]) -> None:
+        """Restart the masked worlds: clear their Data (time, forces, warm starts, overflow flags) and
+        actuation, draw their episode's gains and delay, let `write_state(mask)` write their new
+        qpos / qvel, then compute the positions of bodies, sites and cameras (the next step does the rest)."""
+        s = self.state
         mjw.reset_data(self.model, self.data, mask)
-        wp.launch(control.reset_actuation, dim=self.nworld, device=self.device, inputs=[mask, self.default_joint_pos],
-                  outputs=[self.action, self.q_target, self.q_target_prev, self.episode_step, self.push_force,
-                           self.push_torque])
-        self.sample_actuation(mask)
-
-    def end_reset(self) -> None:
-        """Positions of bodies, sites and cameras for the new states (the next step does the rest)."""
+        control.hold_default_pose(self.m, mask, s.actuation, s.clock, s.pushes)
+        randomization.sample_episode_actuation(self.m, mask, self.cfg, self.seed, s.clock, s.actuation, s.pushes)
+        write_state(mask)
         mjw.kinematics(self.model, self.data)
         mjw.com_pos(self.model, self.data)
         mjw.com_vel(self.model, self.data)
 
-    def write_state(self, mask: wp.array, qpos: wp.array, qvel: wp.array) -> None:
-        """Copy (nworld, nq) / (nworld, nv) states into the masked worlds (for tests and tools)."""
-        wp.launch(reset.copy_masked_rows, dim=(self.nworld, self.mjm.nq), device=self.device,
-                  inputs=[mask, qpos], outputs=[self.data.qpos])
-        wp.launch(reset.copy_masked_rows, dim=(self.nworld, self.mjm.nv), device=self.device,
-                  inputs=[mask, qvel], outputs=[self.data.qvel])
-
     def reset(self, mask: np.ndarray | None = None, qpos: np.ndarray | None = None,
               qvel: np.ndarray | None = None) -> None:
         """Reset the worlds in `mask` (all by default) to `qpos`/`qvel` (the standing robot by default).
-        A convenience over begin_reset / write_state / end_reset; it copies from the host."""
+        For tests and tools: it copies from the host."""
         n = self.nworld
         mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         qpos = np.tile(self.standing_qpos, (n, 1)) if qpos is None else np.broadcast_to(qpos, (n, self.mjm.nq))
         qvel = np.zeros((n, self.mjm.nv)) if qvel is None else np.broadcast_to(qvel, (n, self.mjm.nv))
         with wp.ScopedDevice(self.device):
-            self.reset_mask.assign(mask)
-            self.begin_reset(self.reset_mask)
-            self.write_state(self.reset_mask, wp.array(np.asarray(qpos, np.float32), dtype=float),
-                             wp.array(np.asarray(qvel, np.float32), dtype=float))
-            self.end_reset()
+            reset_mask = self.state.clock.reset_mask
+            reset_mask.assign(mask)
+            qpos_wp = wp.array(np.asarray(qpos, np.float32), dtype=float)
+            qvel_wp = wp.array(np.asarray(qvel, np.float32), dtype=float)
+            self.reset_worlds(reset_mask, lambda m: reset.write_rows(m, qpos_wp, qvel_wp, self.data))
 
     def read_health(self) -> tuple[int, int]:
         """(bad world-steps, contact-overflow steps) since the last read; clears the counters.
         Raises when the shared contact buffer overflowed: every world's contacts were then incomplete."""
-        bad, overflow = int(self.bad_total.numpy()[0]), int(self.contact_overflow_total.numpy()[0])
-        self.bad_total.zero_()
-        self.contact_overflow_total.zero_()
+        h = self.state.health
+        bad, overflow = int(h.bad_total.numpy()[0]), int(h.contact_overflow_total.numpy()[0])
+        h.bad_total.zero_()
+        h.contact_overflow_total.zero_()
         if overflow:
             raise RuntimeError(
                 f"the contact buffer ({self.cfg.sim.nconmax} per world x {self.nworld} worlds) overflowed in "
                 f"{overflow} control steps, so contacts were dropped in every world: raise --sim.nconmax")
         return bad, overflow
+
+
+def _vecj(values: np.ndarray) -> vecj:
+    return vecj(*values.tolist())

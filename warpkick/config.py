@@ -13,10 +13,10 @@ import json
 import math
 from typing import Literal
 
+from warpkick import stages
 from warpkick.kernels import rewards
 
-StageName = Literal["chase", "kick"]
-STAGES: tuple[str, ...] = ("chase", "kick")
+StageName = Literal[stages.IMPLEMENTED]
 
 
 @dataclasses.dataclass
@@ -282,8 +282,7 @@ PAPER_KICK_WEIGHTS = ("--task.reward-weights",
 
 def stage_config(stage: str, device: str = "cuda") -> StageConfig:
     """The default config of a stage, full size on CUDA, a small one that finishes in minutes on a CPU."""
-    if stage not in STAGES:
-        raise ValueError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
+    stages.trainable(stage)
     cfg = StageConfig(stage=stage)
     if stage == "kick":
         cfg.task.robot_annulus = (0.5, 2.0)

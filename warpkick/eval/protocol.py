@@ -24,6 +24,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels import evaluation
 from warpkick.learn.checkpoint import CheckpointError, check_compatible, load_checkpoint
@@ -36,7 +37,6 @@ REAL_WORLD_BALLS = ((4.5, 0.0), (3.5, 1.8), (3.5, -1.8), (6.0, 2.5), (6.0, -2.5)
 REAL_WORLD_ROBOT_DISTANCE = 6.5
 # RoboCup Humanoid League Kid-Size field (the paper's real-world tests): 9 x 6 m, goal 2.6 m wide, 1.2 m high
 KID_SIZE_FIELD = {"field_length": 9.0, "field_width": 6.0, "goal_width": 2.6, "goal_height": 1.2}
-EVALUABLE_STAGES = ("chase", "kick")
 
 
 @dataclasses.dataclass
@@ -148,7 +148,7 @@ def load_policy(path: str, cfg: EvalConfig, device: torch.device):
                               "--noisy-perception needs a student checkpoint (stages distill / adapt)")
     from warpkick.kernels.observations import TEACHER_DIM
 
-    check_compatible(ckpt, path, stages=EVALUABLE_STAGES, purpose="the evaluation",
+    check_compatible(ckpt, path, stages=stages.evaluable(), purpose="the evaluation",
                      shapes={"num_obs": TEACHER_DIM, "num_actions": 23})
     stage_cfg = StageConfig.from_dict(ckpt["config"])
     policy, normalizer = build_policy(stage_cfg, ckpt["shapes"]["num_obs"], ckpt["shapes"]["num_actions"])

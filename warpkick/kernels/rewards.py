@@ -285,10 +285,11 @@ class RewardTerm:
     paper_kick: float | None = None
     """The paper's kick weight where ours differs (the `paper` variant of the kick stage uses it)."""
 
-    def weight(self, stage: str) -> float:
-        if stage not in STAGE_COLUMNS:
-            raise ValueError(f"the reward table has no column for stage {stage!r}; it has {', '.join(STAGE_COLUMNS)}")
-        return self.chase if stage == "chase" else self.kick
+    def weight(self, column: str) -> float:
+        """The term's weight in a column: the name of the stage that defines it (`stages.Stage.reward_column`)."""
+        if column not in STAGE_COLUMNS:
+            raise ValueError(f"the reward table has no column for stage {column!r}; it has {', '.join(STAGE_COLUMNS)}")
+        return getattr(self, column)
 
 
 STAGE_COLUMNS = ("chase", "kick")
@@ -337,13 +338,13 @@ _FUNCS = [t.func for t in REWARD_TABLE]
 _IS_TASK = [t.group == "task" for t in REWARD_TABLE]
 
 
-def step_weights(stage: str, control_dt: float, overrides: dict[str, float] | None = None) -> np.ndarray:
-    """Per-step weights w_i * dt of a stage, with `overrides` {name: weight per second} applied."""
+def step_weights(column: str, control_dt: float, overrides: dict[str, float] | None = None) -> np.ndarray:
+    """Per-step weights w_i * dt of a column of the table, with `overrides` {name: weight per second} applied."""
     overrides = dict(overrides or {})
     unknown = sorted(set(overrides) - set(TERM_NAMES))
     if unknown:
         raise ValueError(f"unknown reward terms {unknown}; the table has: {', '.join(TERM_NAMES)}")
-    return np.array([overrides.get(t.name, t.weight(stage)) * control_dt for t in REWARD_TABLE], dtype=np.float32)
+    return np.array([overrides.get(t.name, t.weight(column)) * control_dt for t in REWARD_TABLE], dtype=np.float32)
 
 
 def paper_kick_weights() -> dict[str, float]:

@@ -18,12 +18,11 @@ import sys
 
 import tyro
 
-from warpkick import quiet_warp
-from warpkick.config import STAGES, StageConfig, stage_config
+from warpkick import quiet_warp, stages
+from warpkick.config import StageConfig, stage_config
 from warpkick.learn.checkpoint import load_checkpoint
 from warpkick.learn.resume import resumed_config
 
-LATER_STAGES = ("distill", "adapt")
 # short forms of the runner options that every run uses
 ALIASES = {"--init": "--runner.init", "--resume": "--runner.resume", "--max-minutes": "--runner.max-minutes",
            "--iterations": "--runner.iterations", "--nworld": "--sim.nworld", "--device": "--sim.device",
@@ -63,10 +62,10 @@ def parse_config(argv: list[str]) -> StageConfig:
     pre.add_argument("--stage", default="chase")
     pre.add_argument("--sim.device", dest="device", default="auto")
     known, _ = pre.parse_known_args(argv)
-    if known.stage in LATER_STAGES:
-        raise SystemExit(f"stage {known.stage!r} is not implemented yet; available: {', '.join(STAGES)}")
-    if known.stage not in STAGES:
-        raise SystemExit(f"unknown stage {known.stage!r}; available: {', '.join(STAGES)}")
+    try:
+        stages.trainable(known.stage)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     from warpkick.learn.runner import checked_device
 
     defaults = stage_config(known.stage, checked_device(known.device))

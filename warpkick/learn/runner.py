@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from warpkick import stages
 from warpkick.config import StageConfig, stage_config, validate
 from warpkick.learn import run_folder
 from warpkick.learn.checkpoint import (
@@ -41,9 +42,6 @@ from warpkick.learn.resume import continue_metrics, describe, lineage, resumed_r
 from warpkick.learn.storage import RolloutStorage
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
-
-# which stage may warm-start which
-INIT_FROM = {"chase": ("chase",), "kick": ("chase", "kick")}
 
 
 class NonFiniteError(RuntimeError):
@@ -125,7 +123,8 @@ class Runner:
                        "num_actions": StrikerEnv.num_actions}
         # every refusal comes before the env is built (seconds on a CPU) and before anything is written
         parent = self._load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
-        warm = self._load(r.init, INIT_FROM[cfg.stage], f"warm-starting {cfg.stage!r}") if r.init else None
+        warm = (self._load(r.init, stages.stage(cfg.stage).warm_starts, f"warm-starting {cfg.stage!r}") if r.init
+                else None)
         if parent and parent["iteration"] >= r.iterations:
             raise ValueError(f"{r.resume} is at iteration {parent['iteration']}; raise --runner.iterations above it "
                              "to continue")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels import ball, commands, episode, observations, perception, rewards, state
 from warpkick.kernels import reset as reset_kernels
@@ -52,7 +53,7 @@ class StrikerTask:
     def set_reward_weights(self, weights: dict[str, float]) -> None:
         """Change reward weights (per second) in place; a captured graph sees the new values."""
         merged = {**self.cfg.task.reward_weights, **weights}
-        self.scorer.set_step_weights(rewards.step_weights(self.cfg.stage, self.cfg.sim.control_dt, merged))
+        self.scorer.set_step_weights(step_weights(self.cfg, merged))
         self.cfg.task.reward_weights = merged
 
     def add_scorer(self, cfg: StageConfig) -> RewardScorer:
@@ -121,6 +122,11 @@ class StrikerTask:
         return out
 
 
+def step_weights(cfg: StageConfig, overrides: dict[str, float]) -> np.ndarray:
+    """Per-step weights of a stage config: its stage's column of the reward table, with `overrides`."""
+    return rewards.step_weights(stages.stage(cfg.stage).reward_column, cfg.sim.control_dt, overrides)
+
+
 def reward_params(cfg: StageConfig) -> rewards.RewardParams:
     """The reward kernel's parameters from a stage config."""
     p = rewards.RewardParams()
@@ -155,7 +161,7 @@ class RewardScorer:
         n = task.core.nworld
         self.params = reward_params(cfg)
         self.params.goal_pos = task.goal_pos  # the scene's goal, whatever the design's config says
-        self.step_weight_np = rewards.step_weights(cfg.stage, cfg.sim.control_dt, cfg.task.reward_weights)
+        self.step_weight_np = step_weights(cfg, cfg.task.reward_weights)
         scored = allocate(ScorerState, n, task.core.device)
         self.target, self.scores = scored.target, scored.scores
         self.step_weight = wp.array(self.step_weight_np, dtype=float, device=task.core.device)

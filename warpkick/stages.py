@@ -1,0 +1,78 @@
+"""The four training stages as data: `chase` -> `kick` -> `distill` -> `adapt`.
+
+One row per stage: what it trains, the algorithm (`warpkick.learn.algorithms`), the column of the
+reward table its env scores with (`kernels/rewards.py`), what each of its networks reads (observation
+groups of `kernels/observations.py`), the stage whose checkpoints warm-start it (every stage also
+resumes its own), whether its checkpoints can be evaluated (`python -m warpkick.eval`) and whether it
+is implemented yet. Every other module asks this table; an unknown stage, column or group is an
+error here, never a fallback. A stage's config defaults are `config.stage_config`'s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from warpkick.kernels import observations, rewards
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    name: str
+    summary: str
+    algorithm: str
+    """A name of `warpkick.learn.algorithms.ALGORITHMS`."""
+    reward_column: str
+    """The reward table's weight column the env scores this stage with."""
+    observations: dict[str, str]
+    """Network -> the observation group it reads (`observations.GROUPS`)."""
+    init_from: str | None
+    """The stage whose checkpoint warm-starts this one (`--init`)."""
+    evaluable: bool
+    implemented: bool
+
+    def __post_init__(self):
+        if self.reward_column not in rewards.STAGE_COLUMNS:
+            raise ValueError(f"stage {self.name!r}: the reward table has no column {self.reward_column!r}; it has "
+                             f"{', '.join(rewards.STAGE_COLUMNS)}")
+        unknown = sorted(set(self.observations.values()) - set(observations.GROUPS))
+        if unknown:
+            raise ValueError(f"stage {self.name!r}: unknown observation groups {unknown}; the env writes "
+                             f"{', '.join(observations.GROUPS)}")
+
+    @property
+    def warm_starts(self) -> tuple[str, ...]:
+        """Stages whose checkpoints may initialise this one: its `init_from` and itself."""
+        return (self.name,) if self.init_from is None else (self.init_from, self.name)
+
+
+TEACHER = {"actor": "teacher", "critic": "teacher"}
+STAGES: dict[str, Stage] = {s.name: s for s in (
+    Stage("chase", "teacher: walk fast to the ball from 0.5-4 m away", "ppo", "chase", TEACHER, None, True, True),
+    Stage("kick", "teacher, from chase: directional kicks, continual kick cycles", "ppo", "kick", TEACHER, "chase",
+          True, True),
+    Stage("distill", "student (noisy perception, 50-frame history), from kick: imitate the kick teacher", "dagger",
+          "kick", {"student": "history", "teacher": "teacher"}, "kick", True, False),
+    Stage("adapt", "student, from distill: refine under noise; smooth, efficient motion (constrained)", "np3o",
+          "kick", {"actor": "history", "critic": "teacher"}, "distill", True, False),
+)}
+IMPLEMENTED: tuple[str, ...] = tuple(name for name, s in STAGES.items() if s.implemented)
+
+
+def stage(name: str) -> Stage:
+    """The stage of that name, or a ValueError that lists them."""
+    if name not in STAGES:
+        raise ValueError(f"unknown stage {name!r}; stages: {', '.join(STAGES)}")
+    return STAGES[name]
+
+
+def trainable(name: str) -> Stage:
+    """The stage of that name if it can be trained, or a ValueError that says why not."""
+    s = stage(name)
+    if not s.implemented:
+        raise ValueError(f"stage {name!r} is not implemented yet; available: {', '.join(IMPLEMENTED)}")
+    return s
+
+
+def evaluable() -> tuple[str, ...]:
+    """The stages whose checkpoints `python -m warpkick.eval` runs."""
+    return tuple(name for name, s in STAGES.items() if s.evaluable and s.implemented)

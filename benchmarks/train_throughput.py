@@ -28,15 +28,15 @@ def bench(nworld: int, iterations: int, dt: float, substeps: int) -> dict:
     cfg.sim.substeps = substeps
     cfg.control.delay_substeps = (0, min(4, substeps - 1))
     runner = Runner(cfg, run_dir="/tmp/warpkick-train-throughput")
-    obs = runner.env.reset()
+    runner.env.reset()
     rollout_s = update_s = 0.0
     for i in range(iterations + 2):
         torch.cuda.synchronize()
         t0 = time.perf_counter()
-        obs = runner.rollout(obs)
+        runner.rollout()
         torch.cuda.synchronize()
         t1 = time.perf_counter()
-        runner.ppo.update()
+        runner.algorithm.update()
         torch.cuda.synchronize()
         t2 = time.perf_counter()
         if i >= 2:

@@ -144,3 +144,30 @@ def test_a_captured_step_refuses_to_replay_over_a_replaced_array(monkeypatch):
     arrays["qpos"] = wp.zeros(4, dtype=float)
     with pytest.raises(RuntimeError, match="'qpos' was replaced"):
         step()
+
+
+def test_observation_groups_are_written_in_the_step_and_the_history_is_in_time_order():
+    # 65 steps to the time-out: the ring buffer wraps round, then a reset clears the history
+    env = make_env("chase", nworld=3, randomize=False, episode_length_s=1.3)
+    h = observations.HISTORY_LENGTH
+    env.reset()
+    history, student = env.observations["history"], env.observations["student"]
+    pointer = history.data_ptr()
+    frames = [[student[w].clone()] for w in range(3)]  # each world's frames since its episode started
+    longest, resets = 0, 0
+    for _ in range(75):
+        _, _, done, _ = env.step(zeros(env))
+        for w in range(3):
+            frames[w] = [student[w].clone()] if done[w] else [*frames[w], student[w].clone()]
+            expected = torch.zeros(h, observations.STUDENT_DIM)
+            kept = frames[w][-h:]
+            expected[h - len(kept):] = torch.stack(kept)  # oldest first, zeros before the episode's first frame
+            torch.testing.assert_close(history[w], expected, rtol=0, atol=0)
+            longest = max(longest, len(frames[w]))
+        resets += int(done.sum())
+    assert longest > h and resets >= 3
+    assert env.observations["history"] is history and history.data_ptr() == pointer  # a view, written in place
+    ring = env.state.task.observations
+    head = ring.history_head.numpy()
+    np.testing.assert_array_equal(history.numpy(), [np.roll(ring.history_ring.numpy()[w], -head[w], 0)
+                                                    for w in range(3)])

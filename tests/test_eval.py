@@ -19,7 +19,7 @@ from warpkick.eval.__main__ import main as eval_main
 from warpkick.eval.protocol import EvalConfig, make_trials, protocol_stage_config
 from warpkick.kernels import evaluation as col
 from warpkick.learn.checkpoint import save_checkpoint
-from warpkick.learn.runner import build_policy
+from warpkick.learn.modules import build_policy
 from warpkick.sim.env import StrikerEnv
 
 DT = 0.02

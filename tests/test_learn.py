@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,12 +15,15 @@ from warpkick.config import PPOConfig, stage_config
 from warpkick.eval.__main__ import main as eval_main
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
+from warpkick.learn.algorithms import EnvStep
+from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
 from warpkick.learn.card import eval_flags, running_mean, write_card
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
-from warpkick.learn.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
 from warpkick.learn.runner import Runner, seconds_per_iteration
 from warpkick.learn.storage import RolloutStorage, gae
+
+CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 
 
 def test_gae_on_a_known_sequence():
@@ -72,46 +76,53 @@ def test_empirical_normalization_matches_batch_statistics():
     torch.testing.assert_close(out, (torch.ones(2, 3) - before) / norm.std)
 
 
+def storage(steps: int, envs: int) -> RolloutStorage:
+    """PPO's storage of a 4-d `teacher` observation and 2 actions."""
+    return RolloutStorage(steps, envs, PPO.fields("teacher", (4,), 2), torch.device("cpu"))
+
+
+def env_step(reward, done, time_out) -> EnvStep:
+    return EnvStep({}, reward, done, time_out)
+
+
 def test_time_outs_are_bootstrapped_and_dones_cut():
     policy = ActorCritic(4, 4, 2, (8,), (8,), 0.5)
-    storage = RolloutStorage(1, 3, 4, 4, 2, torch.device("cpu"))
-    ppo = PPO(policy, PPOConfig(gamma=0.9), storage)
+    ppo = PPO(policy, PPOConfig(gamma=0.9), storage(1, 3))
     obs = torch.randn(3, 4)
-    ppo.act(obs, obs)
-    values = storage_values = policy.evaluate(obs).detach()
-    ppo.process_env_step(torch.ones(3), torch.tensor([False, True, True]), torch.tensor([False, False, True]))
-    torch.testing.assert_close(storage.rewards[0], 1.0 + 0.9 * values * torch.tensor([0.0, 0.0, 1.0]))
-    torch.testing.assert_close(storage.dones[0], torch.tensor([0.0, 1.0, 1.0]))
-    del storage_values
+    ppo.act({"teacher": obs})
+    values = policy.evaluate(obs).detach()
+    ppo.process_env_step(env_step(torch.ones(3), torch.tensor([False, True, True]), torch.tensor([False, False, True])))
+    torch.testing.assert_close(ppo.storage["rewards"][0], 1.0 + 0.9 * values * torch.tensor([0.0, 0.0, 1.0]))
+    torch.testing.assert_close(ppo.storage["dones"][0], torch.tensor([0.0, 1.0, 1.0]))
 
 
 def test_update_improves_the_surrogate_on_a_fixed_batch():
     torch.manual_seed(0)
     policy = ActorCritic(4, 4, 2, (32,), (32,), 0.5)
-    storage = RolloutStorage(8, 16, 4, 4, 2, torch.device("cpu"))
     ppo = PPO(policy, PPOConfig(num_mini_batches=2, num_learning_epochs=4, schedule="fixed", learning_rate=3e-3),
-              storage)
+              storage(8, 16))
+    never = torch.zeros(16, dtype=torch.bool)
     for _ in range(8):
         obs = torch.randn(16, 4)
-        actions = ppo.act(obs, obs)
-        ppo.process_env_step(-(actions ** 2).sum(-1), torch.zeros(16, dtype=torch.bool), torch.zeros(16, dtype=torch.bool))
-    ppo.compute_returns(torch.randn(16, 4))
-    obs = storage.obs.flatten(0, 1)
+        actions = ppo.act({"teacher": obs})
+        ppo.process_env_step(env_step(-(actions ** 2).sum(-1), never, never))
+    ppo.compute_returns({"teacher": torch.randn(16, 4)})
+    obs = ppo.storage["teacher"].flatten(0, 1)
     before = -(policy.act_inference(obs) ** 2).sum(-1).mean()
     stats = ppo.update()
     after = -(policy.act_inference(obs) ** 2).sum(-1).mean()
-    assert after > before and stats.kl > 0 and storage.step == 0
+    assert after > before and stats.kl > 0 and ppo.storage.step == 0
 
 
 def filled_ppo(cfg: PPOConfig) -> PPO:
     torch.manual_seed(0)
     policy = ActorCritic(4, 4, 2, (32,), (32,), 0.5)
-    ppo = PPO(policy, cfg, RolloutStorage(8, 16, 4, 4, 2, torch.device("cpu")))
+    ppo = PPO(policy, cfg, storage(8, 16))
+    never = torch.zeros(16, dtype=torch.bool)
     for _ in range(8):
-        obs = torch.randn(16, 4)
-        ppo.act(obs, obs)
-        ppo.process_env_step(torch.randn(16), torch.zeros(16, dtype=torch.bool), torch.zeros(16, dtype=torch.bool))
-    ppo.compute_returns(torch.randn(16, 4))
+        ppo.act({"teacher": torch.randn(16, 4)})
+        ppo.process_env_step(env_step(torch.randn(16), never, never))
+    ppo.compute_returns({"teacher": torch.randn(16, 4)})
     return ppo
 
 
@@ -164,11 +175,11 @@ def test_resume_continues_with_the_same_optimizer_and_normalizer(chase_run):
     ckpt = load_checkpoint(path)
     runner = Runner(tiny("chase", tmp, "resumed", resume=str(path), iterations=3))
     assert runner.iteration == 2
-    opt = runner.ppo.optimizer.state_dict()
+    opt = runner.algorithm.optimizer.state_dict()
     for k, state in ckpt["optimizer"]["state"].items():
         torch.testing.assert_close(opt["state"][k]["exp_avg"], state["exp_avg"])
-    torch.testing.assert_close(runner.normalizer.mean, ckpt["normalizer"]["mean"])
-    assert runner.ppo.learning_rate == ckpt["learning_rate"]
+    torch.testing.assert_close(runner.algorithm.normalizer.mean, ckpt["normalizer"]["mean"])
+    assert runner.algorithm.learning_rate == ckpt["learning_rate"]
     resumed = runner.learn()
     assert load_checkpoint(resumed)["iteration"] == 3 and resumed.parent == tmp / "resumed"
     assert load_checkpoint(path)["iteration"] == 2  # a resumed run writes its own folder
@@ -190,10 +201,10 @@ def test_budget_is_not_spent_by_a_slow_first_iteration(tmp_path):
                     clock=clock)
     rollout = runner.rollout
 
-    def timed_rollout(obs):
+    def timed_rollout():
         # 10 s for the first iteration (kernel compilation and graph capture on a cold GPU host), then 5 s each
         clock.now += 10.0 if runner.iteration == 0 else 5.0
-        return rollout(obs)
+        rollout()
 
     runner.rollout = timed_rollout
     path = runner.learn()
@@ -203,7 +214,7 @@ def test_budget_is_not_spent_by_a_slow_first_iteration(tmp_path):
 
 def test_sigterm_stops_the_run_and_saves_it(tmp_path):
     runner = Runner(tiny("chase", tmp_path, "term", iterations=5, save_interval=100))
-    update = runner.ppo.update
+    update = runner.algorithm.update
 
     def update_then_terminated():
         stats = update()
@@ -211,7 +222,7 @@ def test_sigterm_stops_the_run_and_saves_it(tmp_path):
             signal.raise_signal(signal.SIGTERM)
         return stats
 
-    runner.ppo.update = update_then_terminated
+    runner.algorithm.update = update_then_terminated
     before = signal.getsignal(signal.SIGTERM)
     path = runner.learn()
     assert load_checkpoint(path)["iteration"] == 1 and signal.getsignal(signal.SIGTERM) is before
@@ -240,8 +251,8 @@ def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path)
     runner = Runner(tiny("kick", tmp_path, "kick", init=str(path)))
     chase = load_checkpoint(path)
     for k, v in chase["policy"].items():
-        torch.testing.assert_close(runner.policy.state_dict()[k], v)
-    assert runner.iteration == 0 and runner.ppo.learning_rate == chase["learning_rate"]
+        torch.testing.assert_close(runner.algorithm.policy.state_dict()[k], v)
+    assert runner.iteration == 0 and runner.algorithm.learning_rate == chase["learning_rate"]
     kick_path = runner.learn()
     # resuming chase from a kick checkpoint: wrong stage
     with pytest.raises(CheckpointError, match="'kick' checkpoint"):
@@ -300,3 +311,72 @@ def test_a_card_reproduces_an_evaluation_with_the_options_its_protocol_reads():
     assert eval_flags(c) == "--protocol grid --episode-s 20 --trials 50 --grid-step 1 --seed 0"
     assert eval_flags({**c, "protocol": "chase", "episode_s": 10.0}) == "--protocol chase --episode-s 10 --trials 50 --seed 0"
     assert eval_flags({**c, "protocol": "real"}) == "--protocol real --episode-s 20 --seed 0"  # 3 trials, fixed positions
+
+
+# --- the algorithm seam, storage and checkpoints ---------------------------------------------------
+
+def test_the_stage_resolves_its_algorithm_and_ppo_through_the_interface_makes_the_same_update():
+    """The numbers are those of the PPO before the seam (commit 88bd005) on the same synthetic rollout."""
+    from warpkick import stages
+    from warpkick.learn import algorithms
+
+    assert algorithms.resolve(stages.stage("kick")) is PPO
+    with pytest.raises(ValueError, match="trains with 'dagger', which is not implemented yet"):
+        algorithms.resolve(stages.stage("distill"))
+    cfg = stage_config("chase", "cpu")
+    cfg.ppo = PPOConfig(actor_hidden=(32,), critic_hidden=(32,), init_noise_std=0.5, num_mini_batches=2,
+                        num_learning_epochs=4, normalize_observations=False)
+    cfg.runner.steps_per_env = 8
+    torch.manual_seed(0)
+    algorithm = algorithms.build(cfg, stages.stage("chase"), {"teacher": (4,)}, 2, 16, torch.device("cpu"))
+    assert isinstance(algorithm, algorithms.Algorithm)
+    for _ in range(8):
+        algorithm.act({"teacher": torch.randn(16, 4)})
+        algorithm.process_env_step(env_step(torch.randn(16), torch.rand(16) < 0.1, torch.rand(16) < 0.05))
+    algorithm.compute_returns({"teacher": torch.randn(16, 4)})
+    stats = algorithm.update()
+    assert stats.finite and stats.logged() == pytest.approx({
+        "loss/surrogate": -0.013088003732264042, "loss/value": 2.310710906982422, "loss/entropy": 1.4471726417541504,
+        "policy/kl": 0.008440151810646057, "policy/learning_rate": 0.0014999998966231942,
+        "policy/action_std": 0.49632418155670166}, rel=1e-5)
+    sums = {k: float(v.double().sum()) for k, v in algorithm.state_dict()["policy"].items()}
+    assert sums == pytest.approx({
+        "log_std": -1.4010521173477173, "actor.0.weight": -2.6058665034361184, "actor.0.bias": -1.3082720478996634,
+        "actor.2.weight": -0.455970628419891, "actor.2.bias": -0.08042997121810913,
+        "critic.0.weight": 1.6676092821289785, "critic.0.bias": 1.4259222820401192,
+        "critic.2.weight": 0.30217645480297506, "critic.2.bias": 0.014946438372135162}, rel=1e-5)
+
+
+def test_storage_keeps_named_fields_and_refuses_a_partial_step():
+    s = RolloutStorage(2, 3, {"history": (5, 4), "teacher_actions": (2,), "costs": ()}, torch.device("cpu"))
+    assert s["history"].shape == (2, 3, 5, 4) and s["costs"].shape == (2, 3)
+    with pytest.raises(ValueError, match="a step must give every field"):
+        s.add(history=torch.ones(3, 5, 4), costs=torch.ones(3))
+    for k in range(2):
+        s.add(history=torch.full((3, 5, 4), float(k)), teacher_actions=torch.ones(3, 2), costs=torch.zeros(3))
+    assert s["history"][1].unique().tolist() == [1.0]
+    with pytest.raises(RuntimeError, match="storage is full"):
+        s.add(history=torch.ones(3, 5, 4), teacher_actions=torch.ones(3, 2), costs=torch.ones(3))
+    [batch] = list(s.minibatches(("history", "costs"), 1, 1))
+    assert set(batch) == {"history", "costs"} and batch["history"].shape == (6, 5, 4)
+
+
+def test_checkpoints_record_every_network_and_the_format_1_ones_still_load(chase_run, tmp_path):
+    _, path = chase_run
+    ckpt = load_checkpoint(path)
+    assert ckpt["format"] == "warpkick-checkpoint/2"
+    actor, critic = ckpt["networks"]["actor"], ckpt["networks"]["critic"]
+    assert actor == {"input": "teacher", "input_shape": [101], "hidden": [32, 32], "output_shape": [23]}
+    assert critic == {"input": "teacher", "input_shape": [101], "hidden": [32, 32], "output_shape": [1]}
+    assert ckpt["networks"]["normalizer"] == {"input": "teacher", "input_shape": [101]}
+    weights = ckpt["policy"]
+    assert weights["actor.0.weight"].shape == (32, 101) and weights["actor.4.weight"].shape == (23, 32)
+    assert weights["critic.4.weight"].shape == (1, 32) and ckpt["normalizer"]["mean"].shape == (101,)
+    assert ckpt["shapes"] == {"num_obs": 101, "num_critic_obs": 101, "num_actions": 23}  # format 1's, kept
+    for shipped in ("chase", "kick-paper"):
+        old = load_checkpoint(CHECKPOINTS / shipped / "checkpoint.pt")
+        assert old["format"] == "warpkick-checkpoint/1" and old["networks"]["actor"]["hidden"] == [512, 256, 128]
+        assert old["policy"]["actor.6.weight"].shape == (23, 128) and old["networks"]["critic"]["output_shape"] == [1]
+    # a warm start from networks of other sizes is refused, before the env is built
+    with pytest.raises(CheckpointError, match=r"has the actor network .*'hidden': \[512, 256, 128\].* but warm-"):
+        Runner(tiny("kick", tmp_path, "k", init=str(CHECKPOINTS / "chase" / "checkpoint.pt")))

@@ -26,7 +26,7 @@ from warpkick.learn.checkpoint import (
     load_checkpoint,
 )
 from warpkick.learn.run_folder import check_writable
-from warpkick.learn.runner import checked_device
+from warpkick.sim.core import checked_device
 
 
 def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, dict]:

@@ -28,7 +28,7 @@ from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels import evaluation
 from warpkick.learn.checkpoint import CheckpointError, check_compatible, load_checkpoint
-from warpkick.learn.runner import build_policy
+from warpkick.learn.modules import build_policy
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 

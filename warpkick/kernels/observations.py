@@ -66,12 +66,13 @@ STUDENT_DIM = sum(d for _, d, _, _ in STUDENT_LAYOUT)
 PROPRIO_DIM = sum(d for _, d, _, _ in _PROPRIO)
 
 
-GROUPS = ("teacher", "student", "history")
+GROUP_SHAPES = {"teacher": (TEACHER_DIM,), "student": (STUDENT_DIM,), "history": (HISTORY_LENGTH, STUDENT_DIM)}
+GROUPS = tuple(GROUP_SHAPES)
 
 
 @state_group
 class Observations:
-    """What the policies read, one group per field of `GROUPS`, and the ring buffer behind `history`."""
+    """What the policies read, one field per group of `GROUP_SHAPES`, and the ring buffer behind `history`."""
 
     teacher = per_world(float, "the teacher's observation, TEACHER_LAYOUT", TEACHER_DIM)
     student = per_world(float, "the student's newest frame, STUDENT_LAYOUT", STUDENT_DIM)

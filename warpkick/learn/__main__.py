@@ -66,7 +66,7 @@ def parse_config(argv: list[str]) -> StageConfig:
         stages.trainable(known.stage)
     except ValueError as e:
         raise SystemExit(str(e)) from None
-    from warpkick.learn.runner import checked_device
+    from warpkick.sim.core import checked_device
 
     defaults = stage_config(known.stage, checked_device(known.device))
     cfg = tyro.cli(StageConfig, default=defaults, args=argv, description=__doc__)

@@ -1,4 +1,10 @@
-"""Checkpoints: written atomically, checked on load against the stage and shapes that will use them."""
+"""Checkpoints: written atomically, checked on load against the stage and shapes that will use them.
+
+Format 2 records every network of the stage's algorithm (`networks`: its input group, input shape,
+hidden sizes and output shape, from `learn.algorithms`) beside the teacher's `shapes` of format 1
+(`num_obs`, `num_critic_obs`, `num_actions`), which it keeps for the readers of those. A format-1
+checkpoint (a PPO teacher) loads with its networks reconstructed from its shapes and config.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +17,8 @@ from pathlib import Path
 
 import torch
 
-FORMAT = "warpkick-checkpoint/1"
+FORMAT = "warpkick-checkpoint/2"
+READABLE_FORMATS = ("warpkick-checkpoint/1", FORMAT)
 
 
 class CheckpointError(ValueError):
@@ -116,14 +123,35 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         ckpt = torch.load(path, map_location=map_location, weights_only=False)
     except Exception as e:
         raise CheckpointError(f"{path} is not a readable torch checkpoint ({type(e).__name__}: {e})") from e
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+    if not isinstance(ckpt, dict) or ckpt.get("format") not in READABLE_FORMATS:
         raise CheckpointError(f"{path} is not a warpkick checkpoint (expected format {FORMAT!r})")
+    if "networks" not in ckpt:
+        ckpt["networks"] = teacher_networks(ckpt)
     return ckpt
 
 
+def teacher_networks(ckpt: dict) -> dict:
+    """The networks of a format-1 checkpoint: a PPO teacher on the `teacher` observation group."""
+    ppo, shapes = ckpt["config"]["ppo"], ckpt["shapes"]
+    out = {"actor": {"input": "teacher", "input_shape": [shapes["num_obs"]], "hidden": list(ppo["actor_hidden"]),
+                     "output_shape": [shapes["num_actions"]]},
+           "critic": {"input": "teacher", "input_shape": [shapes["num_critic_obs"]],
+                      "hidden": list(ppo["critic_hidden"]), "output_shape": [1]}}
+    if ppo["normalize_observations"]:
+        out["normalizer"] = {"input": "teacher", "input_shape": [shapes["num_obs"]]}
+    return out
+
+
+def teacher_shapes(networks: dict) -> dict[str, int]:
+    """Format 1's `shapes` of a teacher's networks."""
+    return {"num_obs": networks["actor"]["input_shape"][0], "num_critic_obs": networks["critic"]["input_shape"][0],
+            "num_actions": networks["actor"]["output_shape"][0]}
+
+
 def check_compatible(ckpt: dict, path: str | Path, *, stages: tuple[str, ...], purpose: str,
-                     shapes: dict[str, int]) -> None:
-    """Refuse a checkpoint from another stage or with other observation/action sizes."""
+                     shapes: dict[str, int], networks: dict | None = None) -> None:
+    """Refuse a checkpoint from another stage, with other observation/action sizes or, given `networks`,
+    with other networks (input group, shapes, hidden sizes)."""
     if ckpt["stage"] not in stages:
         raise CheckpointError(
             f"{path} is a {ckpt['stage']!r} checkpoint; {purpose} needs one from stage {' or '.join(map(repr, stages))}")
@@ -132,3 +160,10 @@ def check_compatible(ckpt: dict, path: str | Path, *, stages: tuple[str, ...], p
         if got != expected:
             raise CheckpointError(f"{path} has {key} = {got}, but {purpose} needs {expected}: it was trained with a "
                                   "different observation/action layout and cannot be loaded")
+    if networks is None:
+        return
+    for name in sorted(set(networks) | set(ckpt["networks"])):
+        got, expected = ckpt["networks"].get(name), networks.get(name)
+        if got != expected:
+            raise CheckpointError(f"{path} has the {name} network {got}, but {purpose} needs {expected}: give a "
+                                  "checkpoint trained with the same network sizes (--ppo.actor-hidden, ...)")

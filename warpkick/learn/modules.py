@@ -8,6 +8,8 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
+from warpkick.config import StageConfig
+
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation: type[nn.Module] = nn.ELU) -> nn.Sequential:
     layers: list[nn.Module] = []
@@ -21,10 +23,9 @@ def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation: type[nn.
 class EmpiricalNormalization(nn.Module):
     """Running mean / variance of observations (rsl_rl's), updated while training, frozen in eval()."""
 
-    def __init__(self, dim: int, eps: float = 1e-2, until: int | None = None):
+    def __init__(self, dim: int, eps: float = 1e-2):
         super().__init__()
         self.eps = eps
-        self.until = until
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("var", torch.ones(dim))
         self.register_buffer("count", torch.zeros((), dtype=torch.long))
@@ -40,8 +41,6 @@ class EmpiricalNormalization(nn.Module):
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        if self.until is not None and int(self.count) >= self.until:
-            return
         n = x.shape[0]
         total = self.count + n
         rate = n / total
@@ -78,3 +77,11 @@ class ActorCritic(nn.Module):
     @property
     def action_std(self) -> torch.Tensor:
         return self.log_std.exp()
+
+
+def build_policy(cfg: StageConfig, num_obs: int, num_actions: int) -> tuple[ActorCritic, nn.Module]:
+    """A teacher's actor-critic (actor and critic on the same observation) and its observation normalizer."""
+    policy = ActorCritic(num_obs, num_obs, num_actions, cfg.ppo.actor_hidden, cfg.ppo.critic_hidden,
+                         cfg.ppo.init_noise_std)
+    normalizer = EmpiricalNormalization(num_obs) if cfg.ppo.normalize_observations else nn.Identity()
+    return policy, normalizer

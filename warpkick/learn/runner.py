@@ -1,7 +1,9 @@
-"""The on-policy runner: rollouts on the device, PPO updates, logs, checkpoints, resume, time budget.
+"""The on-policy runner: rollouts on the device, updates, logs, checkpoints, resume, time budget.
 
-One iteration = `steps_per_env` env steps of every world (no host copies inside), one PPO update,
-then one small read of the episode statistics. Logs go to TensorBoard and to `metrics.jsonl` in the
+The stage (`warpkick.stages`) names the algorithm (`warpkick.learn.algorithms`: PPO for the teachers)
+and what its networks read; the runner drives it through the algorithm interface. One iteration =
+`steps_per_env` env steps of every world (no host copies inside), one update, then one small read of
+the episode statistics. Logs go to TensorBoard and to `metrics.jsonl` in the
 run folder; `checkpoint.pt` there is rewritten atomically every `save_interval` iterations, at the end,
 on Ctrl-C, SIGTERM and when the wall-clock budget runs out, so `--resume runs/<run>/checkpoint.pt`
 always works. A policy with inf/NaN in it is never saved: the run stops and keeps its last good
@@ -21,11 +23,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from torch import nn
 
 from warpkick import stages
 from warpkick.config import StageConfig, stage_config, validate
-from warpkick.learn import run_folder
+from warpkick.learn import algorithms, run_folder
+from warpkick.learn.algorithms import EnvStep
+from warpkick.learn.algorithms.ppo import LR_MIN
 from warpkick.learn.checkpoint import (
     CheckpointError,
     all_finite,
@@ -35,12 +38,10 @@ from warpkick.learn.checkpoint import (
     load_checkpoint,
     remove_orphans,
     save_checkpoint,
+    teacher_shapes,
 )
-from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
-from warpkick.learn.ppo import LR_MIN, PPO
 from warpkick.learn.resume import continue_metrics, describe, lineage, resumed_run_name
-from warpkick.learn.storage import RolloutStorage
-from warpkick.sim.core import resolve_device
+from warpkick.sim.core import checked_device
 from warpkick.sim.env import StrikerEnv
 
 
@@ -68,26 +69,11 @@ def stop_on_sigterm():
         signal.signal(signal.SIGTERM, previous)
 
 
-def build_policy(cfg: StageConfig, num_obs: int, num_actions: int) -> tuple[ActorCritic, nn.Module]:
-    policy = ActorCritic(num_obs, num_obs, num_actions, cfg.ppo.actor_hidden, cfg.ppo.critic_hidden,
-                         cfg.ppo.init_noise_std)
-    normalizer = EmpiricalNormalization(num_obs) if cfg.ppo.normalize_observations else nn.Identity()
-    return policy, normalizer
-
-
 def format_duration(seconds: float) -> str:
     seconds = int(max(seconds, 0))
     h, rem = divmod(seconds, 3600)
     m, s = divmod(rem, 60)
     return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
-
-
-def checked_device(name: str) -> str:
-    """The device a run will use ('auto' resolved), or a ValueError that says what to use instead."""
-    try:
-        return resolve_device(name)
-    except RuntimeError as e:
-        raise ValueError(str(e)) from None
 
 
 def smoke_run_note(stage: str, iterations: int, nworld: int, steps_per_env: int, last: dict) -> list[str]:
@@ -119,12 +105,14 @@ class Runner:
         r = cfg.runner
         if r.resume and r.init:
             raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
-        self.shapes = {"num_obs": StrikerEnv.num_obs, "num_critic_obs": StrikerEnv.num_critic_obs,
-                       "num_actions": StrikerEnv.num_actions}
+        self.stage = stages.trainable(cfg.stage)
+        # what checkpoints record and loads check: every network, and format 1's teacher shapes
+        self.networks = algorithms.networks_for(cfg, self.stage, StrikerEnv.observation_shapes,
+                                                StrikerEnv.num_actions)
+        self.shapes = teacher_shapes(self.networks)
         # every refusal comes before the env is built (seconds on a CPU) and before anything is written
         parent = self._load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
-        warm = (self._load(r.init, stages.stage(cfg.stage).warm_starts, f"warm-starting {cfg.stage!r}") if r.init
-                else None)
+        warm = self._load(r.init, self.stage.warm_starts, f"warm-starting {cfg.stage!r}") if r.init else None
         if parent and parent["iteration"] >= r.iterations:
             raise ValueError(f"{r.resume} is at iteration {parent['iteration']}; raise --runner.iterations above it "
                              "to continue")
@@ -143,21 +131,19 @@ class Runner:
         torch.manual_seed(r.seed)
         self.env = StrikerEnv(cfg)
         self.device = self.env.torch_device
-        self.policy, self.normalizer = build_policy(cfg, self.env.num_obs, self.env.num_actions)
-        self.policy.to(self.device)
-        self.normalizer.to(self.device)
-        self.storage = RolloutStorage(r.steps_per_env, self.env.nworld, self.env.num_obs,
-                                      self.env.num_critic_obs, self.env.num_actions, self.device)
-        self.ppo = PPO(self.policy, cfg.ppo, self.storage)
+        self.algorithm = algorithms.build(cfg, self.stage, StrikerEnv.observation_shapes, self.env.num_actions,
+                                          self.env.nworld, self.device)
         self.iteration = 0
         self.env_steps = 0
         self.wall_time_s = 0.0
         self.saved_iteration: int | None = None
         self.lr_floor_updates = 0
         if parent:
-            self._resume(parent)
+            self.algorithm.load_state_dict(parent)
+            self.iteration, self.env_steps = parent["iteration"], parent["env_steps"]
+            self.wall_time_s = parent["wall_time_s"]
         elif warm:
-            self._init_from(warm)
+            self.algorithm.load_state_dict(warm, warm_start=True)
         self.writer = None
 
     def _default_run_dir(self) -> Path:
@@ -167,29 +153,13 @@ class Runner:
 
     # --- checkpoints -----------------------------------------------------------------------------
 
-    def _load(self, path: str, stages: tuple[str, ...], purpose: str) -> dict:
+    def _load(self, path: str, from_stages: tuple[str, ...], purpose: str) -> dict:
         ckpt = load_checkpoint(path)
-        check_compatible(ckpt, path, stages=stages, purpose=purpose, shapes=self.shapes)
+        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=self.shapes, networks=self.networks)
         if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
             raise CheckpointError(f"{path} holds inf/NaN weights (a run that diverged); {purpose} needs an earlier "
                                   "checkpoint")
         return ckpt
-
-    def _resume(self, ckpt: dict) -> None:
-        self.policy.load_state_dict(ckpt["policy"])
-        self.normalizer.load_state_dict(ckpt["normalizer"])
-        self.ppo.optimizer.load_state_dict(ckpt["optimizer"])
-        self.ppo.set_learning_rate(ckpt["learning_rate"])
-        self.iteration = ckpt["iteration"]
-        self.env_steps = ckpt["env_steps"]
-        self.wall_time_s = ckpt["wall_time_s"]
-
-    def _init_from(self, ckpt: dict) -> None:
-        self.policy.load_state_dict(ckpt["policy"])
-        self.normalizer.load_state_dict(ckpt["normalizer"])
-        # continue from the adapted learning rate: the default 1e-3 would take a few large steps
-        # before the KL rule brings it down, enough to unlearn the gait that is being warm-started
-        self.ppo.set_learning_rate(ckpt["learning_rate"])
 
     def checkpoint_payload(self) -> dict:
         return {
@@ -201,11 +171,9 @@ class Runner:
             "commit": current_commit(),
             "device": hardware_name(self.device),
             "shapes": self.shapes,
+            "networks": self.networks,
             "parent": self.lineage,
-            "policy": self.policy.state_dict(),
-            "normalizer": self.normalizer.state_dict(),
-            "optimizer": self.ppo.optimizer.state_dict(),
-            "learning_rate": self.ppo.learning_rate,
+            **self.algorithm.state_dict(),
         }
 
     def save(self) -> Path:
@@ -234,19 +202,15 @@ class Runner:
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
 
-    def rollout(self, obs: torch.Tensor) -> torch.Tensor:
-        env, ppo = self.env, self.ppo
-        self.normalizer.train()
+    def rollout(self) -> None:
+        """`steps_per_env` steps of every world from the env's current observations, then the returns."""
+        env, algorithm = self.env, self.algorithm
         with torch.no_grad():
             for _ in range(self.cfg.runner.steps_per_env):
-                nobs = self.normalizer(obs)
-                actions = ppo.act(nobs, nobs)
-                obs, reward, done, time_out = env.step(actions)
-                ppo.process_env_step(reward, done, time_out)
-            self.normalizer.eval()
-            last = self.normalizer(obs)
-            ppo.compute_returns(last)
-        return obs
+                _, reward, done, time_out = env.step(algorithm.act(env.observations))
+                algorithm.process_env_step(EnvStep(env.observations, reward, done, time_out, env.task_reward,
+                                                   env.regularization_reward))
+            algorithm.compute_returns(env.observations)
 
     def learn(self) -> Path:
         """Train to `runner.iterations` (or the budget, Ctrl-C, SIGTERM) and save; returns the checkpoint."""
@@ -287,34 +251,31 @@ class Runner:
         steps_per_iteration = cfg.runner.steps_per_env * self.env.nworld
         print(f"[{cfg.stage}] {self.env.nworld} worlds on {self.env.device}, {steps_per_iteration} steps/iteration, "
               f"iterations {self.iteration}->{cfg.runner.iterations}, run dir {self.run_dir}", flush=True)
-        obs = self.env.reset()
+        self.env.reset()
         row: dict = {}
         with stop_on_sigterm():
             try:
                 while self.iteration < cfg.runner.iterations:
                     t0 = self.clock()
-                    obs = self.rollout(obs)
-                    mean_reward = float(self.storage.rewards.mean())
+                    self.rollout()
+                    mean_reward = float(self.algorithm.storage["rewards"].mean())
                     self._sync()
                     t1 = self.clock()
-                    update = self.ppo.update()
+                    update = self.algorithm.update()
                     self._sync()
                     t2 = self.clock()
                     if not update.finite:
-                        raise NonFiniteError(self._not_saved(f"iteration {self.iteration + 1}: the PPO loss or "
-                                                             "gradient is inf/NaN"))
+                        what = f"iteration {self.iteration + 1}: the {self.stage.algorithm.upper()} loss or gradient"
+                        raise NonFiniteError(self._not_saved(f"{what} is inf/NaN"))
                     self.iteration += 1
                     self.env_steps += steps_per_iteration
                     self.wall_time_s += t2 - t0
-                    self._note_learning_rate(update)
                     stats = self.env.episode_statistics()
                     row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_time_s": self.wall_time_s,
                            "perf/env_steps_per_s": steps_per_iteration / (t2 - t0),
                            "perf/rollout_steps_per_s": steps_per_iteration / (t1 - t0), "perf/rollout_s": t1 - t0,
-                           "perf/update_s": t2 - t1, "train/mean_step_reward": mean_reward,
-                           "loss/surrogate": update.surrogate, "loss/value": update.value, "loss/entropy": update.entropy,
-                           "policy/kl": update.kl, "policy/learning_rate": update.learning_rate,
-                           "policy/action_std": update.action_std, **stats}
+                           "perf/update_s": t2 - t1, "train/mean_step_reward": mean_reward, **update.logged(), **stats}
+                    self._note_learning_rate(row)
                     self._log(row, metrics_file)
                     elapsed = self.clock() - session_start
                     done_its = self.iteration - start_iteration
@@ -339,15 +300,16 @@ class Runner:
                 print(f"[{cfg.stage}] {why} at iteration {self.iteration}; saving", flush=True)
         return row
 
-    def _note_learning_rate(self, update) -> None:
-        """Count the updates that end at the KL rule's floor, and say so the first time."""
-        if self.cfg.ppo.schedule != "adaptive" or update.learning_rate > LR_MIN * 1.001:
+    def _note_learning_rate(self, row: dict) -> None:
+        """Count the updates that end at the floor of PPO's KL rule, and say so the first time."""
+        lr = row.get("policy/learning_rate")
+        if self.stage.algorithm != "ppo" or self.cfg.ppo.schedule != "adaptive" or lr is None or lr > LR_MIN * 1.001:
             return
         self.lr_floor_updates += 1
         if self.lr_floor_updates == 1:
             print(f"[{self.cfg.stage}] it {self.iteration}: the KL rule lowered the learning rate to its floor "
-                  f"{LR_MIN:g} (KL {update.kl:.3g}, target {self.cfg.ppo.desired_kl:g}): updates move the policy "
-                  "far more than the target allows", flush=True)
+                  f"{LR_MIN:g} (KL {row['policy/kl']:.3g}, target {self.cfg.ppo.desired_kl:g}): updates move the "
+                  "policy far more than the target allows", flush=True)
 
     def _log(self, row: dict, metrics_file) -> None:
         for key, value in row.items():

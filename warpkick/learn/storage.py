@@ -1,4 +1,10 @@
-"""Rollout storage on the learner's device, and generalized advantage estimation."""
+"""Rollout storage on the learner's device with named fields, and generalized advantage estimation.
+
+An algorithm declares the fields it keeps, by name and per-env shape: the observation groups its
+networks read (`teacher`, `history`, ...), actions and their statistics, rewards, dones, and whatever
+else it learns from (a DAgger student: the teacher's actions; N-P3O: costs and cost values). Each
+field is a (num_steps, num_envs, *shape) tensor, filled one step at a time.
+"""
 
 from __future__ import annotations
 
@@ -23,48 +29,45 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_v
 
 
 class RolloutStorage:
-    def __init__(self, num_steps: int, num_envs: int, obs_dim: int, critic_obs_dim: int, action_dim: int,
-                 device: torch.device):
-        def z(*shape):
-            return torch.zeros(num_steps, num_envs, *shape, device=device)
-
-        self.num_steps, self.num_envs = num_steps, num_envs
-        self.obs, self.critic_obs = z(obs_dim), z(critic_obs_dim)
-        self.actions, self.mean, self.std = z(action_dim), z(action_dim), z(action_dim)
-        self.log_prob, self.values, self.rewards, self.dones = z(), z(), z(), z()
-        self.returns, self.advantages = z(), z()
+    def __init__(self, num_steps: int, num_envs: int, fields: dict[str, tuple[int, ...]], device: torch.device):
+        self.num_steps, self.num_envs, self.device = num_steps, num_envs, device
+        self.fields = dict(fields)
+        self.data = {name: torch.zeros(num_steps, num_envs, *shape, device=device) for name, shape in fields.items()}
         self.step = 0
 
-    def add(self, obs, critic_obs, actions, log_prob, mean, std, values, rewards, dones) -> None:
+    def __getitem__(self, name: str) -> torch.Tensor:
+        return self.data[name]
+
+    def add(self, **values: torch.Tensor) -> None:
+        """One step of every declared field."""
         if self.step >= self.num_steps:
             raise RuntimeError("rollout storage is full: call clear() after each update")
-        t = self.step
-        self.obs[t].copy_(obs)
-        self.critic_obs[t].copy_(critic_obs)
-        self.actions[t].copy_(actions)
-        self.log_prob[t].copy_(log_prob)
-        self.mean[t].copy_(mean)
-        self.std[t].copy_(std)
-        self.values[t].copy_(values)
-        self.rewards[t].copy_(rewards)
-        self.dones[t].copy_(dones)
+        if values.keys() != self.fields.keys():
+            raise ValueError(f"a step must give every field: {sorted(self.fields)}, got {sorted(values)}")
+        for name, value in values.items():
+            self.data[name][self.step].copy_(value)
         self.step += 1
 
     def clear(self) -> None:
         self.step = 0
 
-    def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float, normalize: bool) -> None:
-        self.returns, self.advantages = gae(self.rewards, self.values, self.dones, last_values, gamma, lam)
+    def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float, normalize: bool,
+                        rewards: str = "rewards", values: str = "values", out: str = "") -> None:
+        """`<out>returns` and `<out>advantages` from the `rewards` and `values` fields (N-P3O computes its
+        cost returns the same way, with out="cost_")."""
+        returns, advantages = gae(self.data[rewards], self.data[values], self.data["dones"], last_values, gamma, lam)
         if normalize:
-            self.advantages = (self.advantages - self.advantages.mean()) / (self.advantages.std() + 1e-8)
+            advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        self.data[f"{out}returns"], self.data[f"{out}advantages"] = returns, advantages
 
-    def minibatches(self, num_mini_batches: int, num_epochs: int) -> Iterator[dict[str, torch.Tensor]]:
+    def minibatches(self, names: tuple[str, ...], num_mini_batches: int,
+                    num_epochs: int) -> Iterator[dict[str, torch.Tensor]]:
+        """`num_epochs` random permutations of the steps, each cut into `num_mini_batches` batches of `names`."""
         batch = self.num_steps * self.num_envs
         size = batch // num_mini_batches
-        flat = {k: getattr(self, k).flatten(0, 1) for k in
-                ("obs", "critic_obs", "actions", "log_prob", "mean", "std", "values", "returns", "advantages")}
+        flat = {k: self.data[k].flatten(0, 1) for k in names}
         for _ in range(num_epochs):
-            perm = torch.randperm(batch, device=self.obs.device)
+            perm = torch.randperm(batch, device=self.device)
             for i in range(num_mini_batches):
                 idx = perm[i * size:(i + 1) * size]
                 yield {k: v[idx] for k, v in flat.items()}

@@ -48,6 +48,14 @@ def resolve_device(name: str) -> str:
     return name
 
 
+def checked_device(name: str) -> str:
+    """The device a run will use ('auto' resolved), or a ValueError that says what to use instead."""
+    try:
+        return resolve_device(name)
+    except RuntimeError as e:
+        raise ValueError(str(e)) from None
+
+
 @dataclasses.dataclass(frozen=True)
 class ModelIndex:
     """Where things live in the compiled model."""

@@ -37,9 +37,8 @@ class WorldState:
 
 class StrikerEnv:
     num_actions = NUM_JOINTS
-    num_obs = observations.TEACHER_DIM
-    num_critic_obs = observations.TEACHER_DIM
-    num_student_obs = observations.STUDENT_DIM
+    observation_shapes = observations.GROUP_SHAPES
+    """Each observation group's shape per world (known before an env is built)."""
 
     def __init__(self, cfg: StageConfig):
         validate(cfg)

@@ -1,0 +1,83 @@
+"""Learning algorithms behind one interface, the one the runner drives (rsl_rl's `algorithms/`).
+
+Per iteration the runner calls, for `steps_per_env` env steps:
+
+    actions = algorithm.act(env.observations)   sampled for exploration; keeps what the update needs
+    algorithm.process_env_step(step)            the env's answer (`EnvStep`)
+
+then `compute_returns(env.observations)` (bootstrap, returns, advantages) and `update()`, whose
+stats say whether everything stayed finite (`finite`) and what to log (`logged()`). `state_dict()`
+and `load_state_dict(state, warm_start)` are what a checkpoint holds of it (networks, normalizers,
+optimizer, learning rate), and the class's `networks_for(...)` every network's input group and
+shapes, which checkpoints record and loads check. A stage names its algorithm (`stages.Stage.algorithm`);
+`ppo` trains the teachers, `dagger` (distill) and `np3o` (adapt) will sit beside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Protocol, runtime_checkable
+
+import torch
+
+from warpkick.config import StageConfig
+from warpkick.learn.algorithms.ppo import PPO
+from warpkick.stages import Stage
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvStep:
+    """What an env step gives a learner: zero-copy views, the same tensors every step (overwritten)."""
+
+    observations: Mapping[str, torch.Tensor]
+    reward: torch.Tensor
+    done: torch.Tensor
+    time_out: torch.Tensor
+    task_reward: torch.Tensor | None = None
+    regularization_reward: torch.Tensor | None = None
+    """The regularization terms' weighted sum (<= 0 for the default weights): N-P3O's cost is its negation."""
+
+
+class Stats(Protocol):
+    finite: bool
+    """Every loss and gradient of the update was finite (else its parameters must not be kept)."""
+
+    def logged(self) -> dict[str, float]: ...
+
+
+@runtime_checkable
+class Algorithm(Protocol):
+    def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor: ...
+
+    def process_env_step(self, step: EnvStep) -> None: ...
+
+    def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None: ...
+
+    def update(self) -> Stats: ...
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict, warm_start: bool = False) -> None: ...
+
+
+ALGORITHMS: dict[str, type] = {"ppo": PPO}
+
+
+def resolve(stage: Stage) -> type:
+    """The algorithm class of a stage, or a ValueError that says it does not exist yet."""
+    if stage.algorithm not in ALGORITHMS:
+        raise ValueError(f"stage {stage.name!r} trains with {stage.algorithm!r}, which is not implemented yet; "
+                         f"algorithms: {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[stage.algorithm]
+
+
+def networks_for(cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int) -> dict:
+    """Every network of a stage's algorithm: input group and shapes (what checkpoints record)."""
+    return resolve(stage).networks_for(cfg, stage, dims, num_actions)
+
+
+def build(cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int, num_envs: int,
+          device: torch.device) -> Algorithm:
+    """A stage's algorithm with fresh networks and its storage (`dims`: each observation group's shape)."""
+    return resolve(stage).build(cfg, stage, dims, num_actions, num_envs, device)

@@ -1,0 +1,211 @@
+"""PPO (Schulman et al. 2017) as rsl_rl implements it, reading top to bottom: the teachers' algorithm.
+
+act -> (env step) -> process_env_step, for `steps_per_env` steps; then compute_returns and update
+(the interface of `warpkick.learn.algorithms`). The actor and the critic read one observation group
+(the stage's, `teacher`), normalized by the empirical normalizer, which learns during rollouts.
+Time-outs are bootstrapped (r += gamma * V(s) on a time-out, rsl_rl's approximation), advantages are
+normalized, the surrogate and the value loss are clipped, the learning rate follows the KL between the
+old and new policy, gradients are clipped by norm.
+
+The learning rate lives on the device as a 0-d tensor that the fused Adam step reads: the KL rule runs
+after every minibatch (as in rsl_rl) without a host read, so an update does not wait for the GPU 20
+times. The logged losses, rate and action std are read once per update, with a flag that every
+minibatch's loss and gradient norm were finite (a non-finite one has already reached the parameters:
+the caller must not keep them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+import torch
+from torch import nn
+
+from warpkick.config import PPOConfig, StageConfig
+from warpkick.learn.modules import ActorCritic, build_policy
+from warpkick.learn.storage import RolloutStorage
+from warpkick.stages import Stage
+
+if TYPE_CHECKING:
+    from warpkick.learn.algorithms import EnvStep
+
+
+def gaussian_kl(mu_old: torch.Tensor, std_old: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """KL(old || new) of diagonal Gaussians, summed over action dimensions."""
+    return torch.sum(torch.log(std / std_old) + (std_old.square() + (mu_old - mu).square()) / (2.0 * std.square())
+                     - 0.5, dim=-1)
+
+
+LR_MIN, LR_MAX = 1e-5, 1e-2
+
+
+def adapt_learning_rate(lr: torch.Tensor, kl: torch.Tensor, desired_kl: float) -> torch.Tensor:
+    """rsl_rl's rule: /1.5 when KL > 2 x target, x1.5 when KL < target / 2, kept in [LR_MIN, LR_MAX]."""
+    lowered = torch.clamp(lr / 1.5, min=LR_MIN)
+    raised = torch.clamp(lr * 1.5, max=LR_MAX)
+    return torch.where(kl > 2.0 * desired_kl, lowered, torch.where((kl > 0.0) & (kl < 0.5 * desired_kl), raised, lr))
+
+
+def surrogate_loss(advantages, log_prob, old_log_prob, clip: float) -> torch.Tensor:
+    ratio = torch.exp(log_prob - old_log_prob)
+    return torch.max(-advantages * ratio, -advantages * torch.clamp(ratio, 1.0 - clip, 1.0 + clip)).mean()
+
+
+def value_loss(values, old_values, returns, clip: float, clipped: bool) -> torch.Tensor:
+    if not clipped:
+        return (returns - values).square().mean()
+    values_clipped = old_values + (values - old_values).clamp(-clip, clip)
+    return torch.max((values - returns).square(), (values_clipped - returns).square()).mean()
+
+
+@dataclasses.dataclass
+class UpdateStats:
+    surrogate: float
+    value: float
+    entropy: float
+    kl: float
+    learning_rate: float
+    action_std: float
+    finite: bool
+
+    def logged(self) -> dict[str, float]:
+        return {"loss/surrogate": self.surrogate, "loss/value": self.value, "loss/entropy": self.entropy,
+                "policy/kl": self.kl, "policy/learning_rate": self.learning_rate, "policy/action_std": self.action_std}
+
+
+def network(group: str, input_shape: tuple[int, ...], hidden: tuple[int, ...], outputs: int) -> dict:
+    return {"input": group, "input_shape": list(input_shape), "hidden": list(hidden), "output_shape": [outputs]}
+
+
+class PPO:
+    def __init__(self, policy: ActorCritic, cfg: PPOConfig, storage: RolloutStorage,
+                 normalizer: nn.Module | None = None, group: str = "teacher"):
+        self.policy = policy
+        self.cfg = cfg
+        self.storage = storage
+        self.normalizer = nn.Identity() if normalizer is None else normalizer
+        self.group = group
+        self._lr = torch.tensor(cfg.learning_rate, device=storage.device)
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self._lr, fused=True)
+        self._pending: tuple | None = None
+
+    # --- built for a stage ---------------------------------------------------------------------------
+
+    @staticmethod
+    def observation_group(stage: Stage) -> str:
+        group = stage.observations.get("actor")
+        if group is None or stage.observations.get("critic") != group:
+            raise ValueError(f"PPO reads one observation group with its actor and critic; stage {stage.name!r} "
+                             f"gives {stage.observations}")
+        return group
+
+    @staticmethod
+    def fields(group: str, input_shape: tuple[int, ...], num_actions: int) -> dict[str, tuple[int, ...]]:
+        """What the storage keeps per step (the normalized observation, under its group's name)."""
+        return {group: input_shape, "actions": (num_actions,), "log_prob": (), "mean": (num_actions,),
+                "std": (num_actions,), "values": (), "rewards": (), "dones": ()}
+
+    @classmethod
+    def networks_for(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]],
+                     num_actions: int) -> dict:
+        group = cls.observation_group(stage)
+        out = {"actor": network(group, dims[group], cfg.ppo.actor_hidden, num_actions),
+               "critic": network(group, dims[group], cfg.ppo.critic_hidden, 1)}
+        if cfg.ppo.normalize_observations:
+            out["normalizer"] = {"input": group, "input_shape": list(dims[group])}
+        return out
+
+    @classmethod
+    def build(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int,
+              num_envs: int, device: torch.device) -> PPO:
+        group = cls.observation_group(stage)
+        (dim,) = dims[group]
+        policy, normalizer = build_policy(cfg, dim, num_actions)
+        policy.to(device)
+        normalizer.to(device)
+        storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(group, (dim,), num_actions), device)
+        return cls(policy, cfg.ppo, storage, normalizer, group)
+
+    # --- the algorithm interface ---------------------------------------------------------------------
+
+    @property
+    def learning_rate(self) -> float:
+        return float(self._lr)
+
+    def set_learning_rate(self, value: float) -> None:
+        """Set the rate, e.g. after loading an optimizer state (which brings the saved group's lr)."""
+        self._lr.fill_(value)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self._lr
+
+    @torch.no_grad()
+    def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        obs = self.normalizer(observations[self.group])
+        dist = self.policy.distribution(obs)
+        actions = dist.sample()
+        values = self.policy.evaluate(obs)
+        self._pending = (obs, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev, values)
+        return actions
+
+    @torch.no_grad()
+    def process_env_step(self, step: EnvStep) -> None:
+        obs, actions, log_prob, mean, std, values = self._pending
+        rewards = step.reward + self.cfg.gamma * values * step.time_out.float()
+        self.storage.add(**{self.group: obs}, actions=actions, log_prob=log_prob, mean=mean, std=std, values=values,
+                         rewards=rewards, dones=step.done.float())
+        self._pending = None
+
+    @torch.no_grad()
+    def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:
+        self.normalizer.eval()  # the bootstrap observation does not update the statistics
+        last = self.normalizer(observations[self.group])
+        self.normalizer.train()
+        last_values = self.policy.evaluate(last)
+        self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam, self.cfg.normalize_advantage)
+
+    def update(self) -> UpdateStats:
+        cfg = self.cfg
+        totals = torch.zeros(4, device=self.storage.device)
+        finite = torch.ones((), dtype=torch.bool, device=totals.device)
+        n = 0
+        names = (self.group, "actions", "log_prob", "mean", "std", "values", "returns", "advantages")
+        for batch in self.storage.minibatches(names, cfg.num_mini_batches, cfg.num_learning_epochs):
+            obs = batch[self.group]
+            dist = self.policy.distribution(obs)
+            log_prob = dist.log_prob(batch["actions"]).sum(-1)
+            values = self.policy.evaluate(obs)
+            entropy = dist.entropy().sum(-1).mean()
+            kl = gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean()
+            if cfg.schedule == "adaptive":
+                self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), cfg.desired_kl))
+            surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], cfg.clip_param)
+            v_loss = value_loss(values, batch["values"], batch["returns"], cfg.clip_param, cfg.use_clipped_value_loss)
+            loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+            finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
+            self.optimizer.step()
+            totals += torch.stack([surrogate.detach(), v_loss.detach(), entropy.detach(), kl.detach()])
+            n += 1
+        self.storage.clear()
+        logged = torch.cat([totals / n, self._lr.reshape(1), self.policy.action_std.detach().mean().reshape(1),
+                            finite.reshape(1)])
+        s, v, e, k, lr, std, ok = logged.tolist()  # the update's one host read
+        return UpdateStats(s, v, e, k, lr, std, finite=ok == 1.0)
+
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "normalizer": self.normalizer.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate}
+
+    def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
+        """A checkpoint's networks, and with `warm_start` False its optimizer too (a resumed run)."""
+        self.policy.load_state_dict(state["policy"])
+        self.normalizer.load_state_dict(state["normalizer"])
+        if not warm_start:
+            self.optimizer.load_state_dict(state["optimizer"])
+        # a warm start continues from the adapted rate too: the default 1e-3 would take a few large steps
+        # before the KL rule brings it down, enough to unlearn the gait that is being warm-started
+        self.set_learning_rate(state["learning_rate"])

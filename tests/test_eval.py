@@ -207,8 +207,6 @@ def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):
     base = ["--grid-step", "4", "--trials", "1", "--episode-s", "0.2", "--device", "cpu", "--out", str(tmp_path)]
     assert eval_main(["--checkpoint", str(checkpoint / "distill.pt"), *base]) == 2
     assert "'distill' checkpoint" in capsys.readouterr().err
-    assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--noisy-perception", *base]) == 2
-    assert "needs a student checkpoint" in capsys.readouterr().err
     assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--grid-y", "-5", "4", *base]) == 2
     assert "leaves the" in capsys.readouterr().err
 

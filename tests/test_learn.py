@@ -13,11 +13,12 @@ from torch.distributions import Normal, kl_divergence
 
 from warpkick.config import PPOConfig, stage_config
 from warpkick.eval.__main__ import main as eval_main
+from warpkick.eval.protocol import eval_flags
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
-from warpkick.learn.card import eval_flags, running_mean, write_card
+from warpkick.learn.card import running_mean, write_card
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
 from warpkick.learn.runner import Runner, seconds_per_iteration

@@ -33,7 +33,8 @@ def test_the_four_stages_chain_and_name_what_they_use():
     for s in stages.STAGES.values():
         assert s.reward_column in rewards.STAGE_COLUMNS
         assert set(s.observations.values()) <= set(observations.GROUPS)
-    assert stages.stage("distill").observations == {"student": "history", "teacher": "teacher"}
+    assert stages.stage("distill").observations == {"actor": "history", "teacher": "teacher"}
+    assert [s.noisy_perception for s in stages.STAGES.values()] == [False, False, True, True]
 
 
 def test_a_stage_scores_with_its_own_column():

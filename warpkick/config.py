@@ -1,7 +1,8 @@
 """Every knob of warpkick in typed dataclasses: one config per stage, printable, saved in checkpoints.
 
 `stage_config(name, device)` returns the defaults for a stage; the CLI (tyro) overrides any field,
-e.g. `--sim.nworld 8192 --task.episode-length-s 20`. Values the paper gives are the defaults; where
+e.g. `--sim.nworld 8192 --task.episode-length-s 20`; the fields every run sets have a short form
+(`short`: `--nworld`, `--device`, `--iterations`, ...). Values the paper gives are the defaults; where
 it is silent the default says so in its comment.
 """
 
@@ -11,7 +12,10 @@ import copy
 import dataclasses
 import json
 import math
-from typing import Literal
+import typing
+from typing import Annotated, Literal
+
+import tyro
 
 from warpkick import stages
 from warpkick.kernels import rewards
@@ -19,9 +23,14 @@ from warpkick.kernels import rewards
 StageName = Literal[stages.IMPLEMENTED]
 
 
+def short(flag: str):
+    """A field's short command-line form, besides its `--section.field` name."""
+    return tyro.conf.arg(aliases=(flag,))
+
+
 @dataclasses.dataclass
 class SimConfig:
-    nworld: int = 4096
+    nworld: Annotated[int, short("--nworld")] = 4096
     """Parallel worlds (environments)."""
     dt: float = 0.002
     """Physics timestep [s] (Booster Gym: 2 ms)."""
@@ -33,7 +42,7 @@ class SimConfig:
     """Contacts allocated per world (the buffer is shared by all worlds; overflow is an error)."""
     njmax: int = 128
     """Constraint rows allocated per world; a world that needs more is reported and reset."""
-    device: str = "auto"
+    device: Annotated[str, short("--device")] = "auto"
     """Warp/torch device: 'auto' (cuda if present, else cpu), 'cpu', 'cuda', 'cuda:1', ..."""
     graph: bool = True
     """On CUDA, capture the whole env step once as a CUDA graph and replay it."""
@@ -219,23 +228,23 @@ class PPOConfig:
 
 @dataclasses.dataclass
 class RunnerConfig:
-    iterations: int = 1500
+    iterations: Annotated[int, short("--iterations")] = 1500
     steps_per_env: int = 24
     """Rollout length per iteration."""
     save_interval: int = 50
     log_dir: str = "runs"
     run_name: str = ""
     """Subfolder of log_dir; default: '<stage>-<timestamp>'."""
-    max_minutes: float = 0.0
+    max_minutes: Annotated[float, short("--max-minutes")] = 0.0
     """Stop (and checkpoint) after this wall-clock budget; 0 = no limit."""
     seed: int = 1
-    resume: str = ""
+    resume: Annotated[str, short("--resume")] = ""
     """Checkpoint to continue from (same stage): weights, optimizer, normalizer, iteration."""
-    init: str = ""
+    init: Annotated[str, short("--init")] = ""
     """Checkpoint whose policy warm-starts this stage (kick from a chase teacher)."""
     log_interval: int = 1
     """Print a progress line every this many iterations."""
-    overwrite: bool = False
+    overwrite: Annotated[bool, short("--overwrite")] = False
     """Replace the run in an existing run folder (its checkpoint, config, metrics and events are removed)."""
 
 
@@ -260,6 +269,18 @@ class StageConfig:
     @classmethod
     def from_dict(cls, data: dict) -> StageConfig:
         return _from_dict(cls, data)
+
+
+def short_forms() -> dict[str, str]:
+    """Each short option and the field it sets: {'--nworld': 'sim.nworld', ...} (from the `short` annotations)."""
+    out = {}
+    for section in dataclasses.fields(StageConfig):
+        if not isinstance(section.default_factory, type):
+            continue
+        for name, hint in typing.get_type_hints(section.default_factory, include_extras=True).items():
+            for meta in getattr(hint, "__metadata__", ()):
+                out.update({alias: f"{section.name}.{name}" for alias in getattr(meta, "aliases", None) or ()})
+    return out
 
 
 def _from_dict(cls, data):
@@ -319,8 +340,6 @@ VARIANTS: dict[str, dict[str, tuple[str, ...]]] = {
 
 def apply_overrides(cfg: StageConfig, args: tuple[str, ...] | list[str]) -> StageConfig:
     """`cfg` with command-line style overrides (`--task.approach ball ...`) applied, as the CLI does."""
-    import tyro
-
     return tyro.cli(StageConfig, default=copy.deepcopy(cfg), args=list(args))
 
 

@@ -24,7 +24,7 @@ class Stage:
     reward_column: str
     """The reward table's weight column the env scores this stage with."""
     observations: dict[str, str]
-    """Network -> the observation group it reads (`observations.GROUPS`)."""
+    """Network -> the observation group it reads (`observations.GROUPS`); `actor` is the policy."""
     init_from: str | None
     """The stage whose checkpoint warm-starts this one (`--init`)."""
     evaluable: bool
@@ -40,6 +40,11 @@ class Stage:
                              f"{', '.join(observations.GROUPS)}")
 
     @property
+    def noisy_perception(self) -> bool:
+        """Whether its policy sees the perceived ball and goal (a student) rather than the true ones."""
+        return self.observations["actor"] != "teacher"
+
+    @property
     def warm_starts(self) -> tuple[str, ...]:
         """Stages whose checkpoints may initialise this one: its `init_from` and itself."""
         return (self.name,) if self.init_from is None else (self.init_from, self.name)
@@ -51,7 +56,7 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("kick", "teacher, from chase: directional kicks, continual kick cycles", "ppo", "kick", TEACHER, "chase",
           True, True),
     Stage("distill", "student (noisy perception, 50-frame history), from kick: imitate the kick teacher", "dagger",
-          "kick", {"student": "history", "teacher": "teacher"}, "kick", True, False),
+          "kick", {"actor": "history", "teacher": "teacher"}, "kick", True, False),
     Stage("adapt", "student, from distill: refine under noise; smooth, efficient motion (constrained)", "np3o",
           "kick", {"actor": "history", "critic": "teacher"}, "distill", True, False),
 )}

@@ -27,7 +27,8 @@ import warp as wp
 from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels import evaluation
-from warpkick.learn.checkpoint import CheckpointError, check_compatible, load_checkpoint
+from warpkick.kernels.observations import TEACHER_DIM
+from warpkick.learn.checkpoint import check_compatible, load_checkpoint
 from warpkick.learn.modules import build_policy
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
@@ -54,8 +55,6 @@ class EvalConfig:
     episode_s: float = 20.0
     """Time limit of a trial [s] (chase: 10 s, the criterion's horizon)."""
     seed: int = 0
-    noisy_perception: bool = False
-    """Evaluate with the student's noisy perception (needs a student checkpoint)."""
     randomize: bool = False
     """Domain-randomize the robot's dynamics as in training (pushes stay off)."""
     device: str = "auto"
@@ -68,6 +67,17 @@ class EvalConfig:
     """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
     video: int = 0
     """Render this many trials of the (first) checkpoint to a GIF (MuJoCo offscreen)."""
+
+
+def eval_flags(c: dict) -> str:
+    """The options that made an evaluation (its metrics.json `config`), as `python -m warpkick.eval` takes
+    them: only those its protocol reads."""
+    flags = f"--protocol {c['protocol']} --episode-s {c['episode_s']:g}"
+    if c["protocol"] == "grid":
+        flags += f" --trials {c['trials']} --grid-step {c['grid_step']:g}"
+    elif c["protocol"] == "chase":
+        flags += f" --trials {c['trials']}"
+    return flags + f" --seed {c['seed']}"
 
 
 @dataclasses.dataclass
@@ -143,11 +153,6 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
 
 def load_policy(path: str, cfg: EvalConfig, device: torch.device):
     ckpt = load_checkpoint(path, device)
-    if cfg.noisy_perception:
-        raise CheckpointError(f"{path} is a {ckpt['stage']!r} teacher, which observes the true ball and goal; "
-                              "--noisy-perception needs a student checkpoint (stages distill / adapt)")
-    from warpkick.kernels.observations import TEACHER_DIM
-
     check_compatible(ckpt, path, stages=stages.evaluable(), purpose="the evaluation",
                      shapes={"num_obs": TEACHER_DIM, "num_actions": 23})
     stage_cfg = StageConfig.from_dict(ckpt["config"])
@@ -171,7 +176,6 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     obs = env.reset()
     record = evaluation.start(n, env.device)
     horizon = env.steps(cfg.episode_s)
-    ball_start = env.state.task.ball.ball_pos.numpy()[:, :2].copy()
     goal = wp.vec2(stage_cfg.scene.goal_x, 0.0)
     qpos_frames = []
     t0 = time.time()
@@ -192,5 +196,5 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     wall = time.time() - t0
     health, _ = env.read_health()
     return {"record": record.numpy().copy(), "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,
-            "steps": step, "wall_time_s": wall, "ball_start": ball_start, "bad_world_steps": health,
+            "steps": step, "wall_time_s": wall, "bad_world_steps": health,
             "qpos_frames": np.array(qpos_frames), "mjm": env.mjm, "device": str(device)}

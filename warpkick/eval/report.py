@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from warpkick import stages
 from warpkick.eval.metrics import PAPER_ROWS
 
 HEATMAPS = (("success_rate", "success rate", (0.0, 1.0)), ("kick_accuracy", "kick accuracy", (0.0, 1.0)),
@@ -91,7 +92,7 @@ def summary_markdown(results: list[dict]) -> str:
     trials = head["overall"]["trials"]
     device = head["device"] + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "")
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
-            f"noisy perception {'on' if head['config']['noisy_perception'] else 'off'}, "
+            f"noisy perception {'on' if stages.stage(head['stage']).noisy_perception else 'off'}, "
             f"device {device}.\n\n" + "\n".join(lines) + "\n\n"
             "Kick accuracy: over the trials with a kick (the paper's metric); kick rate: the fraction of trials "
             "with one; over all trials, a trial without a kick counts 0. Max ball / angular velocity: mean over "

@@ -1,11 +1,13 @@
-"""Train a stage: `python -m warpkick.learn --stage chase` (then `--stage kick --runner.init CKPT`).
+"""Train a stage: `python -m warpkick.learn --stage chase` (then `--stage kick --init CKPT`).
 
 Every field of `warpkick.config.StageConfig` is an option (`--help` lists them with their docs), e.g.
 `--sim.nworld 8192 --runner.max-minutes 20 --task.reward-weights ball_velocity 5.0`; `--init`,
 `--resume`, `--max-minutes`, `--iterations`, `--nworld`, `--device` and `--overwrite` are short for
 `--runner.init`, `--runner.resume`, `--runner.max-minutes`, `--runner.iterations`, `--sim.nworld`,
-`--sim.device` and `--runner.overwrite`. The device is CUDA when there is one, else the CPU with a
-small configuration that checks in minutes that everything runs (a smoke run; it trains no policy).
+`--sim.device` and `--runner.overwrite` (tyro aliases, declared on the fields). The stages are those
+of `warpkick.stages`; `distill` and `adapt` are not implemented yet. The device is CUDA when there is
+one, else the CPU with a small configuration that checks in minutes that everything runs (a smoke
+run; it trains no policy).
 
 `--resume CKPT` continues the run of CKPT with its own config: only the options given here change it
 (each change is printed and recorded in the new run's parent.json), and it writes a new run folder.
@@ -19,33 +21,24 @@ import sys
 import tyro
 
 from warpkick import quiet_warp, stages
-from warpkick.config import StageConfig, stage_config
+from warpkick.config import StageConfig, short_forms, stage_config
 from warpkick.learn.checkpoint import load_checkpoint
 from warpkick.learn.resume import resumed_config
-
-# short forms of the runner options that every run uses
-ALIASES = {"--init": "--runner.init", "--resume": "--runner.resume", "--max-minutes": "--runner.max-minutes",
-           "--iterations": "--runner.iterations", "--nworld": "--sim.nworld", "--device": "--sim.device",
-           "--overwrite": "--runner.overwrite"}
-
-
-def expand_aliases(argv: list[str]) -> list[str]:
-    out = []
-    for arg in argv:
-        flag, eq, value = arg.partition("=")
-        out.append(ALIASES.get(flag, flag) + eq + value)
-    return out
 
 
 def given_fields(argv: list[str]) -> set[str]:
     """The config fields named on the command line ('section.field'), whatever value they were given."""
     fields = {"stage"} | {f"{section}.{name}" for section, values in StageConfig().to_dict().items()
                           if isinstance(values, dict) for name in values}
+    short = short_forms()
     given = set()
     for arg in argv:
         if not arg.startswith("--"):
             continue
-        name = arg[2:].partition("=")[0].replace("-", "_")
+        flag = arg.partition("=")[0]
+        if flag.startswith("--no-") and f"--{flag[5:]}" in short:  # tyro's --no-X of a short bool option
+            flag = f"--{flag[5:]}"
+        name = short.get(flag, flag[2:]).replace("-", "_")
         section, _, field = name.rpartition(".")
         if name not in fields and field.startswith("no_"):  # tyro's --section.no-flag of a bool
             name = f"{section}.{field[3:]}"
@@ -57,10 +50,10 @@ def given_fields(argv: list[str]) -> set[str]:
 def parse_config(argv: list[str]) -> StageConfig:
     """The run's config: the stage defaults and the options, or, with --resume, the checkpoint's config
     and the options. A ValueError (CheckpointError) says what is wrong with them."""
-    argv = expand_aliases(argv)
-    pre = argparse.ArgumentParser(add_help=False)
+    pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--stage", default="chase")
-    pre.add_argument("--sim.device", dest="device", default="auto")
+    pre.add_argument("--sim.device", *(k for k, v in short_forms().items() if v == "sim.device"), dest="device",
+                     default="auto")
     known, _ = pre.parse_known_args(argv)
     try:
         stages.trainable(known.stage)

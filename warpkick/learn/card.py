@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from warpkick.config import StageConfig, stage_config
+from warpkick.eval.protocol import eval_flags
 from warpkick.learn.checkpoint import file_digest, load_checkpoint
 from warpkick.learn.resume import config_changes
 from warpkick.learn.run_folder import check_writable
@@ -78,16 +79,6 @@ def cli_command(cfg: StageConfig) -> str:
         else:
             args.append(f"{flag} {value}")
     return "python -m warpkick.learn " + " ".join(args)
-
-
-def eval_flags(c: dict) -> str:
-    """The options that made an evaluation, as `python -m warpkick.eval` takes them (only those its protocol reads)."""
-    flags = f"--protocol {c['protocol']} --episode-s {c['episode_s']:g}"
-    if c["protocol"] == "grid":
-        flags += f" --trials {c['trials']} --grid-step {c['grid_step']:g}"
-    elif c["protocol"] == "chase":
-        flags += f" --trials {c['trials']}"
-    return flags + f" --seed {c['seed']}"
 
 
 def read_evaluation(eval_dir: Path, ckpt_path: Path, ckpt: dict) -> dict:

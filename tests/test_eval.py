@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -248,3 +249,18 @@ def test_summary_names_the_gpu_and_each_policy():
     assert "| gpu/kick/checkpoint.pt (kick) | 40.0 % | - |" in summary
     assert "| checkpoints/kick/checkpoint.pt (kick) | 20.0 % | - |" in summary
     assert "paper:" not in summary  # the paper's rows belong to the grid protocol
+
+
+def test_the_shipped_chase_teacher_evaluates_as_it_did_before_the_refactor(tmp_path):
+    """Pinned from commit 88bd005 (before the typed state, the step owner and the algorithm seam), where
+    the same command gave these numbers; the CPU evaluation was bit-identical after them."""
+    chase = Path(__file__).resolve().parents[1] / "checkpoints" / "chase" / "checkpoint.pt"
+    assert eval_main(["--checkpoint", str(chase), "--protocol", "chase", "--trials", "8", "--episode-s", "2",
+                      "--device", "cpu", "--seed", "0", "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "metrics.json").read_text())
+    o = result["overall"]
+    assert result["simulated_steps"] == 100 and (o["trials"], o["fall_rate"], o["reach_10s"]) == (8, 0.0, 0.125)
+    assert o["mean_reach_time_s"] == pytest.approx(1.58, abs=1e-6)
+    assert o["energy_j_per_s"] == pytest.approx(140.4604949951172, rel=1e-5)
+    assert o["max_angular_velocity"] == pytest.approx(1.9965205192565918, rel=1e-5)
+    assert o["max_ball_velocity"] == pytest.approx(0.006177331320941448, rel=1e-4)

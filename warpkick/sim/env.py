@@ -1,7 +1,8 @@
 """`StrikerEnv`: the core + the striker task behind a step(actions) -> (obs, reward, done, time_out) API.
 
-The env owns the order of a step (`_step`) and the one reset sequence (`_reset_worlds`). Everything
-the learners read is a zero-copy torch view of a Warp array, created once: the tensors returned by
+The env owns the order of a step (`_step`); a reset is always `SimCore.reset_worlds` with the task's
+new episodes written in its middle (`_reset_worlds`: the finished worlds in a step, all in `reset`).
+Everything the learners read is a zero-copy torch view of a Warp array, created once: the tensors returned by
 `step` and the observation groups in `observations` (`teacher`, `student`, `history`: the last
 `HISTORY_LENGTH` student frames, oldest first) are the same objects every call and are overwritten
 in place, so copy what must be kept. The typed per-world state (`state.core`, `state.task`, every field

@@ -29,8 +29,6 @@ from warpkick.sim import t1
 from warpkick.sim.core import SimCore
 from warpkick.sim.state import ScorerState, TaskState, allocate
 
-EPISODE_EXTRAS = episode.EPISODE_EXTRAS
-
 
 class StrikerTask:
     def __init__(self, core: SimCore, cfg: StageConfig):
@@ -116,7 +114,7 @@ class StrikerTask:
         e.finished_count.zero_()
         if count == 0:
             return {}
-        names = [f"reward/{n}" for n in rewards.TERM_NAMES] + [f"episode/{n}" for n in EPISODE_EXTRAS]
+        names = [f"reward/{n}" for n in rewards.TERM_NAMES] + [f"episode/{n}" for n in episode.EPISODE_EXTRAS]
         out = {name: float(v) / count for name, v in zip(names, sums)}
         out["episode/count"] = count
         return out
@@ -165,11 +163,10 @@ class RewardScorer:
         scored = allocate(ScorerState, n, task.core.device)
         self.target, self.scores = scored.target, scored.scores
         self.step_weight = wp.array(self.step_weight_np, dtype=float, device=task.core.device)
-        s, c = task.state, task.core.state
+        groups = {**vars(task.state), **vars(task.core.state), "target": self.target}
         self.inputs = rewards.RewardInputs()
-        self.inputs.robot, self.inputs.ball, self.inputs.commands, self.inputs.perception = (
-            s.robot, s.ball, s.commands, s.perception)
-        self.inputs.actuation, self.inputs.contacts, self.inputs.target = c.actuation, c.contacts, self.target
+        for name in rewards.RewardInputs.vars:  # the groups the terms read, by name
+            setattr(self.inputs, name, groups[name])
 
     def set_step_weights(self, step_weight: np.ndarray) -> None:
         self.step_weight_np = step_weight

@@ -196,6 +196,7 @@ LEG_GEOMS = ("left_thigh", "right_thigh", "left_calf", "right_calf")
 BODY_GEOMS = ("torso_left", "torso_right", "head", "left_forearm", "right_forearm", "left_hand", "right_hand")
 UPPER_BODY_JOINTS = tuple(n for n in JOINT_NAMES if "Shoulder" in n or "Elbow" in n or n == "Waist")
 SHOULDER_PITCH = ("Left_Shoulder_Pitch", "Right_Shoulder_Pitch")
+HEAD_JOINTS = ("AAHead_yaw", "Head_pitch")
 
 IMU_SITE = "imu"
 HEAD_CAMERA = "head_camera"

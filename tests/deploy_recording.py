@@ -33,21 +33,21 @@ def record_chase_teacher(nworld: int = 8, steps: int = 125) -> dict[str, np.ndar
     env = StrikerEnv(chase_config(nworld))
     policy = load_policy(CHASE)
     obs = env.reset()
-    t = env.task
+    t = env.state.task
     out = {k: [] for k in ("qpos", "qvel", "teacher_obs", "student_obs", "ball_obs", "goal_obs", "history", "action",
                            "done")}
-    command = {"lin_speed": t.lin_speed.numpy().copy(), "yaw_rate": t.yaw_rate.numpy().copy(),
-               "gait_frequency": t.gait_frequency.numpy().copy()}
+    command = {"lin_speed": t.commands.lin_speed.numpy().copy(), "yaw_rate": t.commands.yaw_rate.numpy().copy(),
+               "gait_frequency": t.commands.gait_frequency.numpy().copy()}
     done = np.zeros(nworld, bool)
     with torch.no_grad():
         for _ in range(steps):
-            out["qpos"].append(env.core.data.qpos.numpy().copy())
-            out["qvel"].append(env.core.data.qvel.numpy().copy())
+            out["qpos"].append(env.physics["qpos"].numpy().copy())
+            out["qvel"].append(env.physics["qvel"].numpy().copy())
             out["teacher_obs"].append(obs.numpy().copy())
-            out["student_obs"].append(env.student_obs.numpy().copy())
-            out["ball_obs"].append(t.ball_obs_base.numpy().copy())
-            out["goal_obs"].append(t.goal_obs_base.numpy().copy())
-            out["history"].append(env.student_history().numpy().copy())
+            out["student_obs"].append(env.observations["student"].numpy().copy())
+            out["ball_obs"].append(t.perception.ball_obs_base.numpy().copy())
+            out["goal_obs"].append(t.perception.goal_obs_base.numpy().copy())
+            out["history"].append(env.observations["history"].numpy().copy())
             out["done"].append(done)
             action = policy(obs)
             out["action"].append(action.numpy().copy())

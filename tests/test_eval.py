@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from warpkick.eval.__main__ import main as eval_main
 from warpkick.eval.protocol import EvalConfig, make_trials, protocol_stage_config
 from warpkick.kernels import evaluation as col
 from warpkick.learn.checkpoint import save_checkpoint
-from warpkick.learn.runner import build_policy
+from warpkick.learn.modules import build_policy
 from warpkick.sim.env import StrikerEnv
 
 DT = 0.02
@@ -90,7 +91,7 @@ def env_with_ball(ball_xy, ball_vel, nworld):
     cfg.task.ball_push_interval_s = 0.0
     env = StrikerEnv(cfg)
     robot = np.tile([0.0, 0.0, 0.0], (nworld, 1))  # far from the ball
-    env.task.fix_placements(np.asarray(ball_xy, np.float32), robot.astype(np.float32))
+    env.fix_placements(np.asarray(ball_xy, np.float32), robot.astype(np.float32))
     env.reset()
     q = env.core.data.qvel.numpy()
     q[:, env.core.index.ball_dofadr: env.core.index.ball_dofadr + 3] = ball_vel
@@ -101,14 +102,10 @@ def env_with_ball(ball_xy, ball_vel, nworld):
 def test_a_ball_rolled_into_the_goal_scores_and_one_past_the_post_does_not():
     # rolling at 4 m/s from 1 m in front of the line: in the goal, and 0.2 m outside the far post
     env = env_with_ball([[6.0, 0.3], [6.0, 1.6]], [[4.0, 0.0, 0.0], [4.0, 0.0, 0.0]], 2)
-    record = wp.zeros((2, col.NUM_COLUMNS), dtype=float)
-    launch(col.start_trials, 2, [], [record])
+    record = col.start(2, "cpu")
     for step in range(1, 40):
         env.step(torch.zeros(2, 23))
-        launch(col.accumulate_trials, 2, [
-            env.task.ball_pos, env.task.ball_vel, env.task.base_pos, env.task.base_ang_vel_base, env.core.power_abs,
-            env.core.ball_robot_count, env.task.scored, env.task.replaced, env.task.done, env.task.time_out,
-            env.task.goal_pos, step, DT, 0.5, 10, 0.5], [record])
+        col.accumulate(env.state, wp.vec2(7.0, 0.0), step, DT, 0.5, 10, 0.5, record)
     r = record.numpy()
     np.testing.assert_array_equal(r[:, col.SUCCESS], [1.0, 0.0])
     assert np.all(r[:, col.ACTIVE] == 0)  # both balls left the field: both trials are over
@@ -211,8 +208,6 @@ def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):
     base = ["--grid-step", "4", "--trials", "1", "--episode-s", "0.2", "--device", "cpu", "--out", str(tmp_path)]
     assert eval_main(["--checkpoint", str(checkpoint / "distill.pt"), *base]) == 2
     assert "'distill' checkpoint" in capsys.readouterr().err
-    assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--noisy-perception", *base]) == 2
-    assert "needs a student checkpoint" in capsys.readouterr().err
     assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--grid-y", "-5", "4", *base]) == 2
     assert "leaves the" in capsys.readouterr().err
 
@@ -254,3 +249,18 @@ def test_summary_names_the_gpu_and_each_policy():
     assert "| gpu/kick/checkpoint.pt (kick) | 40.0 % | - |" in summary
     assert "| checkpoints/kick/checkpoint.pt (kick) | 20.0 % | - |" in summary
     assert "paper:" not in summary  # the paper's rows belong to the grid protocol
+
+
+def test_the_shipped_chase_teacher_evaluates_as_it_did_before_the_refactor(tmp_path):
+    """Pinned from commit 88bd005 (before the typed state, the step owner and the algorithm seam), where
+    the same command gave these numbers; the CPU evaluation was bit-identical after them."""
+    chase = Path(__file__).resolve().parents[1] / "checkpoints" / "chase" / "checkpoint.pt"
+    assert eval_main(["--checkpoint", str(chase), "--protocol", "chase", "--trials", "8", "--episode-s", "2",
+                      "--device", "cpu", "--seed", "0", "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "metrics.json").read_text())
+    o = result["overall"]
+    assert result["simulated_steps"] == 100 and (o["trials"], o["fall_rate"], o["reach_10s"]) == (8, 0.0, 0.125)
+    assert o["mean_reach_time_s"] == pytest.approx(1.58, abs=1e-6)
+    assert o["energy_j_per_s"] == pytest.approx(140.4604949951172, rel=1e-5)
+    assert o["max_angular_velocity"] == pytest.approx(1.9965205192565918, rel=1e-5)
+    assert o["max_ball_velocity"] == pytest.approx(0.006177331320941448, rel=1e-4)

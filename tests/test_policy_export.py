@@ -33,7 +33,7 @@ def test_exports_equal_torch_on_1000_recorded_observations(exported):
     with torch.no_grad():
         expected = policy.module(torch.from_numpy(obs)).numpy()
         # the module is what training's own inference computes: actor(normalizer(obs))
-        from warpkick.learn.runner import build_policy
+        from warpkick.learn.modules import build_policy
 
         ckpt = load_checkpoint(CHASE)
         actor_critic, normalizer = build_policy(StageConfig.from_dict(ckpt["config"]), 101, 23)

@@ -24,10 +24,12 @@ import numpy as np
 import torch
 import warp as wp
 
+from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels import evaluation
-from warpkick.learn.checkpoint import CheckpointError, check_compatible, load_checkpoint
-from warpkick.learn.runner import build_policy
+from warpkick.kernels.observations import TEACHER_DIM
+from warpkick.learn.checkpoint import check_compatible, load_checkpoint
+from warpkick.learn.modules import build_policy
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
@@ -36,7 +38,6 @@ REAL_WORLD_BALLS = ((4.5, 0.0), (3.5, 1.8), (3.5, -1.8), (6.0, 2.5), (6.0, -2.5)
 REAL_WORLD_ROBOT_DISTANCE = 6.5
 # RoboCup Humanoid League Kid-Size field (the paper's real-world tests): 9 x 6 m, goal 2.6 m wide, 1.2 m high
 KID_SIZE_FIELD = {"field_length": 9.0, "field_width": 6.0, "goal_width": 2.6, "goal_height": 1.2}
-EVALUABLE_STAGES = ("chase", "kick")
 
 
 @dataclasses.dataclass
@@ -54,8 +55,6 @@ class EvalConfig:
     episode_s: float = 20.0
     """Time limit of a trial [s] (chase: 10 s, the criterion's horizon)."""
     seed: int = 0
-    noisy_perception: bool = False
-    """Evaluate with the student's noisy perception (needs a student checkpoint)."""
     randomize: bool = False
     """Domain-randomize the robot's dynamics as in training (pushes stay off)."""
     device: str = "auto"
@@ -68,6 +67,17 @@ class EvalConfig:
     """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
     video: int = 0
     """Render this many trials of the (first) checkpoint to a GIF (MuJoCo offscreen)."""
+
+
+def eval_flags(c: dict) -> str:
+    """The options that made an evaluation (its metrics.json `config`), as `python -m warpkick.eval` takes
+    them: only those its protocol reads."""
+    flags = f"--protocol {c['protocol']} --episode-s {c['episode_s']:g}"
+    if c["protocol"] == "grid":
+        flags += f" --trials {c['trials']} --grid-step {c['grid_step']:g}"
+    elif c["protocol"] == "chase":
+        flags += f" --trials {c['trials']}"
+    return flags + f" --seed {c['seed']}"
 
 
 @dataclasses.dataclass
@@ -143,12 +153,7 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
 
 def load_policy(path: str, cfg: EvalConfig, device: torch.device):
     ckpt = load_checkpoint(path, device)
-    if cfg.noisy_perception:
-        raise CheckpointError(f"{path} is a {ckpt['stage']!r} teacher, which observes the true ball and goal; "
-                              "--noisy-perception needs a student checkpoint (stages distill / adapt)")
-    from warpkick.kernels.observations import TEACHER_DIM
-
-    check_compatible(ckpt, path, stages=EVALUABLE_STAGES, purpose="the evaluation",
+    check_compatible(ckpt, path, stages=stages.evaluable(), purpose="the evaluation",
                      shapes={"num_obs": TEACHER_DIM, "num_actions": 23})
     stage_cfg = StageConfig.from_dict(ckpt["config"])
     policy, normalizer = build_policy(stage_cfg, ckpt["shapes"]["num_obs"], ckpt["shapes"]["num_actions"])
@@ -167,25 +172,20 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     stage_cfg = eval_stage_config(cfg, base, n)
     env = StrikerEnv(stage_cfg)
     if cfg.protocol != "chase":
-        env.task.fix_placements(trials.ball_xy, trials.robot_pose)
+        env.fix_placements(trials.ball_xy, trials.robot_pose)
     obs = env.reset()
-    record = wp.zeros((n, evaluation.NUM_COLUMNS), dtype=float, device=env.device)
-    wp.launch(evaluation.start_trials, dim=n, outputs=[record], device=env.device)
-    horizon = env.core.steps(cfg.episode_s)
-    ball_start = env.task.ball_pos.numpy()[:, :2].copy()
+    record = evaluation.start(n, env.device)
+    horizon = env.steps(cfg.episode_s)
+    goal = wp.vec2(stage_cfg.scene.goal_x, 0.0)
     qpos_frames = []
     t0 = time.time()
     with torch.no_grad():
         for step in range(1, horizon + 1):
             obs, _, _, _ = env.step(policy.act_inference(normalizer(obs)))
-            wp.launch(evaluation.accumulate_trials, dim=n, device=env.device, inputs=[
-                env.task.ball_pos, env.task.ball_vel, env.task.base_pos, env.task.base_ang_vel_base,
-                env.core.power_abs, env.core.ball_robot_count, env.task.scored, env.task.replaced, env.task.done,
-                env.task.time_out, env.task.goal_pos, step, stage_cfg.sim.control_dt, cfg.kick_speed,
-                cfg.touch_window, cfg.near_distance,
-            ], outputs=[record])
+            evaluation.accumulate(env.state, goal, step, stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window,
+                                  cfg.near_distance, record)
             if record_worlds:
-                qpos_frames.append(env.core.data.qpos.numpy()[:record_worlds].copy())
+                qpos_frames.append(env.physics["qpos"].numpy()[:record_worlds].copy())
             if step % 50 == 0:
                 active = int(record.numpy()[:, evaluation.ACTIVE].sum())
                 rate = step * n / (time.time() - t0)
@@ -194,7 +194,7 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
                 if active == 0:
                     break
     wall = time.time() - t0
-    health, _ = env.core.read_health()
+    health, _ = env.read_health()
     return {"record": record.numpy().copy(), "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,
-            "steps": step, "wall_time_s": wall, "ball_start": ball_start, "bad_world_steps": health,
-            "qpos_frames": np.array(qpos_frames), "mjm": env.core.mjm, "device": str(device)}
+            "steps": step, "wall_time_s": wall, "bad_world_steps": health,
+            "qpos_frames": np.array(qpos_frames), "mjm": env.mjm, "device": str(device)}

@@ -246,6 +246,9 @@ class RunnerConfig:
     """Print a progress line every this many iterations."""
     overwrite: Annotated[bool, short("--overwrite")] = False
     """Replace the run in an existing run folder (its checkpoint, config, metrics and events are removed)."""
+    collective_timeout_s: float = 600.0
+    """Under torchrun: how long a rank waits in a collective for the others before it fails (a rank that
+    died or hung then stops the job instead of leaving it waiting)."""
 
 
 @dataclasses.dataclass

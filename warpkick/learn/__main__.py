@@ -9,6 +9,9 @@ of `warpkick.stages`; `distill` and `adapt` are not implemented yet. The device 
 one, else the CPU with a small configuration that checks in minutes that everything runs (a smoke
 run; it trains no policy).
 
+`torchrun --nproc-per-node N -m warpkick.learn ...` trains on N GPUs of a host, `sim.nworld` worlds
+each (`warpkick.learn.distributed`); rank 0 prints and writes.
+
 `--resume CKPT` continues the run of CKPT with its own config: only the options given here change it
 (each change is printed and recorded in the new run's parent.json), and it writes a new run folder.
 """
@@ -22,6 +25,7 @@ import tyro
 
 from warpkick import quiet_warp, stages
 from warpkick.config import StageConfig, short_forms, stage_config
+from warpkick.learn import distributed
 from warpkick.learn.checkpoint import load_checkpoint
 from warpkick.learn.resume import resumed_config
 
@@ -68,6 +72,11 @@ def parse_config(argv: list[str]) -> StageConfig:
     return cfg
 
 
+def error(message: object) -> None:
+    prefix = f"[rank {distributed.rank()}] " if distributed.launched() else ""
+    print(f"{prefix}error: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     quiet_warp()
@@ -76,18 +85,21 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         cfg = parse_config(argv)
+        distributed.setup(cfg.sim.device, cfg.runner.collective_timeout_s)
         runner = Runner(cfg)
     except ValueError as e:  # a bad option, checkpoint or run folder, found before anything is built or written
-        print(f"error: {e}", file=sys.stderr)
+        error(e)
         return 2
     try:
         runner.learn()
     except RunFolderError as e:  # another run took the folder while this one was being built
-        print(f"error: {e}", file=sys.stderr)
+        error(e)
         return 2
     except NonFiniteError as e:
-        print(f"error: {e}", file=sys.stderr)
+        error(e)
         return 1
+    finally:
+        distributed.teardown()
     return 0
 
 

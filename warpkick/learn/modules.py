@@ -9,6 +9,7 @@ from torch import nn
 from torch.distributions import Normal
 
 from warpkick.config import StageConfig
+from warpkick.learn import distributed
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation: type[nn.Module] = nn.ELU) -> nn.Sequential:
@@ -41,11 +42,10 @@ class EmpiricalNormalization(nn.Module):
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        n = x.shape[0]
+        """Fold in a batch: this rank's, merged with the other ranks' under torchrun (`distributed`)."""
+        n, batch_mean, batch_var = distributed.merged_moments(x)
         total = self.count + n
         rate = n / total
-        batch_mean = x.mean(0)
-        batch_var = x.var(0, unbiased=False)
         delta = batch_mean - self.mean
         self.mean += rate * delta
         self.var += rate * (batch_var - self.var + delta * (batch_mean - self.mean))

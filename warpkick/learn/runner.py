@@ -14,6 +14,7 @@ env is built and before anything is written.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import signal
@@ -27,7 +28,7 @@ import torch
 from warpkick import stages
 from warpkick.config import StageConfig, stage_config, validate
 from warpkick.kernels.rewards import TERM_NAMES
-from warpkick.learn import algorithms, run_folder
+from warpkick.learn import algorithms, distributed, run_folder
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.ppo import LR_MIN
 from warpkick.learn.checkpoint import (
@@ -46,6 +47,12 @@ from warpkick.sim.core import checked_device
 from warpkick.sim.env import StrikerEnv
 
 
+def say(*args, **kwargs) -> None:
+    """print, on rank 0 alone under torchrun."""
+    if distributed.is_main():
+        print(*args, **kwargs)
+
+
 class NonFiniteError(RuntimeError):
     """The loss, a gradient or the policy became inf / NaN: the run stops without saving that policy."""
 
@@ -55,19 +62,25 @@ class Stopped(Exception):
 
 
 @contextlib.contextmanager
-def stop_on_sigterm():
+def stop_on_sigterm(requests: list[str] | None = None):
+    """SIGTERM raises `Stopped` in the loop, as Ctrl-C raises KeyboardInterrupt; with `requests` (several
+    ranks, which must stop on the same iteration) SIGTERM and Ctrl-C only append their name to it."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def stop(signum, frame):
-        raise Stopped
+        if requests is None:
+            raise Stopped
+        requests.append(signal.Signals(signum).name)
 
-    previous = signal.signal(signal.SIGTERM, stop)
+    signals = (signal.SIGTERM,) if requests is None else (signal.SIGTERM, signal.SIGINT)
+    previous = {sig: signal.signal(sig, stop) for sig in signals}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def format_duration(seconds: float) -> str:
@@ -121,16 +134,19 @@ class Runner:
         if parent and self.run_dir.resolve() == Path(r.resume).resolve().parent:
             raise run_folder.RunFolderError(f"a resumed run writes a new folder, not {self.run_dir}, which holds the "
                                             "checkpoint it resumes; leave out --runner.run-name or give another")
-        run_folder.check(self.run_dir, r.overwrite)
+        if distributed.is_main():
+            run_folder.check(self.run_dir, r.overwrite)
         checked_device(cfg.sim.device)
         self.lineage = lineage(r.resume, parent, cfg) if parent else None
         if self.lineage:
-            print(f"[{cfg.stage}] resuming {r.resume} at iteration {parent['iteration']} into {self.run_dir}; config "
+            say(f"[{cfg.stage}] resuming {r.resume} at iteration {parent['iteration']} into {self.run_dir}; config "
                   f"changed from the checkpoint's: {describe(self.lineage['config_changes'])}", flush=True)
-        print(f"[{cfg.stage}] building {cfg.sim.nworld} worlds (a first run compiles Warp kernels: about a minute)",
+        say(f"[{cfg.stage}] building {cfg.sim.nworld} worlds (a first run compiles Warp kernels: about a minute)",
               flush=True)
-        torch.manual_seed(r.seed)
-        self.env = StrikerEnv(cfg)
+        # each rank its own seed stream (exploration noise, worlds); rank 0's is the run's
+        seed = r.seed + distributed.rank() * distributed.SEED_STRIDE
+        torch.manual_seed(seed)
+        self.env = StrikerEnv(dataclasses.replace(cfg, runner=dataclasses.replace(r, seed=seed)))
         self.device = self.env.torch_device
         self.algorithm = algorithms.build(cfg, self.stage, StrikerEnv.observation_shapes, self.env.num_actions,
                                           self.env.nworld, self.device)
@@ -145,6 +161,7 @@ class Runner:
             self.wall_time_s = parent["wall_time_s"]
         elif warm:
             self.algorithm.load_state_dict(warm, warm_start=True)
+        distributed.broadcast_state(self.algorithm.state_dict())  # every rank starts from rank 0's learner
         self.writer = None
 
     def _default_run_dir(self) -> Path:
@@ -171,6 +188,7 @@ class Runner:
             "wall_time_s": self.wall_time_s,
             "commit": current_commit(),
             "device": hardware_name(self.device),
+            "ranks": distributed.world_size(),
             "shapes": self.shapes,
             "networks": self.networks,
             # the weights per second it trained with: the config names only overrides of the table
@@ -218,6 +236,10 @@ class Runner:
     def learn(self) -> Path:
         """Train to `runner.iterations` (or the budget, Ctrl-C, SIGTERM) and save; returns the checkpoint."""
         cfg = self.cfg
+        start_iteration = self.iteration
+        if not distributed.is_main():  # rank 0 alone writes; the others train beside it
+            self._train(None)
+            return self.run_dir / "checkpoint.pt"
         with run_folder.claim(self.run_dir, cfg.runner.overwrite):
             (self.run_dir / "config.json").write_text(cfg.to_json())
             with (self.run_dir / "metrics.jsonl").open("w") as metrics_file:
@@ -229,39 +251,42 @@ class Runner:
                 from torch.utils.tensorboard import SummaryWriter
 
                 self.writer = SummaryWriter(str(self.run_dir))
-                start_iteration = self.iteration
                 try:
                     last = self._train(metrics_file)
                 finally:
                     self.writer.close()
             path = self.save()
-        print(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}, {self.env_steps} env steps, "
+        say(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}, {self.env_steps} env steps, "
               f"{format_duration(self.wall_time_s)})", flush=True)
         if self.lr_floor_updates:
-            print(f"[{cfg.stage}] the learning rate sat at the KL rule's floor ({LR_MIN:g}) after "
+            say(f"[{cfg.stage}] the learning rate sat at the KL rule's floor ({LR_MIN:g}) after "
                   f"{self.lr_floor_updates} of this session's updates", flush=True)
         if self.device.type == "cpu":
             for line in smoke_run_note(cfg.stage, self.iteration - start_iteration, self.env.nworld,
                                        cfg.runner.steps_per_env, last):
-                print(line, flush=True)
+                say(line, flush=True)
         return path
 
     def _train(self, metrics_file) -> dict:
-        """The loop; returns the last logged row. Ctrl-C and SIGTERM end it as the budget does."""
+        """The loop; returns the last logged row. Ctrl-C and SIGTERM end it as the budget does; with
+        several ranks the ranks agree after every iteration whether one of them must stop.
+        `metrics_file` is None on the ranks that do not write."""
         cfg = self.cfg
         budget_s = cfg.runner.max_minutes * 60.0
         start_iteration, session_start, first_iteration_s = self.iteration, self.clock(), 0.0
-        steps_per_iteration = cfg.runner.steps_per_env * self.env.nworld
-        print(f"[{cfg.stage}] {self.env.nworld} worlds on {self.env.device}, {steps_per_iteration} steps/iteration, "
+        steps_per_iteration = cfg.runner.steps_per_env * self.env.nworld * distributed.world_size()
+        ranks = f" x {distributed.world_size()} ranks" if distributed.active() else ""
+        say(f"[{cfg.stage}] {self.env.nworld} worlds on {self.env.device}{ranks}, {steps_per_iteration} steps/iteration, "
               f"iterations {self.iteration}->{cfg.runner.iterations}, run dir {self.run_dir}", flush=True)
         self.env.reset()
         row: dict = {}
-        with stop_on_sigterm():
+        requests: list[str] | None = [] if distributed.active() else None
+        with stop_on_sigterm(requests):
             try:
                 while self.iteration < cfg.runner.iterations:
                     t0 = self.clock()
                     self.rollout()
-                    mean_reward = float(self.algorithm.storage["rewards"].mean())
+                    mean_reward = float(distributed.mean(self.algorithm.storage["rewards"].mean()))
                     self._sync()
                     t1 = self.clock()
                     update = self.algorithm.update()
@@ -273,13 +298,14 @@ class Runner:
                     self.iteration += 1
                     self.env_steps += steps_per_iteration
                     self.wall_time_s += t2 - t0
-                    stats = self.env.episode_statistics()
+                    stats = distributed.merge_episode_statistics(self.env.episode_statistics())
                     row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_time_s": self.wall_time_s,
                            "perf/env_steps_per_s": steps_per_iteration / (t2 - t0),
                            "perf/rollout_steps_per_s": steps_per_iteration / (t1 - t0), "perf/rollout_s": t1 - t0,
                            "perf/update_s": t2 - t1, "train/mean_step_reward": mean_reward, **update.logged(), **stats}
                     self._note_learning_rate(row)
-                    self._log(row, metrics_file)
+                    if metrics_file is not None:
+                        self._log(row, metrics_file)
                     elapsed = self.clock() - session_start
                     done_its = self.iteration - start_iteration
                     if done_its == 1:
@@ -289,18 +315,23 @@ class Runner:
                     if budget_s > 0:
                         eta = min(eta, budget_s - elapsed)
                     if self.iteration % cfg.runner.log_interval == 0 or self.iteration == cfg.runner.iterations:
-                        print(self._progress_line(row, eta), flush=True)
-                    if self.iteration % cfg.runner.save_interval == 0:
+                        say(self._progress_line(row, eta), flush=True)
+                    if self.iteration % cfg.runner.save_interval == 0 and metrics_file is not None:
                         self.save()
                     # after the first iteration nothing is known of the steady rate: only stop past the budget
                     projected_s = elapsed + (iteration_s if done_its > 1 else 0.0)
-                    if budget_s > 0 and projected_s > budget_s:
-                        print(f"[{cfg.stage}] wall-clock budget of {cfg.runner.max_minutes} min reached at iteration "
+                    over_budget = budget_s > 0 and projected_s > budget_s
+                    if requests is not None and distributed.any_rank(over_budget or bool(requests), self.device):
+                        why = ", ".join(requests) or "the wall-clock budget, on a rank"
+                        say(f"[{cfg.stage}] every rank stops at iteration {self.iteration} ({why}); saving", flush=True)
+                        break
+                    if over_budget:
+                        say(f"[{cfg.stage}] wall-clock budget of {cfg.runner.max_minutes} min reached at iteration "
                               f"{self.iteration}", flush=True)
                         break
             except (KeyboardInterrupt, Stopped) as stop:
                 why = "stopped (SIGTERM)" if isinstance(stop, Stopped) else "interrupted"
-                print(f"[{cfg.stage}] {why} at iteration {self.iteration}; saving", flush=True)
+                say(f"[{cfg.stage}] {why} at iteration {self.iteration}; saving", flush=True)
         return row
 
     def _note_learning_rate(self, row: dict) -> None:
@@ -310,7 +341,7 @@ class Runner:
             return
         self.lr_floor_updates += 1
         if self.lr_floor_updates == 1:
-            print(f"[{self.cfg.stage}] it {self.iteration}: the KL rule lowered the learning rate to its floor "
+            say(f"[{self.cfg.stage}] it {self.iteration}: the KL rule lowered the learning rate to its floor "
                   f"{LR_MIN:g} (KL {row['policy/kl']:.3g}, target {self.cfg.ppo.desired_kl:g}): updates move the "
                   "policy far more than the target allows", flush=True)
 

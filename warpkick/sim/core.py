@@ -16,6 +16,7 @@ constants (subtree masses, inverse weights) match each world's parameters.
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable
 
 import mujoco
@@ -40,9 +41,9 @@ assert t1.NUM_JOINTS == NUM_JOINTS
 
 
 def resolve_device(name: str) -> str:
-    """'auto' -> 'cuda:0' when Warp sees a GPU, else 'cpu'."""
+    """'auto' -> the GPU when Warp sees one (under torchrun `cuda:LOCAL_RANK`, one GPU per process), else 'cpu'."""
     if name == "auto":
-        return "cuda:0" if wp.is_cuda_available() else "cpu"
+        return f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if wp.is_cuda_available() else "cpu"
     if name.startswith("cuda") and not wp.is_cuda_available():
         raise RuntimeError(f"device {name!r} requested but Warp finds no CUDA device; use --sim.device cpu")
     return name

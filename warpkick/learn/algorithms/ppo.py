@@ -11,7 +11,9 @@ The learning rate lives on the device as a 0-d tensor that the fused Adam step r
 after every minibatch (as in rsl_rl) without a host read, so an update does not wait for the GPU 20
 times. The logged losses, rate and action std are read once per update, with a flag that every
 minibatch's loss and gradient norm were finite (a non-finite one has already reached the parameters:
-the caller must not keep them).
+the caller must not keep them). Under torchrun (`warpkick.learn.distributed`) the gradients are the
+ranks' mean before each step, the KL rule reads the ranks' mean KL, and the logged values are the
+ranks' means (the finite flag is 1 only when every rank's was).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import torch
 from torch import nn
 
 from warpkick.config import PPOConfig, StageConfig
+from warpkick.learn import distributed
 from warpkick.learn.modules import ActorCritic, build_policy
 from warpkick.learn.storage import RolloutStorage
 from warpkick.stages import Stage
@@ -177,7 +180,7 @@ class PPO:
             log_prob = dist.log_prob(batch["actions"]).sum(-1)
             values = self.policy.evaluate(obs)
             entropy = dist.entropy().sum(-1).mean()
-            kl = gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean()
+            kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
             if cfg.schedule == "adaptive":
                 self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), cfg.desired_kl))
             surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], cfg.clip_param)
@@ -185,14 +188,15 @@ class PPO:
             loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            distributed.average_gradients(self.policy.parameters())
             grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
             finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
             self.optimizer.step()
             totals += torch.stack([surrogate.detach(), v_loss.detach(), entropy.detach(), kl.detach()])
             n += 1
         self.storage.clear()
-        logged = torch.cat([totals / n, self._lr.reshape(1), self.policy.action_std.detach().mean().reshape(1),
-                            finite.reshape(1)])
+        logged = distributed.mean(torch.cat([totals / n, self._lr.reshape(1),
+                                             self.policy.action_std.detach().mean().reshape(1), finite.reshape(1)]))
         s, v, e, k, lr, std, ok = logged.tolist()  # the update's one host read
         return UpdateStats(s, v, e, k, lr, std, finite=ok == 1.0)
 

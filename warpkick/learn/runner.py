@@ -262,7 +262,8 @@ class Runner:
             say(f"[{cfg.stage}] the learning rate sat at the KL rule's floor ({LR_MIN:g}) after "
                   f"{self.lr_floor_updates} of this session's updates", flush=True)
         if self.device.type == "cpu":
-            for line in smoke_run_note(cfg.stage, self.iteration - start_iteration, self.env.nworld,
+            for line in smoke_run_note(cfg.stage, self.iteration - start_iteration,
+                                       self.env.nworld * distributed.world_size(),
                                        cfg.runner.steps_per_env, last):
                 say(line, flush=True)
         return path

@@ -208,3 +208,17 @@ def test_torchrun_trains_on_two_ranks_rank0_writes_and_one_rank_resumes(tmp_path
     resumed = torch.load(logs / "one" / "checkpoint.pt", weights_only=False)
     assert resumed["ranks"] == 1 and resumed["iteration"] == 3
     assert resumed["env_steps"] == ckpt["env_steps"] + 8 * 4
+
+
+def test_scaling_benchmark_leaves_out_warmup_and_compares_with_n_times_one_gpu():
+    from benchmarks.train_scaling import efficiencies, summarize
+
+    rows = [{"env_steps": 100 * (i + 1), "perf/rollout_s": 10.0 if i == 0 else 0.8, "perf/update_s": 0.2}
+            for i in range(5)]
+    one = summarize(rows, warmup=1)
+    assert one["iterations"] == 4 and one["env_steps_per_s"] == pytest.approx(100.0)
+    assert one["update_fraction"] == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="raise --iterations"):
+        summarize(rows, warmup=5)
+    out = efficiencies([{"gpus": 1, "env_steps_per_s": 100.0}, {"gpus": 2, "env_steps_per_s": 150.0}])
+    assert [r["efficiency"] for r in out] == [1.0, 0.75]

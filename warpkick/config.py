@@ -245,7 +245,26 @@ class RunnerConfig:
     log_interval: int = 1
     """Print a progress line every this many iterations."""
     overwrite: Annotated[bool, short("--overwrite")] = False
-    """Replace the run in an existing run folder (its checkpoint, config, metrics and events are removed)."""
+    """Replace the run in an existing run folder (every file of that run is removed first)."""
+    keep: int = 0
+    """How many of the checkpoint history's `model_<iteration>.pt` files (one per save, beside
+    checkpoint.pt) to keep, the newest; 0 keeps every one."""
+    video_interval: int = 0
+    """Record a clip of world 0 every this many iterations into videos/ and the loggers (IsaacLab's
+    --video); 0: none. Rendering it pauses training for a few seconds on the host."""
+    video_length_s: float = 4.0
+    """Length of a training clip [s] (IsaacLab's 200 steps); its recording spans as many iterations as it takes."""
+    video_size: tuple[int, int] = (480, 272)
+    """Width and height of a training clip [pixels], even numbers up to 1280 x 720."""
+    logger: Literal["tensorboard", "wandb"] = "tensorboard"
+    """tensorboard: event files in the run folder. wandb: those and Weights & Biases (pip install -e
+    ".[wandb]"), whose files go to the run folder's wandb/."""
+    wandb_project: str = "warpkick"
+    wandb_mode: Literal["online", "offline"] = "online"
+    """offline: no network or account needed; `wandb sync` uploads the run folder's wandb/ later."""
+    dry_run: Annotated[bool, short("--dry-run")] = False
+    """Check everything, print the config (the fields changed from the stage's defaults) and exit: nothing
+    is built or written."""
 
 
 @dataclasses.dataclass
@@ -421,6 +440,14 @@ def validate(cfg: StageConfig) -> None:
             problems.append(f"runner.{name} must be >= 1, got {getattr(r, name)}")
     if r.max_minutes < 0:
         problems.append(f"runner.max_minutes must be >= 0 (0: no budget), got {r.max_minutes}")
+    if r.keep < 0 or r.video_interval < 0:
+        problems.append(f"runner.keep and runner.video_interval must be >= 0 (0: all / no clips), got {r.keep} and "
+                        f"{r.video_interval}")
+    if r.video_interval and r.video_length_s <= 0:
+        problems.append(f"runner.video_length_s must be > 0, got {r.video_length_s}")
+    width, height = r.video_size
+    if not (0 < width <= 1280 and 0 < height <= 720 and width % 2 == 0 and height % 2 == 0):
+        problems.append(f"runner.video_size {r.video_size} must be even numbers within 1280 x 720")
     if len(problems) == 1:
         raise ValueError(f"invalid config: {problems[0]}")
     if problems:

@@ -60,9 +60,9 @@ class EvalConfig:
     device: str = "auto"
     out: str = ""
     """Output folder; default: eval-<protocol> beside the (first) checkpoint."""
-    kick_speed: float = 0.5
+    kick_speed: float = evaluation.KICK_SPEED
     """Ball speed [m/s] that marks a kick when reached within `touch_window` steps of a touch."""
-    touch_window: int = 10
+    touch_window: int = evaluation.TOUCH_WINDOW
     near_distance: float = 0.5
     """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
     video: int = 0

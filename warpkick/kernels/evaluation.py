@@ -39,6 +39,11 @@ LAST_TOUCH_STEP = 10
 STEPS = 11
 NUM_COLUMNS = 12
 
+KICK_SPEED = 0.5
+"""Ball speed [m/s] that marks a kick when reached, free of the robot, within `TOUCH_WINDOW` steps of a touch."""
+TOUCH_WINDOW = 10
+"""Control steps after a touch in which the ball reaching `KICK_SPEED` counts as a kick."""
+
 
 @wp.kernel
 def accumulate_trials(

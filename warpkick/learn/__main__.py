@@ -11,6 +11,9 @@ run; it trains no policy).
 
 `--resume CKPT` continues the run of CKPT with its own config: only the options given here change it
 (each change is printed and recorded in the new run's parent.json), and it writes a new run folder.
+CKPT is a checkpoint file, a run folder (`runs/<run>`: its latest checkpoint) or `runs/<run>@<iteration>`
+(its `model_<iteration>.pt`). The config's fields changed from the stage's defaults are printed at the
+start; `--dry-run` prints them, checks everything and exits.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import tyro
 
 from warpkick import quiet_warp, stages
 from warpkick.config import StageConfig, short_forms, stage_config
-from warpkick.learn.checkpoint import load_checkpoint
+from warpkick.learn.checkpoint import load_checkpoint, resolve
 from warpkick.learn.resume import resumed_config
 
 
@@ -64,6 +67,7 @@ def parse_config(argv: list[str]) -> StageConfig:
     defaults = stage_config(known.stage, checked_device(known.device))
     cfg = tyro.cli(StageConfig, default=defaults, args=argv, description=__doc__)
     if cfg.runner.resume:
+        cfg.runner.resume = str(resolve(cfg.runner.resume))
         cfg = resumed_config(cfg, given_fields(argv), load_checkpoint(cfg.runner.resume))
     return cfg
 
@@ -72,10 +76,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     quiet_warp()
     from warpkick.learn.run_folder import RunFolderError
-    from warpkick.learn.runner import NonFiniteError, Runner
+    from warpkick.learn.runner import NonFiniteError, Runner, plan
 
     try:
         cfg = parse_config(argv)
+        if cfg.runner.dry_run:
+            print(f"[{cfg.stage}] dry run: it would write {plan(cfg).run_dir}; nothing was built or written")
+            return 0
         runner = Runner(cfg)
     except ValueError as e:  # a bad option, checkpoint or run folder, found before anything is built or written
         print(f"error: {e}", file=sys.stderr)

@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import os
 import secrets
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -19,6 +20,9 @@ import torch
 
 FORMAT = "warpkick-checkpoint/2"
 READABLE_FORMATS = ("warpkick-checkpoint/1", FORMAT)
+LATEST = "checkpoint.pt"
+"""A run folder's latest checkpoint; `model_<iteration>.pt` beside it are the earlier saves (its history)."""
+HISTORY_PREFIX, HISTORY_SUFFIX = "model_", ".pt"
 
 
 class CheckpointError(ValueError):
@@ -38,6 +42,24 @@ def current_commit() -> str:
         return commit + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def git_state() -> str:
+    """The code's commit, `git status --short` and `git diff HEAD` (what a run folder's git.diff holds;
+    `git apply` reads it, skipping the header), or a line saying why there is none."""
+    here = Path(__file__).resolve().parent
+
+    def git(*args: str, cwd: Path = here) -> str:
+        return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True,
+                              timeout=30).stdout
+
+    try:
+        top = Path(git("rev-parse", "--show-toplevel").strip())
+        commit, status, diff = (git("rev-parse", "HEAD").strip(), git("status", "--short", cwd=top),
+                                git("diff", "HEAD", cwd=top))
+    except (OSError, subprocess.SubprocessError):
+        return f"commit {current_commit()} (no git checkout here: no status or diff)\n"
+    return f"commit {commit}\n\ngit status --short:\n{status}\ngit diff HEAD:\n{diff}"
 
 
 def hardware_name(device: torch.device | str) -> str:
@@ -104,6 +126,59 @@ def save_checkpoint(path: str | Path, payload: dict) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def history_name(iteration: int) -> str:
+    return f"{HISTORY_PREFIX}{iteration}{HISTORY_SUFFIX}"
+
+
+def history(folder: str | Path) -> dict[int, Path]:
+    """A run folder's `model_<iteration>.pt` files by iteration, oldest first."""
+    found = {}
+    for path in Path(folder).glob(f"{HISTORY_PREFIX}*{HISTORY_SUFFIX}"):
+        iteration = path.name.removeprefix(HISTORY_PREFIX).removesuffix(HISTORY_SUFFIX)
+        if iteration.isdigit():
+            found[int(iteration)] = path
+    return dict(sorted(found.items()))
+
+
+def resolve(spec: str | Path) -> Path:
+    """The checkpoint file a command-line argument names: a file; a run folder (its latest checkpoint,
+    `checkpoint.pt`); or `<run folder>@<iteration>` (its `model_<iteration>.pt`)."""
+    text = str(spec)
+    folder, at, iteration = text.rpartition("@")
+    if at and not Path(text).exists():
+        if not iteration.isdigit():
+            raise CheckpointError(f"{text}: after '@' comes an iteration (a number), as in runs/<run>@500")
+        if not Path(folder).is_dir():
+            raise CheckpointError(f"{text}: run folder {folder} does not exist")
+        saved = history(folder)
+        if int(iteration) not in saved:
+            kept = ", ".join(map(str, saved)) if saved else "none"
+            raise CheckpointError(f"{folder} has no checkpoint of iteration {iteration} ({history_name(int(iteration))}); "
+                                  f"the iterations it kept: {kept}")
+        return saved[int(iteration)]
+    path = Path(text)
+    if path.is_dir():
+        if not (path / LATEST).is_file():
+            raise CheckpointError(f"{path} holds no {LATEST}: it is not a run folder with a saved checkpoint")
+        return path / LATEST
+    return path
+
+
+def link_checkpoint(path: Path, name: Path) -> None:
+    """`name` becomes the checkpoint `path` (a hard link, or a copy where the file system has none),
+    replacing a file of that name atomically."""
+    tmp = name.parent / f".{name.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+    try:
+        try:
+            os.link(path, tmp)
+        except OSError:
+            shutil.copyfile(path, tmp)
+        os.replace(tmp, name)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

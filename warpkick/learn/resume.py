@@ -16,7 +16,8 @@ from pathlib import Path
 
 from warpkick.config import StageConfig, stage_config
 
-SESSION = ("runner.resume", "runner.init", "runner.run_name", "runner.log_dir", "runner.overwrite", "sim.device")
+SESSION = ("runner.resume", "runner.init", "runner.run_name", "runner.log_dir", "runner.overwrite", "runner.dry_run",
+           "sim.device")
 RESUMED = "-resume-"
 
 

@@ -13,14 +13,18 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 LOCK = ".lock"
 CARD = "README.md"
-RUN_FILES = ("checkpoint.pt", "config.json", "metrics.jsonl", "parent.json")
-EVENTS = "events.out.tfevents.*"
+RUN_FILES = ("checkpoint.pt", "config.json", "metrics.jsonl", "parent.json", "git.diff")
+RUN_FOLDERS = ("videos", "wandb")
+"""The training clips (`runner.video_interval`) and W&B's files (`runner.logger wandb`)."""
+PATTERNS = ("events.out.tfevents.*", "model_*.pt")
+"""TensorBoard's events and the checkpoint history."""
 
 
 class RunFolderError(ValueError):
@@ -28,10 +32,11 @@ class RunFolderError(ValueError):
 
 
 def run_files(folder: Path) -> list[Path]:
-    """The files of a run in `folder` (an evaluation or a card beside them is not the run's)."""
+    """The files and folders of a run in `folder` (an evaluation or a card beside them is not the run's)."""
     if not folder.is_dir():
         return []
-    return [folder / name for name in RUN_FILES if (folder / name).exists()] + sorted(folder.glob(EVENTS))
+    return ([folder / name for name in (*RUN_FILES, *RUN_FOLDERS) if (folder / name).exists()]
+            + [path for pattern in PATTERNS for path in sorted(folder.glob(pattern))])
 
 
 def check_writable(folder: Path, hint: str) -> None:
@@ -56,7 +61,7 @@ def _refuse_taken(folder: Path, overwrite: bool) -> None:
                              "another --runner.run-name (python -m warpkick.learn.card --overwrite replaces one)")
     if run_files(folder) and not overwrite:
         names = ", ".join(p.name for p in run_files(folder)[:3])
-        resume = f"continue it with --resume {folder / 'checkpoint.pt'}, " if (folder / "checkpoint.pt").exists() else ""
+        resume = f"continue it with --resume {folder}, " if (folder / "checkpoint.pt").exists() else ""
         raise RunFolderError(f"run folder {folder} already holds a run ({names}); give another --runner.run-name, "
                              f"{resume}or replace it with --overwrite")
 
@@ -81,7 +86,10 @@ def claim(folder: Path, overwrite: bool) -> Iterator[None]:
                                  "give another --runner.run-name") from None
         _refuse_taken(folder, overwrite)
         for path in run_files(folder):
-            path.unlink()
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
         lock.seek(0)
         lock.truncate()
         lock.write(f"{os.getpid()}\n")

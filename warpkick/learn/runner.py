@@ -3,19 +3,23 @@
 The stage (`warpkick.stages`) names the algorithm (`warpkick.learn.algorithms`: PPO for the teachers)
 and what its networks read; the runner drives it through the algorithm interface. One iteration =
 `steps_per_env` env steps of every world (no host copies inside), one update, then one small read of
-the episode statistics. Logs go to TensorBoard and to `metrics.jsonl` in the
-run folder; `checkpoint.pt` there is rewritten atomically every `save_interval` iterations, at the end,
-on Ctrl-C, SIGTERM and when the wall-clock budget runs out, so `--resume runs/<run>/checkpoint.pt`
-always works. A policy with inf/NaN in it is never saved: the run stops and keeps its last good
-checkpoint. Whatever can be refused (config, checkpoints, run folder, device) is refused before the
-env is built and before anything is written.
+the episode statistics. Logs go to `metrics.jsonl` in the run folder and to the loggers
+(`learn.loggers`: TensorBoard, optionally W&B); with `video_interval` a clip of world 0 every that many
+iterations goes to `videos/` and the loggers. `checkpoint.pt` there is rewritten atomically every
+`save_interval` iterations, at the end, on Ctrl-C, SIGTERM and when the wall-clock budget runs out, so
+`--resume runs/<run>` always works; `model_<iteration>.pt` beside it keeps each save (the newest
+`keep`), for `--resume runs/<run>@<iteration>`. A policy with inf/NaN in it is never saved: the run
+stops and keeps its last good checkpoint. Whatever can be refused (config, checkpoints, run folder,
+device, logger, renderer) is refused before the env is built and before anything is written (`plan`,
+which also prints the config's changed fields; `--dry-run` stops there). The run folder also gets
+`config.json` (every field) and `git.diff` (the code's commit, status and uncommitted changes).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
-import math
 import signal
 import threading
 import time
@@ -27,21 +31,29 @@ import torch
 from warpkick import stages
 from warpkick.config import StageConfig, stage_config, validate
 from warpkick.kernels.rewards import TERM_NAMES
-from warpkick.learn import algorithms, run_folder
+from warpkick.learn import algorithms, loggers, run_folder
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.ppo import LR_MIN
 from warpkick.learn.checkpoint import (
+    LATEST,
     CheckpointError,
     all_finite,
     check_compatible,
     current_commit,
+    git_state,
     hardware_name,
+    history,
+    history_name,
+    link_checkpoint,
     load_checkpoint,
     remove_orphans,
+    resolve,
     save_checkpoint,
     teacher_shapes,
 )
-from warpkick.learn.resume import continue_metrics, describe, lineage, resumed_run_name
+from warpkick.learn.resume import config_changes, continue_metrics, describe, lineage, resumed_run_name
+from warpkick.render import backend, clip, video
+from warpkick.render.record import Recorder
 from warpkick.sim.core import checked_device
 from warpkick.sim.env import StrikerEnv
 
@@ -99,31 +111,81 @@ def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int)
     return elapsed_s if done <= 1 else (elapsed_s - first_iteration_s) / (done - 1)
 
 
+def print_config(cfg: StageConfig, device: str) -> None:
+    """The fields of `cfg` that differ from its stage's defaults on `device` (config.json has all of them)."""
+    changes = {k: v for k, v in config_changes(stage_config(cfg.stage, device).to_dict(), cfg.to_dict()).items()
+               if k != "runner.dry_run"}
+    lines = [f"  {k}: {old!r} -> {new!r}" for k, (old, new) in changes.items()] or ["  (none)"]
+    kind = "cuda" if device.startswith("cuda") else "cpu"
+    print(f"[{cfg.stage}] config, changed from the {cfg.stage} defaults for {kind}:", *lines, sep="\n", flush=True)
+
+
+@dataclasses.dataclass
+class Plan:
+    """A run that passed every check: what it loads and where it writes (nothing built, nothing written)."""
+
+    cfg: StageConfig
+    stage: stages.Stage
+    networks: dict
+    """What checkpoints record and loads check: every network, and format 1's teacher `shapes`."""
+    shapes: dict
+    run_dir: Path
+    parent: dict | None
+    warm: dict | None
+    lineage: dict | None
+
+
+def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
+    """Every refusal (config, checkpoints, run folder, device, logger, renderer), before an env is built
+    (seconds on a CPU) and before anything is written; prints the config. `runner.resume` and
+    `runner.init` may name a run folder or `<run folder>@<iteration>`; they are set to the file they name."""
+    validate(cfg)
+    r = cfg.runner
+    if r.resume and r.init:
+        raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
+    stage = stages.trainable(cfg.stage)
+    networks = algorithms.networks_for(cfg, stage, StrikerEnv.observation_shapes, StrikerEnv.num_actions)
+    shapes = teacher_shapes(networks)
+
+    def load(path: str, from_stages: tuple[str, ...], purpose: str) -> dict:
+        ckpt = load_checkpoint(path)
+        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=shapes, networks=networks)
+        if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
+            raise CheckpointError(f"{path} holds inf/NaN weights (a run that diverged); {purpose} needs an earlier "
+                                  "checkpoint")
+        return ckpt
+
+    r.resume, r.init = (str(resolve(spec)) if spec else "" for spec in (r.resume, r.init))
+    parent = load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
+    warm = load(r.init, stage.warm_starts, f"warm-starting {cfg.stage!r}") if r.init else None
+    if parent and parent["iteration"] >= r.iterations:
+        raise ValueError(f"{r.resume} is at iteration {parent['iteration']}; raise --runner.iterations above it "
+                         "to continue")
+    if run_dir:
+        run_dir = Path(run_dir)
+    else:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        run_dir = Path(r.log_dir) / (r.run_name or (resumed_run_name(r.resume, stamp) if r.resume
+                                                    else f"{cfg.stage}-{stamp}"))
+    if parent and run_dir.resolve() == Path(r.resume).resolve().parent:
+        raise run_folder.RunFolderError(f"a resumed run writes a new folder, not {run_dir}, which holds the "
+                                        "checkpoint it resumes; leave out --runner.run-name or give another")
+    run_folder.check(run_dir, r.overwrite)
+    device = checked_device(cfg.sim.device)
+    loggers.check(cfg)
+    if r.video_interval:
+        backend.offscreen()
+    print_config(cfg, device)
+    return Plan(cfg, stage, networks, shapes, run_dir, parent, warm, lineage(r.resume, parent, cfg) if parent else None)
+
+
 class Runner:
     def __init__(self, cfg: StageConfig, run_dir: str | Path | None = None, clock: Callable[[], float] = time.time):
-        validate(cfg)
+        checked = plan(cfg, run_dir)
         self.cfg, self.clock = cfg, clock
+        self.stage, self.networks, self.shapes = checked.stage, checked.networks, checked.shapes
+        self.run_dir, self.lineage, parent = checked.run_dir, checked.lineage, checked.parent
         r = cfg.runner
-        if r.resume and r.init:
-            raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
-        self.stage = stages.trainable(cfg.stage)
-        # what checkpoints record and loads check: every network, and format 1's teacher shapes
-        self.networks = algorithms.networks_for(cfg, self.stage, StrikerEnv.observation_shapes,
-                                                StrikerEnv.num_actions)
-        self.shapes = teacher_shapes(self.networks)
-        # every refusal comes before the env is built (seconds on a CPU) and before anything is written
-        parent = self._load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
-        warm = self._load(r.init, self.stage.warm_starts, f"warm-starting {cfg.stage!r}") if r.init else None
-        if parent and parent["iteration"] >= r.iterations:
-            raise ValueError(f"{r.resume} is at iteration {parent['iteration']}; raise --runner.iterations above it "
-                             "to continue")
-        self.run_dir = Path(run_dir) if run_dir else self._default_run_dir()
-        if parent and self.run_dir.resolve() == Path(r.resume).resolve().parent:
-            raise run_folder.RunFolderError(f"a resumed run writes a new folder, not {self.run_dir}, which holds the "
-                                            "checkpoint it resumes; leave out --runner.run-name or give another")
-        run_folder.check(self.run_dir, r.overwrite)
-        checked_device(cfg.sim.device)
-        self.lineage = lineage(r.resume, parent, cfg) if parent else None
         if self.lineage:
             print(f"[{cfg.stage}] resuming {r.resume} at iteration {parent['iteration']} into {self.run_dir}; config "
                   f"changed from the checkpoint's: {describe(self.lineage['config_changes'])}", flush=True)
@@ -143,24 +205,13 @@ class Runner:
             self.algorithm.load_state_dict(parent)
             self.iteration, self.env_steps = parent["iteration"], parent["env_steps"]
             self.wall_time_s = parent["wall_time_s"]
-        elif warm:
-            self.algorithm.load_state_dict(warm, warm_start=True)
-        self.writer = None
-
-    def _default_run_dir(self) -> Path:
-        r, stamp = self.cfg.runner, time.strftime("%Y%m%d-%H%M%S")
-        name = r.run_name or (resumed_run_name(r.resume, stamp) if r.resume else f"{self.cfg.stage}-{stamp}")
-        return Path(r.log_dir) / name
+        elif checked.warm:
+            self.algorithm.load_state_dict(checked.warm, warm_start=True)
+        self.logger: loggers.Logger | None = None
+        self.recorder: Recorder | None = None
+        self.clip_iteration = 0
 
     # --- checkpoints -----------------------------------------------------------------------------
-
-    def _load(self, path: str, from_stages: tuple[str, ...], purpose: str) -> dict:
-        ckpt = load_checkpoint(path)
-        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=self.shapes, networks=self.networks)
-        if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
-            raise CheckpointError(f"{path} holds inf/NaN weights (a run that diverged); {purpose} needs an earlier "
-                                  "checkpoint")
-        return ckpt
 
     def checkpoint_payload(self) -> dict:
         return {
@@ -180,12 +231,18 @@ class Runner:
         }
 
     def save(self) -> Path:
-        """Write checkpoint.pt, unless the policy, normalizer or optimizer state holds an inf or NaN."""
+        """Write checkpoint.pt and model_<iteration>.pt (the same file, hard-linked where the file system
+        allows), keeping the newest `runner.keep` of the history; nothing if the policy, normalizer or
+        optimizer state holds an inf or NaN."""
         payload = self.checkpoint_payload()
         if not all_finite(payload):
             raise NonFiniteError(self._not_saved(f"iteration {self.iteration}: the policy holds inf/NaN values"))
-        path = self.run_dir / "checkpoint.pt"
+        path = self.run_dir / LATEST
         save_checkpoint(path, payload)
+        link_checkpoint(path, self.run_dir / history_name(self.iteration))
+        if self.cfg.runner.keep:
+            for old in list(history(self.run_dir).values())[:-self.cfg.runner.keep]:
+                old.unlink()
         self.saved_iteration = self.iteration
         return path
 
@@ -206,34 +263,64 @@ class Runner:
             torch.cuda.synchronize(self.device)
 
     def rollout(self) -> None:
-        """`steps_per_env` steps of every world from the env's current observations, then the returns."""
+        """`steps_per_env` steps of every world from the env's current observations, then the returns;
+        while a clip is being recorded, world 0 of each step is captured too."""
         env, algorithm = self.env, self.algorithm
         with torch.no_grad():
             for _ in range(self.cfg.runner.steps_per_env):
                 _, reward, done, time_out = env.step(algorithm.act(env.observations))
                 algorithm.process_env_step(EnvStep(env.observations, reward, done, time_out, env.task_reward,
                                                    env.regularization_reward))
+                if self.recorder and self.recorder.steps < self.clip_steps:
+                    self.recorder.capture()
             algorithm.compute_returns(env.observations)
+
+    # --- training clips ----------------------------------------------------------------------------
+
+    @property
+    def clip_steps(self) -> int:
+        return max(1, self.env.steps(self.cfg.runner.video_length_s))
+
+    def _start_clip(self) -> None:
+        """Every `video_interval` iterations: record world 0 from now (over as many rollouts as it takes)."""
+        interval = self.cfg.runner.video_interval
+        if interval and self.recorder is None and self.iteration % interval == 0:
+            self.recorder, self.clip_iteration = Recorder(self.env, worlds=1), self.iteration
+            self.recorder.capture()
+
+    def _finish_clip(self, force: bool = False) -> None:
+        """Write the clip (videos/iteration_<N>.mp4, N its first iteration) once it is long enough, or,
+        `force`d at the end of the run, what there is of it; and log it."""
+        if self.recorder is None or (self.recorder.steps < self.clip_steps and not force):
+            return
+        rec, self.recorder = self.recorder.recording(), None
+        path = self.run_dir / "videos" / f"iteration_{self.clip_iteration}.mp4"
+        images = list(clip.render(self.env.mjm, rec, size=self.cfg.runner.video_size,
+                                  title=f"{self.cfg.stage} iteration {self.clip_iteration}"))
+        fps = 1.0 / (clip.frame_stride(rec.control_dt, clip.FPS) * rec.control_dt)
+        video.write(path, images, fps, overwrite=True)
+        self.logger.clip("video/world0", path, images, fps, self.clip_iteration)
+        print(f"[{self.cfg.stage}] clip {path} ({len(images)} frames)", flush=True)
 
     def learn(self) -> Path:
         """Train to `runner.iterations` (or the budget, Ctrl-C, SIGTERM) and save; returns the checkpoint."""
         cfg = self.cfg
         with run_folder.claim(self.run_dir, cfg.runner.overwrite):
             (self.run_dir / "config.json").write_text(cfg.to_json())
+            (self.run_dir / "git.diff").write_text(git_state())
             with (self.run_dir / "metrics.jsonl").open("w") as metrics_file:
                 if self.lineage:
                     remove_orphans(cfg.runner.resume)  # a save of the parent killed mid-write
                     copied = continue_metrics(Path(cfg.runner.resume).parent, self.iteration, metrics_file)
                     (self.run_dir / "parent.json").write_text(json.dumps({**self.lineage, "metrics_rows": copied},
                                                                          indent=1))
-                from torch.utils.tensorboard import SummaryWriter
-
-                self.writer = SummaryWriter(str(self.run_dir))
+                self.logger = loggers.Logger(cfg, self.run_dir)
                 start_iteration = self.iteration
                 try:
                     last = self._train(metrics_file)
+                    self._finish_clip(force=True)
                 finally:
-                    self.writer.close()
+                    self.logger.close()
             path = self.save()
         print(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}, {self.env_steps} env steps, "
               f"{format_duration(self.wall_time_s)})", flush=True)
@@ -259,6 +346,7 @@ class Runner:
         with stop_on_sigterm():
             try:
                 while self.iteration < cfg.runner.iterations:
+                    self._start_clip()
                     t0 = self.clock()
                     self.rollout()
                     mean_reward = float(self.algorithm.storage["rewards"].mean())
@@ -292,6 +380,7 @@ class Runner:
                         print(self._progress_line(row, eta), flush=True)
                     if self.iteration % cfg.runner.save_interval == 0:
                         self.save()
+                    self._finish_clip()
                     # after the first iteration nothing is known of the steady rate: only stop past the budget
                     projected_s = elapsed + (iteration_s if done_its > 1 else 0.0)
                     if budget_s > 0 and projected_s > budget_s:
@@ -315,9 +404,7 @@ class Runner:
                   "policy far more than the target allows", flush=True)
 
     def _log(self, row: dict, metrics_file) -> None:
-        for key, value in row.items():
-            if key != "iteration" and isinstance(value, (int, float)) and math.isfinite(value):
-                self.writer.add_scalar(key, value, self.iteration)
+        self.logger.scalars(row, self.iteration)
         metrics_file.write(json.dumps(row) + "\n")
         metrics_file.flush()
 

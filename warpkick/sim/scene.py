@@ -37,6 +37,7 @@ def soccer_spec(scene: SceneConfig, sim: SimConfig | None = None) -> mujoco.MjSp
     spec.option.ls_iterations = sim.ls_iterations
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 720
+    spec.visual.map.shadowclip = 0.3  # shadows near the camera only: the default streaks the far field black
     world = spec.worldbody
     world.add_light(name="sun", pos=(0.0, 0.0, 12.0), dir=(0.0, 0.0, -1.0),
                     type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)

@@ -212,24 +212,6 @@ def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):
     assert "leaves the" in capsys.readouterr().err
 
 
-def test_video_of_a_few_frames(tmp_path):
-    import os
-
-    from warpkick.sim import scene, t1
-
-    if os.environ.get("MUJOCO_GL") not in ("osmesa", "egl"):
-        pytest.skip("set MUJOCO_GL=osmesa (libosmesa6) or egl to render offscreen")
-    m = scene.soccer_model(stage_config("kick", "cpu").scene)
-    q = t1.standing_qpos(m)
-    frames = np.stack([q, q + 0.01 * np.eye(len(q))[0]])[:, None]  # 2 steps x 1 world
-    note = report.render_gif(tmp_path / "t.gif", m, frames, stride=1)
-    if note.startswith("no video"):
-        pytest.skip(note)
-    from PIL import Image
-
-    assert Image.open(tmp_path / "t.gif").n_frames == 2
-
-
 def test_policy_labels_tell_checkpoints_of_the_same_run_name_apart():
     paths = ["runs/gpu/kick/checkpoint.pt", "checkpoints/kick/checkpoint.pt", "checkpoints/chase/checkpoint.pt"]
     assert report.policy_labels(paths) == ["gpu/kick/checkpoint.pt", "checkpoints/kick/checkpoint.pt",

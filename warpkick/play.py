@@ -20,6 +20,7 @@ import dataclasses
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
@@ -39,7 +40,7 @@ from warpkick.eval.protocol import (
 from warpkick.learn.checkpoint import CheckpointError, resolve
 from warpkick.render import backend, clip, video
 from warpkick.render.frames import FollowCamera
-from warpkick.render.record import Recorder
+from warpkick.render.record import Recorder, Recording
 from warpkick.sim.core import checked_device, resolve_device
 from warpkick.sim.env import StrikerEnv
 
@@ -136,8 +137,19 @@ def default_out(path: Path, ckpt: dict) -> Path:
     return Path("runs") / "play" / f"{path.resolve().parent.name}-{ckpt.get('iteration', 0)}.mp4"
 
 
-def play(cfg: PlayConfig) -> Path | None:
-    """Play as `cfg` asks; returns the video written (None after the viewer)."""
+@dataclasses.dataclass
+class Session:
+    """A policy in its env, ready to play (everything checked, nothing written)."""
+
+    env: StrikerEnv
+    act: Callable[[torch.Tensor], torch.Tensor]
+    title: str
+    out: Path | None
+    """The video to write; None: the viewer."""
+
+
+def prepare(cfg: PlayConfig) -> Session:
+    """Check the options, load the policy and build its env with the starts asked for."""
     if not cfg.checkpoint:
         raise ValueError("give --checkpoint PATH (a checkpoint file, a run folder or runs/<run>@<iteration>)")
     ecfg = protocol_of(cfg)
@@ -160,26 +172,40 @@ def play(cfg: PlayConfig) -> Path | None:
     def act(obs: torch.Tensor) -> torch.Tensor:
         return policy.act_inference(normalizer(obs))
 
-    title = f"{ckpt['stage']} it {ckpt.get('iteration', '?')}"
-    if viewer:
-        view(env, act, title)
-        return None
-    recorder = Recorder(env, cfg.worlds)
+    return Session(env, act, f"{ckpt['stage']} it {ckpt.get('iteration', '?')}", out)
+
+
+def record(session: Session, seconds: float) -> Recording:
+    """Every world from a reset for `seconds`."""
+    env = session.env
+    recorder = Recorder(env, env.nworld)
     obs = env.reset()
     recorder.capture()
     with torch.no_grad():
-        for _ in range(env.steps(cfg.seconds)):
-            obs, _, _, _ = env.step(act(obs))
+        for _ in range(env.steps(seconds)):
+            obs, _, _, _ = env.step(session.act(obs))
             recorder.capture()
-    return clip.write(out, env.mjm, recorder.recording(), range(cfg.worlds), cfg.fps, (cfg.width, cfg.height), title,
-                      cfg.overwrite)
+    return recorder.recording()
 
 
-def view(env: StrikerEnv, act, title: str) -> None:
+def play(cfg: PlayConfig) -> Path | None:
+    """Play as `cfg` asks; returns the video written (None after the viewer)."""
+    session = prepare(cfg)
+    if session.out is None:
+        view(session)
+        return None
+    rec = record(session, cfg.seconds)
+    return clip.write(session.out, session.env.mjm, rec, range(rec.worlds), cfg.fps, (cfg.width, cfg.height),
+                      session.title, cfg.overwrite)
+
+
+def view(session: Session) -> None:
     """MuJoCo's viewer on world 0, in real time, with the overlay's text and a sphere at the perceived
     ball, until its window is closed; an episode's annotations start again when it ends."""
     import mujoco
     import mujoco.viewer
+
+    env, act, title = session.env, session.act, session.title
 
     data = mujoco.MjData(env.mjm)
     recorder = Recorder(env, 1)

@@ -1,7 +1,8 @@
 """Evaluate checkpoints: `python -m warpkick.eval --checkpoint runs/kick/checkpoint.pt [--compare B.pt ...]`.
 
 Writes metrics.json (per position and overall, with the checkpoint, its config and commit),
-heatmaps.png (grid protocol), summary.md (side by side with the paper's tables) and optionally a GIF.
+heatmaps.png (grid protocol), summary.md (side by side with the paper's tables) and, with --video N,
+trials.mp4: the first N trials with the follow camera and overlay of `python -m warpkick.play`.
 Small runs for a CPU: `--grid-step 4 --trials 2`.
 """
 
@@ -26,7 +27,10 @@ from warpkick.learn.checkpoint import (
     load_checkpoint,
 )
 from warpkick.learn.run_folder import check_writable
+from warpkick.render import backend, clip
 from warpkick.sim.core import checked_device
+
+VIDEO = "trials.mp4"
 
 
 def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, dict]:
@@ -62,6 +66,8 @@ def check_inputs(cfg: EvalConfig, paths: list[str], out: Path) -> None:
             print(f"warning: {path} holds inf/NaN weights (a run that diverged): its actions are not finite, so "
                   "every trial fails and counts as a fall", file=sys.stderr)
     check_writable(out, "give another --out")
+    if cfg.video:
+        backend.offscreen()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,7 +92,10 @@ def main(argv: list[str] | None = None) -> int:
                 report.plot_heatmaps(out / ("heatmaps.png" if i == 0 else f"heatmaps-{i}.png"), result, labels[i],
                                      sc.goal_x, sc.goal_width)
             if i == 0 and cfg.video:
-                print(report.render_gif(out / "trials.gif", raw["mjm"], raw["qpos_frames"]))
+                title = f"{result['stage']} it {result['checkpoint_iteration']}"
+                path = clip.write(out / VIDEO, raw["mjm"], raw["recording"], range(raw["recording"].worlds),
+                                  title=title, overwrite=True)
+                print(f"video: {path}")
             o = result["overall"]
             print(f"{path}: success {o['success_rate']:.3f}, kick accuracy {o['kick_accuracy']:.3f}, "
                   f"max ball vel {o['max_ball_velocity']:.2f} m/s, energy {o['energy_j_per_s']:.1f} J/s, "

@@ -30,6 +30,7 @@ from warpkick.kernels import evaluation
 from warpkick.kernels.observations import TEACHER_DIM
 from warpkick.learn.checkpoint import check_compatible, load_checkpoint
 from warpkick.learn.modules import build_policy
+from warpkick.render.record import Recorder
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
@@ -66,7 +67,8 @@ class EvalConfig:
     near_distance: float = 0.5
     """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
     video: int = 0
-    """Render this many trials of the (first) checkpoint to a GIF (MuJoCo offscreen)."""
+    """Render this many trials of the (first) checkpoint, one after another, to trials.mp4 (the renderer
+    of `python -m warpkick.play`, which shows one trial with more options)."""
 
 
 def eval_flags(c: dict) -> str:
@@ -173,19 +175,21 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     env = StrikerEnv(stage_cfg)
     if cfg.protocol != "chase":
         env.fix_placements(trials.ball_xy, trials.robot_pose)
+    recorder = Recorder(env, record_worlds) if record_worlds else None
     obs = env.reset()
+    if recorder:
+        recorder.capture()
     record = evaluation.start(n, env.device)
     horizon = env.steps(cfg.episode_s)
     goal = wp.vec2(stage_cfg.scene.goal_x, 0.0)
-    qpos_frames = []
     t0 = time.time()
     with torch.no_grad():
         for step in range(1, horizon + 1):
             obs, _, _, _ = env.step(policy.act_inference(normalizer(obs)))
             evaluation.accumulate(env.state, goal, step, stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window,
                                   cfg.near_distance, record)
-            if record_worlds:
-                qpos_frames.append(env.physics["qpos"].numpy()[:record_worlds].copy())
+            if recorder:
+                recorder.capture()
             if step % 50 == 0:
                 active = int(record.numpy()[:, evaluation.ACTIVE].sum())
                 rate = step * n / (time.time() - t0)
@@ -197,4 +201,4 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     health, _ = env.read_health()
     return {"record": record.numpy().copy(), "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,
             "steps": step, "wall_time_s": wall, "bad_world_steps": health,
-            "qpos_frames": np.array(qpos_frames), "mjm": env.mjm, "device": str(device)}
+            "recording": recorder.recording() if recorder else None, "mjm": env.mjm, "device": str(device)}

@@ -99,30 +99,3 @@ def summary_markdown(results: list[dict]) -> str:
             "trials of each trial's peak. Energy: mean mechanical joint power while the robot is within 0.5 m of "
             "the ball. The robot runs with the actuation delay it was trained with."
             + (" Paper rows are copied from its tables for comparison." if head["protocol"] == "grid" else "") + "\n")
-
-
-def render_gif(path: Path, mjm, qpos_frames: np.ndarray, stride: int = 2) -> str:
-    """Offscreen MuJoCo rendering (EGL on a GPU host, OSMesa on a CPU); returns a note on failure."""
-    import mujoco
-    from PIL import Image
-
-    try:
-        renderer = mujoco.Renderer(mjm, height=360, width=640)
-    except Exception as e:  # noqa: BLE001 - no GL context here: say so and carry on
-        return f"no video: MuJoCo could not open an offscreen GL context ({e}); set MUJOCO_GL=egl or osmesa"
-    data = mujoco.MjData(mjm)
-    camera = mujoco.MjvCamera()
-    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    camera.trackbodyid = mjm.body("Trunk").id
-    camera.distance, camera.elevation, camera.azimuth = 4.0, -25.0, 135.0
-    frames = []
-    for world in range(qpos_frames.shape[1]):
-        for q in qpos_frames[::stride, world]:
-            data.qpos[:] = q
-            mujoco.mj_forward(mjm, data)
-            renderer.update_scene(data, camera)
-            frames.append(Image.fromarray(renderer.render()))
-    renderer.close()
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=40 * stride, loop=0)
-    return f"video: {path}"
-

@@ -81,7 +81,9 @@ def test_resume_continues_the_run_it_resumes(parent_run, tmp_path, capsys):
     assert cfg.runner.iterations == 3 and cfg.runner.seed == 1  # given, even where it is the default value
     path = Runner(cfg).learn()
     out = capsys.readouterr().out
-    assert "runner.iterations 2 -> 3" in out and "runner.seed 7 -> 1" in out and "sim.dt" not in out
+    resuming = next(line for line in out.splitlines() if "resuming" in line)
+    assert "runner.iterations 2 -> 3" in resuming and "runner.seed 7 -> 1" in resuming and "sim.dt" not in resuming
+    assert "  sim.dt: 0.002 -> 0.005" in out  # the config's changes from the stage defaults, printed at the start
     assert "lowered the learning rate to its floor 1e-05" in out and "sat at the KL rule's floor" in out
     assert path.parent.parent == tmp_path and path.parent.name.startswith("parent-resume-")
     record = json.loads((path.parent / "parent.json").read_text())
@@ -128,6 +130,42 @@ def test_resume_refuses_its_own_folder_a_diverged_checkpoint_and_init_together(p
         Runner(parse_config(["--device", "cpu", "--resume", str(parent_run / "checkpoint.pt"), "--init", "a.pt"]))
 
 
+# --- the checkpoint history -------------------------------------------------------------------------
+
+def test_every_save_is_kept_beside_the_latest_and_resumable_by_iteration(parent_run, tmp_path, capsys):
+    assert sorted(p.name for p in parent_run.glob("model_*.pt")) == ["model_1.pt", "model_2.pt"]
+    assert file_digest(parent_run / "model_2.pt") == file_digest(parent_run / "checkpoint.pt")
+    assert load_checkpoint(parent_run / "model_1.pt")["iteration"] == 1
+    common = ["--device", "cpu", "--iterations", "2", "--runner.log-dir", str(tmp_path)]
+    cfg = parse_config(["--resume", f"{parent_run}@1", *common])
+    assert cfg.runner.resume == str(parent_run / "model_1.pt")
+    path = Runner(cfg).learn()
+    assert path.parent.name.startswith("parent-resume-") and load_checkpoint(path)["iteration"] == 2
+    assert json.loads((path.parent / "parent.json").read_text())["iteration"] == 1
+    rows = [json.loads(line) for line in (path.parent / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1, 2]  # the parent's row 1, then this run's 2
+    assert parse_config(["--resume", str(parent_run), *common]).runner.resume == str(parent_run / "checkpoint.pt")
+    assert cli_main(["--resume", f"{parent_run}@9", *common]) == 2
+    assert "has no checkpoint of iteration 9 (model_9.pt); the iterations it kept: 1, 2" in error_line(capsys)
+
+
+def test_keep_bounds_the_history_and_the_run_folder_records_its_code(tmp_path, capsys):
+    path = Runner(tiny("chase", tmp_path, "kept", iterations=3, keep=2)).learn()
+    assert sorted(p.name for p in path.parent.glob("model_*.pt")) == ["model_2.pt", "model_3.pt"]
+    assert "runner.keep: 0 -> 2" in capsys.readouterr().out  # the config's changed fields, printed at the start
+    diff = (path.parent / "git.diff").read_text()
+    assert diff.startswith("commit ") and "git diff HEAD:" in diff
+    assert json.loads((path.parent / "config.json").read_text())["runner"]["keep"] == 2
+
+
+def test_dry_run_prints_the_changed_fields_and_builds_and_writes_nothing(tmp_path, capsys, no_env):
+    assert cli_main(["--device", "cpu", "--nworld", "8", "--runner.log-dir", str(tmp_path / "runs"),
+                     "--runner.run-name", "x", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "sim.nworld: 32 -> 8" in out and f"it would write {tmp_path / 'runs' / 'x'}" in out
+    assert "runner.dry_run" not in out and not (tmp_path / "runs").exists()
+
+
 # --- protected outputs ------------------------------------------------------------------------------
 
 def test_a_run_folder_in_use_or_holding_a_run_is_refused(parent_run, tmp_path, no_env):
@@ -153,9 +191,12 @@ def test_a_run_folder_in_use_or_holding_a_run_is_refused(parent_run, tmp_path, n
 def test_overwrite_removes_the_old_runs_files_and_keeps_the_rest(tmp_path):
     folder = tmp_path / "run"
     folder.mkdir()
-    for name in ("checkpoint.pt", "config.json", "metrics.jsonl", "parent.json", "events.out.tfevents.1.host"):
+    for name in ("checkpoint.pt", "model_5.pt", "config.json", "metrics.jsonl", "parent.json", "git.diff",
+                 "events.out.tfevents.1.host"):
         (folder / name).write_text("old")
-    (folder / "eval-grid").mkdir()
+    for name in ("videos", "wandb", "eval-grid"):
+        (folder / name).mkdir()
+        (folder / name / "a").write_text("old")
     with run_folder.claim(folder, overwrite=True):
         assert sorted(p.name for p in folder.iterdir()) == [".lock", "eval-grid"]
 
@@ -239,6 +280,9 @@ def test_evaluation_warns_of_a_policy_with_non_finite_weights(parent_run, tmp_pa
     (["--runner.log-interval", "0"], "runner.log_interval must be >= 1, got 0"),
     (["--init", "missing.pt"], "checkpoint missing.pt does not exist"),
     (["--resume", "missing.pt"], "checkpoint missing.pt does not exist"),
+    (["--resume", "missing@5"], "run folder missing does not exist"),
+    (["--runner.keep", "-1"], "runner.keep and runner.video_interval must be >= 0"),
+    (["--runner.video-size", "321", "180"], "runner.video_size (321, 180) must be even numbers"),
 ])
 def test_the_cli_refuses_bad_input_in_one_line_before_building(args, message, tmp_path, capsys, no_env):
     assert cli_main(["--device", "cpu", "--runner.log-dir", str(tmp_path / "runs"), *args]) == 2

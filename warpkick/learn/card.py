@@ -5,6 +5,7 @@ stage, config (the non-default fields and the full JSON), commit, GPU, wall time
 training statistics and the evaluation's overall metrics, and the command that reproduces the run.
 A card already in --out (a shipped checkpoint) is replaced only with --overwrite, and an evaluation
 is accepted only if it evaluated this very checkpoint; both are checked before anything is written.
+A replaced card's video (`play.mp4`) goes with it: make the new checkpoint's with `python -m warpkick.play`.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ from warpkick.learn.run_folder import check_writable
 CURVES = (("train/mean_step_reward", "mean reward per step"), ("episode/length_s", "episode length [s]"),
           ("episode/reached_ball_10s", "reached ball in 10 s"), ("episode/fell", "fell"),
           ("episode/goals", "goals per episode"), ("perf/env_steps_per_s", "env steps/s"))
+
+
+VIDEO = "play.mp4"
+"""A card's video, made with `python -m warpkick.play --checkpoint <card>/checkpoint.pt --out <card>/play.mp4`."""
 
 
 class CardError(ValueError):
@@ -113,8 +118,9 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "",
                         "them")
     check_writable(out, "give another --out")
     out.mkdir(parents=True, exist_ok=True)
-    for old in [out / "README.md", out / "learning_curve.png", *out.glob("eval-*")]:
-        if old.is_file():  # the replaced card's; eval-<protocol>/ folders are evaluations, kept
+    # the replaced card's files (its video shows the replaced checkpoint); eval-<protocol>/ folders are kept
+    for old in [out / "README.md", out / "learning_curve.png", out / VIDEO, *out.glob("eval-*")]:
+        if old.is_file():
             old.unlink()
     if ckpt_path.resolve() != (out / "checkpoint.pt").resolve():
         shutil.copy(ckpt_path, out / "checkpoint.pt")

@@ -111,6 +111,7 @@ def test_refusals_are_one_line_before_anything_is_built(no_display, tmp_path, ca
              (["--checkpoint", f"{CHASE.parent}@7"], "has no checkpoint of iteration 7"),
              (["--checkpoint", str(CHASE), "--mode", "viewer"], "needs a display"),
              (["--checkpoint", str(CHASE), "--out", str(tmp_path / "a.avi")], ".mp4 or a .gif"),
+             (["--checkpoint", str(CHASE), "--out", str(tmp_path / "a.mp4"), "--width", "641"], "must be even numbers"),
              ([], "give --checkpoint")]
     for args, message in cases:
         assert play.main(args) == 2
@@ -125,3 +126,41 @@ def test_eval_video_uses_the_same_clips(offscreen, tmp_path):
     import imageio.v3 as iio
 
     assert iio.imread(tmp_path / "trials.mp4", index=None).shape[0] == 2 * 6  # two trials of 0.2 s and a start
+
+
+def test_the_viewer_loop_steps_draws_the_overlay_and_stops_with_its_window(monkeypatch):
+    import contextlib
+
+    import mujoco
+    import mujoco.viewer
+
+    class Handle:  # mujoco.viewer's passive handle, without a window
+        def __init__(self, m, d):
+            self.cam, self.user_scn, self.frames, self.texts = mujoco.MjvCamera(), mujoco.MjvScene(m, 10), 0, []
+
+        def is_running(self):
+            return self.frames < 30
+
+        def lock(self):
+            return contextlib.nullcontext()
+
+        def set_texts(self, texts):
+            self.texts.append(texts)
+
+        def sync(self):
+            self.frames += 1
+
+    handles = []
+
+    @contextlib.contextmanager
+    def launch_passive(m, d):
+        handles.append(Handle(m, d))
+        yield handles[-1]
+
+    monkeypatch.setattr(mujoco.viewer, "launch_passive", launch_passive)
+    monkeypatch.setenv("DISPLAY", ":0")
+    cfg = play.PlayConfig(checkpoint=str(CHASE), ball=(1.0, 0.0), robot=(0.0, 0.0, 0.0), device="cpu")
+    assert play.play(cfg) is None
+    [handle] = handles
+    assert handle.frames == 30 and handle.cam.trackbodyid > 0
+    assert "command  v" in handle.texts[-1][2] and handle.user_scn.ngeom == 1  # the perceived ball, seen at 1 m

@@ -164,6 +164,9 @@ def prepare(cfg: PlayConfig) -> Session:
     if not viewer:
         out = Path(cfg.out) if cfg.out else default_out(path, ckpt)
         video.check_path(out, cfg.overwrite)
+        if not (0 < cfg.width <= 1280 and 0 < cfg.height <= 720 and cfg.width % 2 == 0 and cfg.height % 2 == 0):
+            raise ValueError(f"--width and --height must be even numbers within 1280 x 720, got {cfg.width} x "
+                             f"{cfg.height}")
         print(f"[play] rendering offscreen with {backend.offscreen()}", flush=True)
     env = StrikerEnv(eval_stage_config(ecfg, base, cfg.worlds))
     if start is not None:
@@ -206,7 +209,6 @@ def view(session: Session) -> None:
     import mujoco.viewer
 
     env, act, title = session.env, session.act, session.title
-
     data = mujoco.MjData(env.mjm)
     recorder = Recorder(env, 1)
     obs = env.reset()

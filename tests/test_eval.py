@@ -207,7 +207,12 @@ def test_small_grid_writes_metrics_heatmaps_and_summary_reproducibly(checkpoint,
 def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):
     base = ["--grid-step", "4", "--trials", "1", "--episode-s", "0.2", "--device", "cpu", "--out", str(tmp_path)]
     assert eval_main(["--checkpoint", str(checkpoint / "distill.pt"), *base]) == 2
-    assert "'distill' checkpoint" in capsys.readouterr().err
+    assert "is a 'distill' student, which acts from noisy perception: pass --noisy-perception" in capsys.readouterr().err
+    assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--noisy-perception", *base]) == 2
+    assert "--noisy-perception needs a student checkpoint" in capsys.readouterr().err
+    # a "student" with a teacher's observation size
+    assert eval_main(["--checkpoint", str(checkpoint / "distill.pt"), "--noisy-perception", *base]) == 2
+    assert "has num_obs = 101, but the evaluation needs 84" in capsys.readouterr().err
     assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--grid-y", "-5", "4", *base]) == 2
     assert "leaves the" in capsys.readouterr().err
 

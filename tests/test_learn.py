@@ -288,7 +288,7 @@ def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
     assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--sim.nworld", "0"]) == 2
     assert "sim.nworld must be >= 1" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="not implemented yet"):
-        cli_main(["--stage", "distill"])
+        cli_main(["--stage", "adapt"])
     with pytest.raises(SystemExit, match="unknown stage"):
         cli_main(["--stage", "dribble"])
 
@@ -314,6 +314,7 @@ def test_a_card_reproduces_an_evaluation_with_the_options_its_protocol_reads():
     assert eval_flags(c) == "--protocol grid --episode-s 20 --trials 50 --grid-step 1 --seed 0"
     assert eval_flags({**c, "protocol": "chase", "episode_s": 10.0}) == "--protocol chase --episode-s 10 --trials 50 --seed 0"
     assert eval_flags({**c, "protocol": "real"}) == "--protocol real --episode-s 20 --seed 0"  # 3 trials, fixed positions
+    assert eval_flags({**c, "noisy_perception": True}).endswith("--seed 0 --noisy-perception")  # a student's
 
 
 # --- the algorithm seam, storage and checkpoints ---------------------------------------------------
@@ -324,8 +325,8 @@ def test_the_stage_resolves_its_algorithm_and_ppo_through_the_interface_makes_th
     from warpkick.learn import algorithms
 
     assert algorithms.resolve(stages.stage("kick")) is PPO
-    with pytest.raises(ValueError, match="trains with 'dagger', which is not implemented yet"):
-        algorithms.resolve(stages.stage("distill"))
+    with pytest.raises(ValueError, match="trains with 'np3o', which is not implemented yet"):
+        algorithms.resolve(stages.stage("adapt"))
     cfg = stage_config("chase", "cpu")
     cfg.ppo = PPOConfig(actor_hidden=(32,), critic_hidden=(32,), init_noise_std=0.5, num_mini_batches=2,
                         num_learning_epochs=4, normalize_observations=False)

@@ -29,18 +29,25 @@ def test_the_four_stages_chain_and_name_what_they_use():
     assert chain == [None, "chase", "kick", "distill"]
     assert stages.stage("kick").warm_starts == ("chase", "kick") and stages.stage("chase").warm_starts == ("chase",)
     assert [s.algorithm for s in stages.STAGES.values()] == ["ppo", "ppo", "dagger", "np3o"]
-    assert stages.IMPLEMENTED == ("chase", "kick") and stages.evaluable() == ("chase", "kick")
+    assert stages.IMPLEMENTED == ("chase", "kick", "distill") and stages.evaluable() == ("chase", "kick", "distill")
     for s in stages.STAGES.values():
-        assert s.reward_column in rewards.STAGE_COLUMNS
+        assert s.reward_column in rewards.STAGE_COLUMNS or (s.reward_column is None and s.teachers)
         assert set(s.observations.values()) <= set(observations.GROUPS)
     assert stages.stage("distill").observations == {"actor": "history", "teacher": "teacher"}
     assert [s.noisy_perception for s in stages.STAGES.values()] == [False, False, True, True]
 
 
-def test_a_stage_scores_with_its_own_column():
-    for name in stages.IMPLEMENTED:
+def test_a_stage_scores_with_its_own_column_and_a_student_with_its_teachers():
+    for name in ("chase", "kick"):
         cfg = stage_config(name, "cpu")
         assert (step_weights(cfg, {}) == rewards.step_weights(name, cfg.sim.control_dt)).all()
+    student = stage_config("distill", "cpu")
+    for teacher in stages.stage("distill").teachers:
+        student.dagger.teacher_stage = teacher
+        assert (step_weights(student, {}) == rewards.step_weights(teacher, student.sim.control_dt)).all()
+    student.dagger.teacher_stage = ""
+    with pytest.raises(ValueError, match="its teacher is a 'chase' or 'kick' checkpoint, not 'unset'"):
+        step_weights(student, {})
     chase, kick = (dict(zip(rewards.TERM_NAMES, rewards.step_weights(c, 1.0))) for c in ("chase", "kick"))
     assert chase["feet_yaw"] == -1.0 and kick["feet_yaw"] == 0.0  # the columns differ; neither stands in for the other
 
@@ -48,10 +55,12 @@ def test_a_stage_scores_with_its_own_column():
 def test_an_unknown_stage_or_weight_column_is_refused():
     with pytest.raises(ValueError, match="unknown stage 'dribble'; stages: chase, kick, distill, adapt"):
         stages.stage("dribble")
-    with pytest.raises(ValueError, match="stage 'adapt' is not implemented yet; available: chase, kick"):
+    with pytest.raises(ValueError, match="stage 'adapt' is not implemented yet; available: chase, kick, distill"):
         stages.trainable("adapt")
     with pytest.raises(ValueError, match="not implemented yet"):
-        stage_config("distill", "cpu")
+        stage_config("adapt", "cpu")
+    with pytest.raises(ValueError, match="scores with its teacher's reward column but names no teachers"):
+        dataclasses.replace(stages.stage("distill"), teachers=())
     with pytest.raises(ValueError, match="no column for stage 'adapt'"):
         rewards.REWARD_TABLE[0].weight("adapt")  # no fallback onto another column
     with pytest.raises(ValueError, match="the reward table has no column 'dribble'"):

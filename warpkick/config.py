@@ -227,6 +227,66 @@ class PPOConfig:
 
 
 @dataclasses.dataclass
+class StudentConfig:
+    """The student network (paper: Student Policy), which `distill` trains and `adapt` refines: each frame
+    of the history, normalized, -> an embedding; a 1-D convolution over time -> a latent; [latent, newest
+    frame] -> MLP -> the actions' mean. The paper gives the history (50 frames), the 64-d latent and the
+    MLP; the embedding and the convolution's layers are this project's choice."""
+
+    frame_embedding: int = 32
+    """Features per frame (Linear + ELU) that the convolution reads as its channels."""
+    conv_channels: tuple[int, ...] = (32, 32, 32)
+    conv_kernels: tuple[int, ...] = (6, 4, 3)
+    conv_strides: tuple[int, ...] = (4, 2, 1)
+    """Conv1d layers over time (ELU after each). Over 50 frames these end in 3 positions that see frames
+    0-33, 8-41 and 16-49: every frame reaches the latent (layers that leave some out are refused)."""
+    latent_dim: int = 64
+    """The encoder's output: a linear map of the last layer's features (paper: 64)."""
+    hidden: tuple[int, ...] = (256, 256, 128)
+    """The MLP on [latent, newest normalized frame] (paper: 256-256-128)."""
+    init_noise_std: float = 0.135
+    """Std of the student's Gaussian around its mean (as the teachers'): DAgger's student acts with the
+    mean and, with the MSE loss, never changes it; N-P3O samples from it, the Gaussian NLL learns it."""
+
+
+@dataclasses.dataclass
+class DAggerConfig:
+    """Distillation by DAgger (Ross et al. 2011): the student acts, the frozen teacher labels every visited
+    state with its mean action from the privileged observation, the student regresses the labels of an
+    aggregation buffer on the device."""
+
+    teacher: Annotated[str, short("--teacher")] = ""
+    """The teacher's checkpoint (stage chase or kick). The CLI takes its task, scene, randomization,
+    control and physics (dt, substeps, solver) sections as this run's defaults, so the student practises
+    the teacher's task with its control settings; options given on the command line still override them."""
+    teacher_stage: str = ""
+    """The teacher checkpoint's stage, which the CLI records from --teacher: the student's episodes are
+    scored with that stage's column of the reward table (for the logs: DAgger learns from actions)."""
+    beta_start: float = 1.0
+    """beta: the probability that a world applies the teacher's action instead of the student's at a step
+    (Ross et al.'s mixture policy), at the first update."""
+    beta_end: float = 0.0
+    beta_anneal_iterations: int = 50
+    """beta falls linearly from beta_start to beta_end over this many updates, then stays there."""
+    buffer_size: int = 393216
+    """Labelled histories the aggregation buffer keeps on the device, the newest ones (FIFO): 4 iterations
+    of 4096 worlds x 24 steps, 6.6 GB; at least one iteration's."""
+    mini_batch_size: int = 8192
+    num_mini_batches: int = 24
+    """Gradient steps per update, on minibatches drawn from the whole buffer, each held sample once
+    before any is drawn again."""
+    learning_rate: float = 5e-4
+    """Adam's rate, fixed."""
+    max_grad_norm: float = 1.0
+    loss: Literal["mse", "gaussian_nll"] = "mse"
+    """The imitation loss on the teacher's mean action: the mean squared error of the student's mean, or
+    the negative log-likelihood of the teacher's action under the student's Gaussian (learns its std too)."""
+    normalize_observations: bool = True
+    """Learn an empirical normalizer of the student frames during distillation, as the teachers' PPO does
+    (updated with each step's newest frame, applied to every frame of the history), frozen in eval/export."""
+
+
+@dataclasses.dataclass
 class RunnerConfig:
     iterations: Annotated[int, short("--iterations")] = 1500
     steps_per_env: int = 24
@@ -258,6 +318,8 @@ class StageConfig:
     perception: PerceptionConfig = dataclasses.field(default_factory=PerceptionConfig)
     task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    student: StudentConfig = dataclasses.field(default_factory=StudentConfig)
+    dagger: DAggerConfig = dataclasses.field(default_factory=DAggerConfig)
     runner: RunnerConfig = dataclasses.field(default_factory=RunnerConfig)
 
     def to_dict(self) -> dict:
@@ -313,10 +375,16 @@ def stage_config(stage: str, device: str = "cuda") -> StageConfig:
         cfg.task.ball_velocity_min = -1.0
         cfg.task.ball_velocity_window_s = 2.0
         cfg.runner.iterations = 3000
+    if stage == "distill":
+        cfg.runner.iterations = 1000
     if not device.startswith("cuda"):
         cfg.sim.nworld = 32
         cfg.runner.iterations = 10
         cfg.runner.save_interval = 5
+        cfg.dagger.buffer_size = 8 * cfg.sim.nworld * cfg.runner.steps_per_env
+        cfg.dagger.mini_batch_size = 512
+        cfg.dagger.num_mini_batches = 8
+        cfg.dagger.beta_anneal_iterations = 5
     return cfg
 
 
@@ -358,6 +426,32 @@ def _non_finite(value, name: str) -> list[str]:
     if isinstance(value, (tuple, list)):
         return [p for v in value for p in _non_finite(v, name)]
     return [f"{name} = {value}"] if isinstance(value, float) and not math.isfinite(value) else []
+
+
+def dagger_problems(cfg: StageConfig) -> list[str]:
+    d, problems = cfg.dagger, []
+    if not d.teacher:
+        problems.append("dagger.teacher is not set: give --teacher CKPT (a chase or kick teacher checkpoint)")
+    if not (0.0 <= d.beta_end <= 1.0 and 0.0 <= d.beta_start <= 1.0):
+        problems.append(f"dagger.beta_start and dagger.beta_end must be probabilities, got {d.beta_start} and "
+                        f"{d.beta_end}")
+    if d.beta_anneal_iterations < 0:
+        problems.append(f"dagger.beta_anneal_iterations must be >= 0, got {d.beta_anneal_iterations}")
+    rollout = cfg.sim.nworld * cfg.runner.steps_per_env
+    if d.buffer_size < rollout:
+        problems.append(f"dagger.buffer_size = {d.buffer_size} must hold at least one iteration's samples "
+                        f"(nworld * steps_per_env = {rollout})")
+    if not 1 <= d.mini_batch_size <= d.buffer_size or d.num_mini_batches < 1:
+        problems.append(f"dagger.mini_batch_size must be in [1, buffer_size] and dagger.num_mini_batches >= 1, got "
+                        f"{d.mini_batch_size} and {d.num_mini_batches}")
+    if d.learning_rate <= 0 or d.max_grad_norm <= 0:
+        problems.append("dagger.learning_rate and dagger.max_grad_norm must be > 0")
+    s = cfg.student
+    if not len(s.conv_channels) == len(s.conv_kernels) == len(s.conv_strides) >= 1:
+        problems.append("student.conv_channels, conv_kernels and conv_strides must name the same layers (>= 1)")
+    if s.init_noise_std <= 0:
+        problems.append(f"student.init_noise_std must be > 0, got {s.init_noise_std}")
+    return problems
 
 
 def validate(cfg: StageConfig) -> None:
@@ -415,6 +509,8 @@ def validate(cfg: StageConfig) -> None:
     for value, name in ((ppo.learning_rate, "learning_rate"), (ppo.init_noise_std, "init_noise_std")):
         if not math.isfinite(value) or value <= 0:
             problems.append(f"ppo.{name} must be a positive number, got {value}")
+    if stages.stage(cfg.stage).algorithm == "dagger":
+        problems += dagger_problems(cfg)
     r = cfg.runner
     for name in ("iterations", "steps_per_env", "save_interval", "log_interval"):
         if getattr(r, name) < 1:

@@ -2,7 +2,8 @@
 
 Writes metrics.json (per position and overall, with the checkpoint, its config and commit),
 heatmaps.png (grid protocol), summary.md (side by side with the paper's tables) and optionally a GIF.
-Small runs for a CPU: `--grid-step 4 --trials 2`.
+Small runs for a CPU: `--grid-step 4 --trials 2`. A student (distill) is evaluated with
+`--noisy-perception`, its teacher without it on the same trials (same protocol, trials and seed).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import tyro
 
 from warpkick import quiet_warp
 from warpkick.eval import metrics, report
-from warpkick.eval.protocol import EvalConfig, run_trials
+from warpkick.eval.protocol import EvalConfig, check_perception, run_trials
 from warpkick.learn.checkpoint import (
     CheckpointError,
     all_finite,
@@ -58,6 +59,7 @@ def check_inputs(cfg: EvalConfig, paths: list[str], out: Path) -> None:
     checked_device(cfg.device)
     for path in paths:
         ckpt = load_checkpoint(path)
+        check_perception(cfg, path, ckpt["stage"])
         if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
             print(f"warning: {path} holds inf/NaN weights (a run that diverged): its actions are not finite, so "
                   "every trial fails and counts as a fall", file=sys.stderr)

@@ -39,10 +39,11 @@ import numpy as np
 import torch
 import tyro
 
-from warpkick import quiet_warp
+from warpkick import quiet_warp, stages
 from warpkick.config import StageConfig, variant_config
-from warpkick.eval.protocol import load_policy
 from warpkick.kernels import observations, rewards
+from warpkick.learn.checkpoint import check_compatible, load_checkpoint
+from warpkick.learn.modules import build_policy
 from warpkick.sim.core import resolve_device, torch_view
 from warpkick.sim.env import StrikerEnv
 
@@ -191,9 +192,16 @@ def mean_value(step_rewards: torch.Tensor, dones: torch.Tensor, gamma: float) ->
 
 
 def driver_policy(path: str, stochastic: bool, device: torch.device):
-    from warpkick.eval.protocol import EvalConfig
-
-    ckpt, policy, normalizer = load_policy(path, EvalConfig(), device)
+    """A teacher (a PPO checkpoint: its Gaussian) that drives the rollouts."""
+    ckpt = load_checkpoint(path, device)
+    teachers = tuple(name for name, s in stages.STAGES.items() if s.algorithm == "ppo")
+    check_compatible(ckpt, path, stages=teachers, purpose="the landscape's driver",
+                     shapes={"num_obs": observations.TEACHER_DIM, "num_actions": StrikerEnv.num_actions})
+    policy, normalizer = build_policy(StageConfig.from_dict(ckpt["config"]), observations.TEACHER_DIM,
+                                      StrikerEnv.num_actions)
+    policy.load_state_dict(ckpt["policy"])
+    normalizer.load_state_dict(ckpt["normalizer"])
+    policy, normalizer = policy.to(device).eval(), normalizer.to(device).eval()
 
     def act(obs: torch.Tensor, mean: torch.Tensor | None = None) -> torch.Tensor:
         """The driver's action (or `mean` in its place) with its exploration noise when stochastic."""

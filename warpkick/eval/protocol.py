@@ -10,8 +10,11 @@
 
 A trial ends at its first fall, when the ball leaves the field, or after `episode_s` (no pushes, no
 ball disturbances; the robot's dynamics are nominal unless `randomize`; the actuation delay is the
-one the policy was trained with, always). A fixed seed gives the same
-trials. The policy acts deterministically (the Gaussian's mean).
+one the policy was trained with, always). A fixed seed gives the same trials, for a teacher and for a
+student of it alike (the student's run inherits its teacher's task, scene and physics), so their rows
+compare. The policy acts deterministically (the Gaussian's mean), on the observation group its stage
+reads: a teacher the true state (`teacher`), a student its history of noisy perception (`history`,
+which needs `--noisy-perception`, so every result says which it measured).
 """
 
 from __future__ import annotations
@@ -27,9 +30,8 @@ import warp as wp
 from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels import evaluation
-from warpkick.kernels.observations import TEACHER_DIM
-from warpkick.learn.checkpoint import check_compatible, load_checkpoint
-from warpkick.learn.modules import build_policy
+from warpkick.learn import policy as policies
+from warpkick.learn.checkpoint import CheckpointError, load_checkpoint
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
@@ -55,6 +57,9 @@ class EvalConfig:
     episode_s: float = 20.0
     """Time limit of a trial [s] (chase: 10 s, the criterion's horizon)."""
     seed: int = 0
+    noisy_perception: bool = False
+    """Evaluate students (distill), which act from the noisy, 10 Hz, field-of-view-limited ball and the
+    noisy goal: required for a student checkpoint, refused for a teacher (which reads the true state)."""
     randomize: bool = False
     """Domain-randomize the robot's dynamics as in training (pushes stay off)."""
     device: str = "auto"
@@ -77,7 +82,7 @@ def eval_flags(c: dict) -> str:
         flags += f" --trials {c['trials']} --grid-step {c['grid_step']:g}"
     elif c["protocol"] == "chase":
         flags += f" --trials {c['trials']}"
-    return flags + f" --seed {c['seed']}"
+    return flags + f" --seed {c['seed']}" + (" --noisy-perception" if c.get("noisy_perception") else "")
 
 
 @dataclasses.dataclass
@@ -151,21 +156,30 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
     return stage_cfg
 
 
-def load_policy(path: str, cfg: EvalConfig, device: torch.device):
-    ckpt = load_checkpoint(path, device)
-    check_compatible(ckpt, path, stages=stages.evaluable(), purpose="the evaluation",
-                     shapes={"num_obs": TEACHER_DIM, "num_actions": 23})
-    stage_cfg = StageConfig.from_dict(ckpt["config"])
-    policy, normalizer = build_policy(stage_cfg, ckpt["shapes"]["num_obs"], ckpt["shapes"]["num_actions"])
-    policy.load_state_dict(ckpt["policy"])
-    normalizer.load_state_dict(ckpt["normalizer"])
-    return ckpt, policy.to(device).eval(), normalizer.to(device).eval()
+def check_perception(cfg: EvalConfig, path: str, stage: str) -> None:
+    """Refuse a student without --noisy-perception and a teacher with it."""
+    noisy = stages.stage(stage).noisy_perception
+    if noisy and not cfg.noisy_perception:
+        raise CheckpointError(f"{path} is a {stage!r} student, which acts from noisy perception: pass "
+                              "--noisy-perception")
+    if cfg.noisy_perception and not noisy:
+        raise CheckpointError(f"{path} is a {stage!r} teacher, which observes the true ball and goal; "
+                              "--noisy-perception needs a student checkpoint (stage distill); evaluate teachers "
+                              "without it")
+
+
+def load_policy(path: str, cfg: EvalConfig, device: torch.device) -> tuple[dict, torch.nn.Module, str]:
+    """The checkpoint, its deterministic policy on `device` and the observation group it reads."""
+    ckpt = load_checkpoint(path)
+    policy = policies.load_policy(path, stages=stages.evaluable(), purpose="the evaluation")
+    check_perception(cfg, path, ckpt["stage"])
+    return ckpt, policy.module.to(device), stages.stage(ckpt["stage"]).observations["actor"]
 
 
 def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     """Evaluate one checkpoint; returns the per-trial record and what is needed to report it."""
     device = torch.device(resolve_device(cfg.device))
-    ckpt, policy, normalizer = load_policy(path, cfg, device)
+    ckpt, policy, group = load_policy(path, cfg, device)
     base = protocol_stage_config(cfg, ckpt)
     trials = make_trials(cfg, base)
     n = len(trials.position)
@@ -173,7 +187,7 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     env = StrikerEnv(stage_cfg)
     if cfg.protocol != "chase":
         env.fix_placements(trials.ball_xy, trials.robot_pose)
-    obs = env.reset()
+    env.reset()
     record = evaluation.start(n, env.device)
     horizon = env.steps(cfg.episode_s)
     goal = wp.vec2(stage_cfg.scene.goal_x, 0.0)
@@ -181,7 +195,7 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     t0 = time.time()
     with torch.no_grad():
         for step in range(1, horizon + 1):
-            obs, _, _, _ = env.step(policy.act_inference(normalizer(obs)))
+            env.step(policy(env.observations[group]))
             evaluation.accumulate(env.state, goal, step, stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window,
                                   cfg.near_distance, record)
             if record_worlds:

@@ -1,13 +1,15 @@
-"""Train a stage: `python -m warpkick.learn --stage chase` (then `--stage kick --init CKPT`).
+"""Train a stage: `python -m warpkick.learn --stage chase` (then `--stage kick --init CKPT`, and the
+student: `--stage distill --teacher CKPT`, from a chase or kick teacher).
 
 Every field of `warpkick.config.StageConfig` is an option (`--help` lists them with their docs), e.g.
 `--sim.nworld 8192 --runner.max-minutes 20 --task.reward-weights ball_velocity 5.0`; `--init`,
 `--resume`, `--max-minutes`, `--iterations`, `--nworld`, `--device` and `--overwrite` are short for
 `--runner.init`, `--runner.resume`, `--runner.max-minutes`, `--runner.iterations`, `--sim.nworld`,
-`--sim.device` and `--runner.overwrite` (tyro aliases, declared on the fields). The stages are those
-of `warpkick.stages`; `distill` and `adapt` are not implemented yet. The device is CUDA when there is
-one, else the CPU with a small configuration that checks in minutes that everything runs (a smoke
-run; it trains no policy).
+`--sim.device` and `--runner.overwrite` (tyro aliases, declared on the fields); `--teacher` is
+`--dagger.teacher`. The stages are those of `warpkick.stages`; `adapt` is not implemented yet. The
+device is CUDA when there is one, else the CPU with a small configuration that checks in minutes that
+everything runs (a smoke run; it trains no teacher). `--teacher CKPT` makes the teacher's task,
+scene, randomization, control and physics the run's defaults (`learn.teacher.inherit`).
 
 `--resume CKPT` continues the run of CKPT with its own config: only the options given here change it
 (each change is printed and recorded in the new run's parent.json), and it writes a new run folder.
@@ -52,16 +54,23 @@ def parse_config(argv: list[str]) -> StageConfig:
     and the options. A ValueError (CheckpointError) says what is wrong with them."""
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--stage", default="chase")
-    pre.add_argument("--sim.device", *(k for k, v in short_forms().items() if v == "sim.device"), dest="device",
-                     default="auto")
+    for field, dest in (("sim.device", "device"), ("dagger.teacher", "teacher"), ("runner.resume", "resume")):
+        pre.add_argument(f"--{field}", *(k for k, v in short_forms().items() if v == field), dest=dest, default="")
     known, _ = pre.parse_known_args(argv)
     try:
-        stages.trainable(known.stage)
+        stage = stages.trainable(known.stage)
     except ValueError as e:
         raise SystemExit(str(e)) from None
     from warpkick.sim.core import checked_device
 
-    defaults = stage_config(known.stage, checked_device(known.device))
+    defaults = stage_config(known.stage, checked_device(known.device or "auto"))
+    if stage.teachers and not known.resume:  # a resumed run's config already holds what its teacher set
+        from warpkick.learn import teacher
+
+        if not known.teacher:
+            raise ValueError(f"--stage {known.stage} learns from a teacher: give --teacher CKPT (a "
+                             f"{' or '.join(stage.teachers)} checkpoint)")
+        defaults = teacher.inherit(defaults, known.teacher, load_checkpoint(known.teacher))
     cfg = tyro.cli(StageConfig, default=defaults, args=argv, description=__doc__)
     if cfg.runner.resume:
         cfg = resumed_config(cfg, given_fields(argv), load_checkpoint(cfg.runner.resume))

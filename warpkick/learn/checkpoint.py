@@ -1,8 +1,8 @@
 """Checkpoints: written atomically, checked on load against the stage and shapes that will use them.
 
 Format 2 records every network of the stage's algorithm (`networks`: its input group, input shape,
-hidden sizes and output shape, from `learn.algorithms`) beside the teacher's `shapes` of format 1
-(`num_obs`, `num_critic_obs`, `num_actions`), which it keeps for the readers of those. A format-1
+hidden sizes and output shape, from `learn.algorithms`) beside the `shapes` of format 1 (`num_obs`,
+`num_actions` and, with a critic, `num_critic_obs`), which it keeps for the readers of those. A format-1
 checkpoint (a PPO teacher) loads with its networks reconstructed from its shapes and config.
 """
 
@@ -142,10 +142,13 @@ def teacher_networks(ckpt: dict) -> dict:
     return out
 
 
-def teacher_shapes(networks: dict) -> dict[str, int]:
-    """Format 1's `shapes` of a teacher's networks."""
-    return {"num_obs": networks["actor"]["input_shape"][0], "num_critic_obs": networks["critic"]["input_shape"][0],
-            "num_actions": networks["actor"]["output_shape"][0]}
+def format1_shapes(networks: dict) -> dict[str, int]:
+    """Format 1's `shapes` of a stage's networks: the actor's observation size (a frame's, for a history),
+    its actions and, where there is a critic, the critic's observation size."""
+    shapes = {"num_obs": networks["actor"]["input_shape"][-1], "num_actions": networks["actor"]["output_shape"][0]}
+    if "critic" in networks:
+        shapes["num_critic_obs"] = networks["critic"]["input_shape"][0]
+    return shapes
 
 
 def check_compatible(ckpt: dict, path: str | Path, *, stages: tuple[str, ...], purpose: str,

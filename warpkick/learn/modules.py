@@ -1,4 +1,5 @@
-"""Networks: the teacher actor-critic (MLPs on the privileged state) and the empirical normalizer."""
+"""Networks: the teacher actor-critic (MLPs on the privileged state), the student (a 1-D convolution
+over its history of frames) and the empirical normalizer."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
-from warpkick.config import StageConfig
+from warpkick.config import StageConfig, StudentConfig
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation: type[nn.Module] = nn.ELU) -> nn.Sequential:
@@ -85,3 +86,65 @@ def build_policy(cfg: StageConfig, num_obs: int, num_actions: int) -> tuple[Acto
                          cfg.ppo.init_noise_std)
     normalizer = EmpiricalNormalization(num_obs) if cfg.ppo.normalize_observations else nn.Identity()
     return policy, normalizer
+
+
+def conv_receptive_fields(length: int, kernels: tuple[int, ...], strides: tuple[int, ...]) -> list[range]:
+    """The input positions (frames) each output position of stacked valid Conv1d layers sees."""
+    fields = [range(t, t + 1) for t in range(length)]
+    for k, s in zip(kernels, strides):
+        positions = (len(fields) - k) // s + 1
+        if positions < 1:
+            raise ValueError(f"a Conv1d layer of kernel {k} needs {k} positions, its input has {len(fields)}")
+        fields = [range(fields[p * s].start, fields[p * s + k - 1].stop) for p in range(positions)]
+    return fields
+
+
+class Student(nn.Module):
+    """The student policy: a history of normalized frames (batch, H, F), oldest first, -> the actions'
+    mean (batch, A). Each frame is embedded, a Conv1d encoder runs over time (channels = the embedding,
+    so the history is transposed to (batch, E, H), never reshaped) to a latent, and an MLP reads
+    [latent, newest frame]. A state-independent log-std makes it a Gaussian policy (as the teacher's)."""
+
+    def __init__(self, frame_dim: int, history_length: int, num_actions: int, cfg: StudentConfig):
+        super().__init__()
+        fields = conv_receptive_fields(history_length, cfg.conv_kernels, cfg.conv_strides)
+        seen = set().union(*fields)
+        if len(seen) != history_length:
+            missing = sorted(set(range(history_length)) - seen)
+            raise ValueError(f"the student's Conv1d layers (kernels {cfg.conv_kernels}, strides {cfg.conv_strides}) "
+                             f"never see frames {missing} of the {history_length}: choose layers that cover them")
+        self.history_length = history_length
+        self.embed = nn.Sequential(nn.Linear(frame_dim, cfg.frame_embedding), nn.ELU())
+        layers: list[nn.Module] = []
+        channels = (cfg.frame_embedding, *cfg.conv_channels)
+        for (c_in, c_out), k, s in zip(itertools.pairwise(channels), cfg.conv_kernels, cfg.conv_strides):
+            layers += [nn.Conv1d(c_in, c_out, k, stride=s), nn.ELU()]
+        self.conv = nn.Sequential(*layers)
+        self.project = nn.Linear(channels[-1] * len(fields), cfg.latent_dim)
+        self.mlp = mlp(cfg.latent_dim + frame_dim, cfg.hidden, num_actions)
+        self.log_std = nn.Parameter(torch.full((num_actions,), float(torch.log(torch.tensor(cfg.init_noise_std)))))
+
+    def encode_time(self, history: torch.Tensor) -> torch.Tensor:
+        """The convolution's output (batch, channels, positions): position p sees the frames of its
+        receptive field (`conv_receptive_fields`)."""
+        return self.conv(self.embed(history).transpose(1, 2))
+
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        latent = self.project(self.encode_time(history).flatten(1))
+        return self.mlp(torch.cat([latent, history[:, -1]], dim=-1))
+
+    def distribution(self, history: torch.Tensor) -> Normal:
+        mean = self(history)
+        return Normal(mean, self.log_std.exp().expand_as(mean), validate_args=False)
+
+    @property
+    def action_std(self) -> torch.Tensor:
+        return self.log_std.exp()
+
+
+def build_student(cfg: StageConfig, frame_dim: int, history_length: int,
+                  num_actions: int) -> tuple[Student, nn.Module]:
+    """The student and its normalizer of frames (applied to each frame of a history)."""
+    student = Student(frame_dim, history_length, num_actions, cfg.student)
+    normalizer = EmpiricalNormalization(frame_dim) if cfg.dagger.normalize_observations else nn.Identity()
+    return student, normalizer

@@ -4,9 +4,9 @@ exported to TorchScript and ONNX with everything a runtime needs to drive the T1
 A policy maps what it observes to the 23 joint actions, deterministically (the Gaussian's mean):
 - a teacher (`chase`, `kick`): the frozen observation normalizer and the actor MLP, reading one
   `TEACHER_LAYOUT` vector: input `observation`, (batch, TEACHER_DIM).
-- a student (`distill`, `adapt`; not trained yet) reads its last `HISTORY_LENGTH` `STUDENT_LAYOUT`
-  frames, oldest first: input `history`, (batch, 50, STUDENT_DIM). Its network goes into `BUILDERS`
-  beside the teacher's; metadata, export and the deploy runtime already handle a history input.
+- a student (`distill`): the frozen normalizer of frames and the Conv1d student network
+  (`modules.Student`), reading its last `HISTORY_LENGTH` `STUDENT_LAYOUT` frames, oldest first:
+  input `history`, (batch, 50, STUDENT_DIM).
 
 The exported files carry `PolicyMetadata` as JSON (TorchScript: the extra file `warpkick_policy.json`;
 ONNX: the metadata property `warpkick_policy`), so `read_metadata(path)` needs nothing but the file:
@@ -35,7 +35,7 @@ from torch import nn
 from warpkick.config import StageConfig
 from warpkick.kernels import observations
 from warpkick.learn.checkpoint import CheckpointError, check_compatible, current_commit, load_checkpoint
-from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
+from warpkick.learn.modules import ActorCritic, EmpiricalNormalization, Student
 from warpkick.sim import t1
 
 FORMAT = "warpkick-policy/1"
@@ -147,13 +147,39 @@ def build_teacher(ckpt: dict, cfg: StageConfig) -> nn.Module:
     actor_critic = ActorCritic(shapes["num_obs"], shapes["num_critic_obs"], shapes["num_actions"],
                                cfg.ppo.actor_hidden, cfg.ppo.critic_hidden, cfg.ppo.init_noise_std)
     actor_critic.load_state_dict(ckpt["policy"])
-    if cfg.ppo.normalize_observations:
-        normalizer = EmpiricalNormalization(shapes["num_obs"])
-        normalizer.load_state_dict(ckpt["normalizer"])
-        mean, std = normalizer.mean, normalizer.std
-    else:
-        mean, std = torch.zeros(shapes["num_obs"]), torch.ones(shapes["num_obs"])
+    mean, std = frozen_normalizer(ckpt, shapes["num_obs"], cfg.ppo.normalize_observations)
     return NormalizedActor(actor_critic.actor, mean, std).eval()
+
+
+class NormalizedStudent(nn.Module):
+    """A student as deployed: the frozen normalizer applied to every frame, then the student network."""
+
+    def __init__(self, student: Student, mean: torch.Tensor, std: torch.Tensor):
+        super().__init__()
+        self.student = student
+        self.register_buffer("mean", mean.detach().clone())
+        self.register_buffer("std", std.detach().clone())
+
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        return self.student((history - self.mean) / self.std)
+
+
+def frozen_normalizer(ckpt: dict, dim: int, enabled: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """The mean and std of a checkpoint's empirical normalizer (zeros and ones without one)."""
+    if not enabled:
+        return torch.zeros(dim), torch.ones(dim)
+    normalizer = EmpiricalNormalization(dim)
+    normalizer.load_state_dict(ckpt["normalizer"])
+    return normalizer.mean, normalizer.std
+
+
+def build_student(ckpt: dict, cfg: StageConfig) -> nn.Module:
+    shapes = ckpt["shapes"]
+    history_length, frame_dim = ckpt["networks"]["actor"]["input_shape"]
+    student = Student(frame_dim, history_length, shapes["num_actions"], cfg.student)
+    student.load_state_dict(ckpt["policy"])
+    mean, std = frozen_normalizer(ckpt, frame_dim, cfg.dagger.normalize_observations)
+    return NormalizedStudent(student, mean, std).eval()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,6 +193,7 @@ class PolicyKind:
 BUILDERS: dict[str, PolicyKind] = {
     "chase": PolicyKind(build_teacher, observations.TEACHER_LAYOUT, "observation", 1),
     "kick": PolicyKind(build_teacher, observations.TEACHER_LAYOUT, "observation", 1),
+    "distill": PolicyKind(build_student, observations.STUDENT_LAYOUT, "history", observations.HISTORY_LENGTH),
 }
 
 
@@ -214,6 +241,9 @@ def load_policy(path: str | Path, stages: tuple[str, ...] | None = None, purpose
     dim = sum(d for _, d, _, _ in kind.layout)
     check_compatible(ckpt, path, stages=stages, purpose=purpose,
                      shapes={"num_obs": dim, "num_actions": t1.NUM_JOINTS})
+    history = ckpt["networks"]["actor"]["input_shape"][:-1]
+    if kind.input_name == "history" and history != [kind.history_length]:
+        raise CheckpointError(f"{path} reads a history of {history} frames, but {purpose} needs {kind.history_length}")
     module = kind.build(ckpt, StageConfig.from_dict(ckpt["config"]))
     return Policy(module, make_metadata(ckpt, path, kind))
 

@@ -1,7 +1,8 @@
 """The on-policy runner: rollouts on the device, updates, logs, checkpoints, resume, time budget.
 
-The stage (`warpkick.stages`) names the algorithm (`warpkick.learn.algorithms`: PPO for the teachers)
-and what its networks read; the runner drives it through the algorithm interface. One iteration =
+The stage (`warpkick.stages`) names the algorithm (`warpkick.learn.algorithms`: PPO for the teachers,
+DAgger for the student) and what its networks read; the runner drives it through the algorithm
+interface. A taught stage's teacher (`learn.teacher`) is checked with the other inputs. One iteration =
 `steps_per_env` env steps of every world (no host copies inside), one update, then one small read of
 the episode statistics. Logs go to TensorBoard and to `metrics.jsonl` in the
 run folder; `checkpoint.pt` there is rewritten atomically every `save_interval` iterations, at the end,
@@ -27,7 +28,7 @@ import torch
 from warpkick import stages
 from warpkick.config import StageConfig, stage_config, validate
 from warpkick.kernels.rewards import TERM_NAMES
-from warpkick.learn import algorithms, run_folder
+from warpkick.learn import algorithms, run_folder, teacher
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.ppo import LR_MIN
 from warpkick.learn.checkpoint import (
@@ -35,11 +36,11 @@ from warpkick.learn.checkpoint import (
     all_finite,
     check_compatible,
     current_commit,
+    format1_shapes,
     hardware_name,
     load_checkpoint,
     remove_orphans,
     save_checkpoint,
-    teacher_shapes,
 )
 from warpkick.learn.resume import continue_metrics, describe, lineage, resumed_run_name
 from warpkick.sim.core import checked_device
@@ -92,6 +93,15 @@ def smoke_run_note(stage: str, iterations: int, nworld: int, steps_per_env: int,
              "--protocol chase --episode-s 10 --trials 64 --device cpu")]
 
 
+def student_note(cfg: StageConfig, path: Path) -> str:
+    """How to evaluate a student beside its teacher, on the same trials."""
+    protocol = "--protocol chase --episode-s 10 --trials 256" if cfg.dagger.teacher_stage == "chase" else \
+        "--protocol grid --trials 50"
+    return (f"[{cfg.stage}] next: evaluate the student under noisy perception, python -m warpkick.eval --checkpoint "
+            f"{path} {protocol} --noisy-perception, and its teacher on the same trials without it: --checkpoint "
+            f"{cfg.dagger.teacher} {protocol}")
+
+
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
     """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
     there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
@@ -110,10 +120,12 @@ class Runner:
         # what checkpoints record and loads check: every network, and format 1's teacher shapes
         self.networks = algorithms.networks_for(cfg, self.stage, StrikerEnv.observation_shapes,
                                                 StrikerEnv.num_actions)
-        self.shapes = teacher_shapes(self.networks)
+        self.shapes = format1_shapes(self.networks)
         # every refusal comes before the env is built (seconds on a CPU) and before anything is written
         parent = self._load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
         warm = self._load(r.init, self.stage.warm_starts, f"warm-starting {cfg.stage!r}") if r.init else None
+        if self.stage.teachers:  # refused here if it does not fit; its algorithm loads it
+            teacher.load(cfg, self.stage, resumed=parent)
         if parent and parent["iteration"] >= r.iterations:
             raise ValueError(f"{r.resume} is at iteration {parent['iteration']}; raise --runner.iterations above it "
                              "to continue")
@@ -240,7 +252,9 @@ class Runner:
         if self.lr_floor_updates:
             print(f"[{cfg.stage}] the learning rate sat at the KL rule's floor ({LR_MIN:g}) after "
                   f"{self.lr_floor_updates} of this session's updates", flush=True)
-        if self.device.type == "cpu":
+        if self.stage.teachers:
+            print(student_note(cfg, path), flush=True)
+        elif self.device.type == "cpu":
             for line in smoke_run_note(cfg.stage, self.iteration - start_iteration, self.env.nworld,
                                        cfg.runner.steps_per_env, last):
                 print(line, flush=True)
@@ -330,5 +344,7 @@ class Runner:
         return (f"[{self.cfg.stage}] it {self.iteration}/{self.cfg.runner.iterations} "
                 f"| {row['perf/env_steps_per_s'] / 1e3:.1f}k steps/s (update {row['perf/update_s']:.2f}s) "
                 f"| r/step {row['train/mean_step_reward']:.3f} | {ep} | std {row['policy/action_std']:.2f} "
-                f"lr {row['policy/learning_rate']:.1e}" + (f" | {bad} bad world-steps" if bad else "")
+                f"lr {row['policy/learning_rate']:.1e}"
+                + (f" | imitation {row['loss/imitation']:.4f} beta {row['dagger/beta']:.2f}" if "dagger/beta" in row
+                   else "") + (f" | {bad} bad world-steps" if bad else "")
                 + f" | ETA {format_duration(eta_s)}")

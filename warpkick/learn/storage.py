@@ -71,3 +71,46 @@ class RolloutStorage:
             for i in range(num_mini_batches):
                 idx = perm[i * size:(i + 1) * size]
                 yield {k: v[idx] for k, v in flat.items()}
+
+
+class AggregationBuffer:
+    """DAgger's aggregated dataset on the learner's device: named fields of the newest `capacity`
+    samples (a ring: once full, each new sample replaces the oldest one), and minibatches drawn from
+    all it holds, uniformly: every held sample once, in random order, before any is drawn again."""
+
+    def __init__(self, capacity: int, fields: dict[str, tuple[int, ...]], device: torch.device):
+        self.capacity, self.device = capacity, device
+        self.fields = dict(fields)
+        self.data = {name: torch.zeros(capacity, *shape, device=device) for name, shape in fields.items()}
+        self.size = 0
+        self.head = 0
+        self._offsets = torch.zeros(0, dtype=torch.long, device=device)
+
+    def __getitem__(self, name: str) -> torch.Tensor:
+        return self.data[name][:self.size]
+
+    def add(self, **values: torch.Tensor) -> None:
+        """A batch of samples of every declared field, each (n, *shape)."""
+        if values.keys() != self.fields.keys():
+            raise ValueError(f"samples must give every field: {sorted(self.fields)}, got {sorted(values)}")
+        n = next(iter(values.values())).shape[0]
+        if n > self.capacity:
+            raise ValueError(f"{n} samples do not fit a buffer of {self.capacity}")
+        if len(self._offsets) != n:
+            self._offsets = torch.arange(n, device=self.device)
+        slots = (self._offsets + self.head) % self.capacity
+        for name, value in values.items():
+            self.data[name].index_copy_(0, slots, value)
+        self.head = (self.head + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def minibatches(self, names: tuple[str, ...], batch_size: int, count: int) -> Iterator[dict[str, torch.Tensor]]:
+        """`count` minibatches of `batch_size` samples: the held samples in random orders, one after another."""
+        if self.size == 0:
+            raise RuntimeError("the aggregation buffer is empty: add samples before drawing minibatches")
+        needed = batch_size * count
+        passes = -(-needed // self.size)
+        order = torch.cat([torch.randperm(self.size, device=self.device) for _ in range(passes)])[:needed]
+        for i in range(count):
+            idx = order[i * batch_size:(i + 1) * batch_size]
+            yield {k: self.data[k][idx] for k in names}

@@ -122,7 +122,8 @@ class StrikerTask:
 
 def step_weights(cfg: StageConfig, overrides: dict[str, float]) -> np.ndarray:
     """Per-step weights of a stage config: its stage's column of the reward table, with `overrides`."""
-    return rewards.step_weights(stages.stage(cfg.stage).reward_column, cfg.sim.control_dt, overrides)
+    column = stages.stage(cfg.stage).scored_column(cfg.dagger.teacher_stage)
+    return rewards.step_weights(column, cfg.sim.control_dt, overrides)
 
 
 def reward_params(cfg: StageConfig) -> rewards.RewardParams:

@@ -10,7 +10,7 @@ stats say whether everything stayed finite (`finite`) and what to log (`logged()
 and `load_state_dict(state, warm_start)` are what a checkpoint holds of it (networks, normalizers,
 optimizer, learning rate), and the class's `networks_for(...)` every network's input group and
 shapes, which checkpoints record and loads check. A stage names its algorithm (`stages.Stage.algorithm`);
-`ppo` trains the teachers, `dagger` (distill) and `np3o` (adapt) will sit beside it.
+`ppo` trains the teachers, `dagger` the student (distill); `np3o` (adapt) will sit beside them.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from typing import Protocol, runtime_checkable
 import torch
 
 from warpkick.config import StageConfig
+from warpkick.learn.algorithms.dagger import DAgger
 from warpkick.learn.algorithms.ppo import PPO
 from warpkick.stages import Stage
 
@@ -61,7 +62,7 @@ class Algorithm(Protocol):
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None: ...
 
 
-ALGORITHMS: dict[str, type] = {"ppo": PPO}
+ALGORITHMS: dict[str, type] = {"ppo": PPO, "dagger": DAgger}
 
 
 def resolve(stage: Stage) -> type:

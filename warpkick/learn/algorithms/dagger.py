@@ -1,0 +1,198 @@
+"""DAgger (Ross et al. 2011): the student's algorithm (stage `distill`), reading top to bottom.
+
+At every step of the rollout the student (a Conv1d over its history of noisy frames, `modules.Student`)
+and the frozen teacher (on the privileged observation) both act; each world applies the teacher's
+action with probability beta and the student's otherwise (the mixture policy), and the teacher's mean
+action labels the state whoever acted. The labelled histories go into an aggregation buffer on the
+device (`storage.AggregationBuffer`: the newest `buffer_size` of them), and each update regresses the
+student's mean onto the labels of minibatches drawn from the whole buffer (MSE, or the Gaussian NLL
+that also learns the student's std). beta anneals linearly from `beta_start` to `beta_end`: at 1 the
+rollout is the teacher's own, at 0 the student drives and the episode statistics are its own.
+
+The normalizer of student frames learns from each step's newest frame (every frame of a history was
+the newest once) and normalizes every frame of the histories, stored raw: an update normalizes them
+with the statistics the student will act with. The logged action MSE per joint group is the student's
+error on the rollout's states, measured when it acted (before the update learns them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+import torch
+from torch import nn
+
+from warpkick.config import DAggerConfig, StageConfig
+from warpkick.learn import teacher as teachers
+from warpkick.learn.modules import EmpiricalNormalization, Student, build_student
+from warpkick.learn.storage import AggregationBuffer, RolloutStorage
+from warpkick.sim import t1
+from warpkick.stages import Stage
+
+if TYPE_CHECKING:
+    from warpkick.learn.algorithms import EnvStep
+
+JOINT_GROUPS = {
+    "legs": tuple(n for n in t1.JOINT_NAMES if "Hip" in n or "Knee" in n or "Ankle" in n),
+    "waist": ("Waist",),
+    "arms": tuple(n for n in t1.JOINT_NAMES if "Shoulder" in n or "Elbow" in n),
+    "head": t1.HEAD_JOINTS,
+}
+assert sorted(n for g in JOINT_GROUPS.values() for n in g) == sorted(t1.JOINT_NAMES)
+
+
+def beta_at(cfg: DAggerConfig, update: int) -> float:
+    """beta for the rollout before update number `update` (0-based): linear, then constant."""
+    if update >= cfg.beta_anneal_iterations:
+        return cfg.beta_end
+    return cfg.beta_start + (cfg.beta_end - cfg.beta_start) * update / cfg.beta_anneal_iterations
+
+
+def imitation_loss(kind: str, dist: torch.distributions.Normal, labels: torch.Tensor) -> torch.Tensor:
+    if kind == "mse":
+        return (dist.mean - labels).square().mean()
+    return -dist.log_prob(labels).sum(-1).mean()
+
+
+@dataclasses.dataclass
+class UpdateStats:
+    imitation: float
+    learning_rate: float
+    action_std: float
+    beta: float
+    teacher_fraction: float
+    action_mse: dict[str, float]
+    buffer_samples: int
+    finite: bool
+
+    def logged(self) -> dict[str, float]:
+        return {"loss/imitation": self.imitation, "policy/learning_rate": self.learning_rate,
+                "policy/action_std": self.action_std, "dagger/beta": self.beta,
+                "dagger/teacher_fraction": self.teacher_fraction, "dagger/buffer_samples": self.buffer_samples,
+                **{f"dagger/action_mse/{group}": v for group, v in self.action_mse.items()}}
+
+
+class DAgger:
+    def __init__(self, student: Student, normalizer: nn.Module, teacher: nn.Module, teacher_identity: dict,
+                 cfg: DAggerConfig, storage: RolloutStorage, buffer: AggregationBuffer):
+        self.student, self.normalizer, self.teacher = student, normalizer.eval(), teacher.eval()
+        self.teacher.requires_grad_(False)
+        self.teacher_identity = teacher_identity
+        self.cfg = cfg
+        self.storage, self.buffer = storage, buffer
+        self.device = storage.device
+        self.optimizer = torch.optim.Adam(student.parameters(), lr=cfg.learning_rate, fused=True)
+        self.updates = 0
+        self.group_index = {g: torch.tensor([t1.JOINT_NAMES.index(n) for n in names], device=self.device)
+                            for g, names in JOINT_GROUPS.items()}
+        self._pending: tuple | None = None
+
+    # --- built for a stage ---------------------------------------------------------------------------
+
+    @staticmethod
+    def groups(stage: Stage) -> tuple[str, str]:
+        """The student's observation group (a history of frames) and the teacher's."""
+        student, teacher = stage.observations.get("actor"), stage.observations.get("teacher")
+        if student is None or teacher is None:
+            raise ValueError(f"DAgger needs an `actor` (student) and a `teacher` observation group; stage "
+                             f"{stage.name!r} gives {stage.observations}")
+        return student, teacher
+
+    @classmethod
+    def networks_for(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]],
+                     num_actions: int) -> dict:
+        group, _ = cls.groups(stage)
+        s = cfg.student
+        encoder = {"frame_embedding": s.frame_embedding, "conv_channels": list(s.conv_channels),
+                   "conv_kernels": list(s.conv_kernels), "conv_strides": list(s.conv_strides),
+                   "latent_dim": s.latent_dim}
+        out = {"actor": {"input": group, "input_shape": list(dims[group]), "encoder": encoder,
+                         "hidden": list(s.hidden), "output_shape": [num_actions]}}
+        if cfg.dagger.normalize_observations:  # one frame's statistics, applied to every frame of the history
+            out["normalizer"] = {"input": group, "input_shape": list(dims[group][1:])}
+        return out
+
+    @classmethod
+    def build(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int,
+              num_envs: int, device: torch.device) -> DAgger:
+        group, _ = cls.groups(stage)
+        history_length, frame_dim = dims[group]
+        student, normalizer = build_student(cfg, frame_dim, history_length, num_actions)
+        teacher = teachers.load(cfg, stage)
+        buffer = AggregationBuffer(cfg.dagger.buffer_size, {"history": dims[group], "labels": (num_actions,)}, device)
+        storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, {
+            "student_actions": (num_actions,), "labels": (num_actions,), "teacher_acted": (), "rewards": ()}, device)
+        return cls(student.to(device), normalizer.to(device), teacher.module.to(device), teachers.identity(teacher),
+                   cfg.dagger, storage, buffer)
+
+    # --- the algorithm interface ---------------------------------------------------------------------
+
+    @property
+    def beta(self) -> float:
+        return beta_at(self.cfg, self.updates)
+
+    @property
+    def learning_rate(self) -> float:
+        return self.cfg.learning_rate
+
+    @torch.no_grad()
+    def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        history = observations["history"]
+        if isinstance(self.normalizer, EmpiricalNormalization):
+            self.normalizer.update(history[:, -1])
+        student = self.student(self.normalizer(history))
+        labels = self.teacher(observations["teacher"])
+        teacher_acts = torch.rand(history.shape[0], device=self.device) < self.beta
+        self.buffer.add(history=history, labels=labels)
+        self._pending = (student, labels, teacher_acts)
+        return torch.where(teacher_acts[:, None], labels, student)
+
+    @torch.no_grad()
+    def process_env_step(self, step: EnvStep) -> None:
+        student, labels, teacher_acts = self._pending
+        self.storage.add(student_actions=student, labels=labels, teacher_acted=teacher_acts.float(),
+                         rewards=step.reward)
+        self._pending = None
+
+    def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:
+        """Nothing to bootstrap: DAgger learns from the teacher's actions, not from returns."""
+
+    def update(self) -> UpdateStats:
+        cfg = self.cfg
+        total = torch.zeros((), device=self.device)
+        finite = torch.ones((), dtype=torch.bool, device=self.device)
+        for batch in self.buffer.minibatches(("history", "labels"), cfg.mini_batch_size, cfg.num_mini_batches):
+            loss = imitation_loss(cfg.loss, self.student.distribution(self.normalizer(batch["history"])),
+                                  batch["labels"])
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = nn.utils.clip_grad_norm_(self.student.parameters(), cfg.max_grad_norm)
+            finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
+            self.optimizer.step()
+            total += loss.detach()
+        error = (self.storage["student_actions"] - self.storage["labels"]).square()
+        mse = torch.stack([error[..., idx].mean() for idx in self.group_index.values()])
+        logged = torch.cat([(total / cfg.num_mini_batches).reshape(1), self.student.action_std.detach().mean()
+                            .reshape(1), self.storage["teacher_acted"].mean().reshape(1), mse, finite.reshape(1)])
+        imitation, std, teacher_fraction, *group_mse, ok = logged.tolist()  # the update's one host read
+        stats = UpdateStats(imitation, self.learning_rate, std, self.beta, teacher_fraction,
+                            dict(zip(self.group_index, group_mse)), self.buffer.size, finite=ok == 1.0)
+        self.storage.clear()
+        self.updates += 1
+        return stats
+
+    def state_dict(self) -> dict:
+        return {"policy": self.student.state_dict(), "normalizer": self.normalizer.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate,
+                "dagger_updates": self.updates, "teacher": self.teacher_identity}
+
+    def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
+        """A checkpoint's student and normalizer, and with `warm_start` False (a resumed run) its optimizer
+        and place in the beta schedule; the buffer starts empty (it is not saved: gigabytes on a GPU)."""
+        self.student.load_state_dict(state["policy"])
+        self.normalizer.load_state_dict(state["normalizer"])
+        if not warm_start:
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.updates = state["dagger_updates"]

@@ -428,7 +428,9 @@ def _non_finite(value, name: str) -> list[str]:
     return [f"{name} = {value}"] if isinstance(value, float) and not math.isfinite(value) else []
 
 
-def dagger_problems(cfg: StageConfig) -> list[str]:
+def dagger_problems(cfg: StageConfig, for_training: bool) -> list[str]:
+    """What is wrong with a student's config; `for_training`: also what only its training needs (an env
+    that evaluates the student runs as many worlds as there are trials, whatever its buffer held)."""
     d, problems = cfg.dagger, []
     if not d.teacher:
         problems.append("dagger.teacher is not set: give --teacher CKPT (a chase or kick teacher checkpoint)")
@@ -438,7 +440,7 @@ def dagger_problems(cfg: StageConfig) -> list[str]:
     if d.beta_anneal_iterations < 0:
         problems.append(f"dagger.beta_anneal_iterations must be >= 0, got {d.beta_anneal_iterations}")
     rollout = cfg.sim.nworld * cfg.runner.steps_per_env
-    if d.buffer_size < rollout:
+    if for_training and d.buffer_size < rollout:
         problems.append(f"dagger.buffer_size = {d.buffer_size} must hold at least one iteration's samples "
                         f"(nworld * steps_per_env = {rollout})")
     if not 1 <= d.mini_batch_size <= d.buffer_size or d.num_mini_batches < 1:
@@ -454,8 +456,9 @@ def dagger_problems(cfg: StageConfig) -> list[str]:
     return problems
 
 
-def validate(cfg: StageConfig) -> None:
-    """Refuse values that would silently corrupt a run, with what to do instead."""
+def validate(cfg: StageConfig, for_training: bool = False) -> None:
+    """Refuse values that would silently corrupt a run, with what to do instead (`for_training`: the
+    runner's check, which adds what only the learner needs)."""
     problems = [f"{p} is not a finite number" for section, values in cfg.to_dict().items()
                 for p in _non_finite(values, section)]
     unknown = sorted(set(cfg.task.reward_weights) - set(rewards.TERM_NAMES))
@@ -510,7 +513,10 @@ def validate(cfg: StageConfig) -> None:
         if not math.isfinite(value) or value <= 0:
             problems.append(f"ppo.{name} must be a positive number, got {value}")
     if stages.stage(cfg.stage).algorithm == "dagger":
-        problems += dagger_problems(cfg)
+        problems += dagger_problems(cfg, for_training)
+    elif cfg.dagger.teacher:
+        problems.append(f"--teacher is for a stage that learns from a teacher (distill); stage {cfg.stage!r} learns "
+                        "by itself: leave --teacher out")
     r = cfg.runner
     for name in ("iterations", "steps_per_env", "save_interval", "log_interval"):
         if getattr(r, name) < 1:

@@ -111,7 +111,7 @@ def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int)
 
 class Runner:
     def __init__(self, cfg: StageConfig, run_dir: str | Path | None = None, clock: Callable[[], float] = time.time):
-        validate(cfg)
+        validate(cfg, for_training=True)
         self.cfg, self.clock = cfg, clock
         r = cfg.runner
         if r.resume and r.init:

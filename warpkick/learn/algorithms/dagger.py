@@ -76,8 +76,10 @@ class UpdateStats:
 
 class DAgger:
     def __init__(self, student: Student, normalizer: nn.Module, teacher: nn.Module, teacher_identity: dict,
-                 cfg: DAggerConfig, storage: RolloutStorage, buffer: AggregationBuffer):
+                 cfg: DAggerConfig, storage: RolloutStorage, buffer: AggregationBuffer,
+                 groups: tuple[str, str] = ("history", "teacher")):
         self.student, self.normalizer, self.teacher = student, normalizer.eval(), teacher.eval()
+        self.student_group, self.teacher_group = groups
         self.teacher.requires_grad_(False)
         self.teacher_identity = teacher_identity
         self.cfg = cfg
@@ -117,7 +119,7 @@ class DAgger:
     @classmethod
     def build(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int,
               num_envs: int, device: torch.device) -> DAgger:
-        group, _ = cls.groups(stage)
+        group, teacher_group = cls.groups(stage)
         history_length, frame_dim = dims[group]
         student, normalizer = build_student(cfg, frame_dim, history_length, num_actions)
         teacher = teachers.load(cfg, stage)
@@ -125,7 +127,7 @@ class DAgger:
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, {
             "student_actions": (num_actions,), "labels": (num_actions,), "teacher_acted": (), "rewards": ()}, device)
         return cls(student.to(device), normalizer.to(device), teacher.module.to(device), teachers.identity(teacher),
-                   cfg.dagger, storage, buffer)
+                   cfg.dagger, storage, buffer, (group, teacher_group))
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
@@ -139,11 +141,11 @@ class DAgger:
 
     @torch.no_grad()
     def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        history = observations["history"]
+        history = observations[self.student_group]
         if isinstance(self.normalizer, EmpiricalNormalization):
             self.normalizer.update(history[:, -1])
         student = self.student(self.normalizer(history))
-        labels = self.teacher(observations["teacher"])
+        labels = self.teacher(observations[self.teacher_group])
         teacher_acts = torch.rand(history.shape[0], device=self.device) < self.beta
         self.buffer.add(history=history, labels=labels)
         self._pending = (student, labels, teacher_acts)

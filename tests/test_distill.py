@@ -1,0 +1,285 @@
+"""Stage 3, the student by DAgger: the Conv1d encoder's time axis, the teacher's labels, beta-mixing,
+the aggregation buffer, the teacher's checks, and a short CPU run that checkpoints, resumes, evaluates
+under noisy perception and exports."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnxruntime
+import pytest
+import torch
+from deploy_recording import CHASE
+
+from warpkick.config import StageConfig, StudentConfig, stage_config
+from warpkick.deploy.exported import load_policy as load_exported
+from warpkick.eval.__main__ import main as eval_main
+from warpkick.kernels import observations
+from warpkick.learn import algorithms, teacher
+from warpkick.learn import policy as policies
+from warpkick.learn.__main__ import main as cli_main
+from warpkick.learn.__main__ import parse_config
+from warpkick.learn.algorithms import EnvStep
+from warpkick.learn.algorithms.dagger import DAgger, beta_at
+from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from warpkick.learn.modules import Student, conv_receptive_fields
+from warpkick.learn.runner import Runner
+from warpkick.learn.storage import AggregationBuffer
+from warpkick.sim.env import StrikerEnv
+from warpkick.stages import stage
+
+H, F = observations.HISTORY_LENGTH, observations.STUDENT_DIM
+
+
+# --- the student network ---------------------------------------------------------------------------
+
+def test_an_impulse_at_frame_k_moves_only_the_positions_whose_receptive_field_holds_k():
+    cfg = StudentConfig()
+    fields = conv_receptive_fields(H, cfg.conv_kernels, cfg.conv_strides)
+    assert [(f.start, f.stop - 1) for f in fields] == [(0, 33), (8, 41), (16, 49)]  # the config's docstring
+    torch.manual_seed(0)
+    student = Student(F, H, 23, cfg).eval()
+    base = torch.randn(1, H, F)
+    with torch.no_grad():
+        latent = student.encode_time(base)
+        assert latent.shape == (1, cfg.conv_channels[-1], len(fields))
+        for k in (0, 5, 12, 20, 33, 40, 49):
+            impulse = base.clone()
+            impulse[0, k] += 3.0
+            moved = (student.encode_time(impulse) - latent).abs().amax(dim=1)[0]
+            for p, field in enumerate(fields):
+                if k in field:
+                    assert moved[p] > 1e-3, (k, p)
+                else:
+                    assert moved[p] == 0.0, (k, p)  # a reshape in place of the transpose mixes frames here
+        # the history is oldest first: the MLP reads the last frame, reversing time changes the action
+        newest = base.clone()
+        newest[0, -1] += 3.0
+        assert (student(newest) - student(base)).abs().max() > 1e-3
+        assert (student(base.flip(1)) - student(base)).abs().max() > 1e-3
+
+
+def test_conv_layers_that_leave_frames_out_are_refused():
+    with pytest.raises(ValueError, match=r"never see frames \[48, 49\] of the 50"):
+        Student(F, H, 23, StudentConfig(conv_channels=(8,), conv_kernels=(4,), conv_strides=(4,)))
+    with pytest.raises(ValueError, match="needs 6 positions, its input has 5"):
+        Student(F, 5, 23, StudentConfig())
+
+
+# --- DAgger's pieces --------------------------------------------------------------------------------
+
+def test_beta_anneals_linearly_then_stays():
+    cfg = stage_config("distill", "cuda").dagger
+    cfg.beta_start, cfg.beta_end, cfg.beta_anneal_iterations = 1.0, 0.2, 4
+    assert [beta_at(cfg, u) for u in range(6)] == pytest.approx([1.0, 0.8, 0.6, 0.4, 0.2, 0.2])
+    cfg.beta_anneal_iterations = 0
+    assert beta_at(cfg, 0) == 0.2
+
+
+def test_the_buffer_keeps_the_newest_samples_and_draws_each_once_per_pass():
+    buffer = AggregationBuffer(10, {"x": (2,), "y": ()}, torch.device("cpu"))
+    for start in (0, 4, 8):
+        ids = torch.arange(start, start + 4, dtype=torch.float32)
+        buffer.add(x=ids[:, None].expand(4, 2), y=ids)
+    assert buffer.size == 10 and sorted(buffer["y"].tolist()) == list(range(2, 12))  # 0 and 1 replaced
+    assert torch.equal(buffer["x"][:, 0], buffer["y"])  # the fields stay aligned
+    torch.manual_seed(0)
+    batches = list(buffer.minibatches(("y",), 5, 6))  # 30 draws = 3 passes over the 10 held samples
+    drawn = torch.cat([b["y"] for b in batches])
+    for p in range(3):
+        assert sorted(drawn[10 * p:10 * p + 10].tolist()) == list(range(2, 12))
+    # over many draws of one sample, every held sample is as likely as any other
+    counts = torch.zeros(12)
+    for _ in range(4000):
+        counts[next(buffer.minibatches(("y",), 1, 1))["y"].long()] += 1
+    assert counts[:2].sum() == 0 and (counts[2:] - 400).abs().max() < 80  # 4 sigma of Binomial(4000, 0.1)
+    with pytest.raises(ValueError, match="must give every field"):
+        buffer.add(x=torch.zeros(1, 2))
+    with pytest.raises(ValueError, match="do not fit a buffer of 10"):
+        buffer.add(x=torch.zeros(11, 2), y=torch.zeros(11))
+
+
+def student_config(nworld: int = 4, **dagger) -> StageConfig:
+    """A distill run's config with the shipped chase teacher, as `--teacher` makes it, on nominal dynamics."""
+    cfg = teacher.inherit(stage_config("distill", "cpu"), CHASE, load_checkpoint(CHASE))
+    cfg.sim.nworld, cfg.sim.device = nworld, "cpu"
+    cfg.randomization.enabled = False
+    cfg.runner.steps_per_env = 8
+    cfg.dagger.buffer_size, cfg.dagger.mini_batch_size, cfg.dagger.num_mini_batches = 256, 32, 2
+    for k, v in dagger.items():
+        setattr(cfg.dagger, k, v)
+    return cfg
+
+
+def build_dagger(cfg: StageConfig, env: StrikerEnv) -> DAgger:
+    torch.manual_seed(0)
+    return algorithms.build(cfg, stage("distill"), StrikerEnv.observation_shapes, env.num_actions, env.nworld,
+                            env.torch_device)
+
+
+def step(env: StrikerEnv, algorithm, actions: torch.Tensor) -> None:
+    _, reward, done, time_out = env.step(actions)
+    algorithm.process_env_step(EnvStep(env.observations, reward, done, time_out))
+
+
+def test_the_labels_are_the_teachers_actions_on_the_states_the_mixture_visits():
+    cfg = student_config(beta_start=0.5, beta_end=0.5)
+    env = StrikerEnv(cfg)
+    env.reset()
+    dagger = build_dagger(cfg, env)
+    assert isinstance(dagger, algorithms.Algorithm) and dagger.teacher_identity["stage"] == "chase"
+    chase = policies.load_policy(CHASE)  # the teacher, loaded on its own
+    expected_labels, expected_histories, teacher_acted = [], [], []
+    for _ in range(cfg.runner.steps_per_env):
+        expected_labels.append(chase(env.observations["teacher"]))
+        expected_histories.append(env.observations["history"].clone())
+        actions = dagger.act(env.observations)
+        student = dagger.student(dagger.normalizer(env.observations["history"])).detach()
+        from_teacher = (actions == expected_labels[-1]).all(-1)
+        assert torch.equal(actions[~from_teacher], student[~from_teacher])  # each world applies one of the two
+        teacher_acted.append(from_teacher)
+        step(env, dagger, actions)
+    acted = torch.stack(teacher_acted)
+    assert 0 < acted.float().mean() < 1  # beta 0.5 mixes both
+    torch.testing.assert_close(dagger.storage["labels"], torch.stack(expected_labels), rtol=0, atol=0)
+    torch.testing.assert_close(dagger.storage["teacher_acted"], acted.float())
+    # the buffer holds every visited state, its history as the student saw it, with the teacher's label
+    assert dagger.buffer.size == cfg.runner.steps_per_env * cfg.sim.nworld
+    torch.testing.assert_close(dagger.buffer["labels"], torch.cat(expected_labels), rtol=0, atol=0)
+    torch.testing.assert_close(dagger.buffer["history"], torch.cat(expected_histories), rtol=0, atol=0)
+    stats = dagger.update()
+    logged = stats.logged()
+    assert stats.finite and logged["dagger/beta"] == 0.5 and logged["loss/imitation"] > 0
+    assert set(logged) >= {f"dagger/action_mse/{g}" for g in ("legs", "waist", "arms", "head")}
+    assert dagger.storage.step == 0 and dagger.updates == 1
+
+
+def test_beta_1_reproduces_the_teachers_rollout_exactly():
+    cfg = student_config(beta_start=1.0, beta_end=1.0)
+    chase = policies.load_policy(CHASE)
+    by_teacher, by_dagger = StrikerEnv(cfg), StrikerEnv(cfg)
+    by_teacher.reset()
+    by_dagger.reset()
+    dagger = build_dagger(cfg, by_dagger)
+    for _ in range(cfg.runner.steps_per_env):
+        by_teacher.step(chase(by_teacher.observations["teacher"]))
+        step(by_dagger, dagger, dagger.act(by_dagger.observations))
+        for name in ("qpos", "qvel"):
+            assert torch.equal(by_teacher.physics[name], by_dagger.physics[name])
+    assert dagger.update().logged()["dagger/teacher_fraction"] == 1.0
+
+
+# --- the teacher's checks ---------------------------------------------------------------------------
+
+def test_a_teacher_of_the_wrong_stage_shape_or_control_is_refused(tmp_path):
+    cfg = student_config()
+    ckpt = load_checkpoint(CHASE)
+    save_checkpoint(tmp_path / "distill.pt", {**ckpt, "stage": "distill"})
+    with pytest.raises(CheckpointError, match="'distill' checkpoint; the distill stage's teacher is a 'chase' or 'kick'"):
+        teacher.inherit(stage_config("distill", "cpu"), tmp_path / "distill.pt", load_checkpoint(tmp_path / "distill.pt"))
+    cfg.dagger.teacher = str(tmp_path / "distill.pt")
+    with pytest.raises(CheckpointError, match="needs one from stage 'chase' or 'kick'"):
+        teacher.load(cfg, stage("distill"))
+    save_checkpoint(tmp_path / "shape.pt", {**ckpt, "shapes": {**ckpt["shapes"], "num_obs": 91}})
+    cfg.dagger.teacher = str(tmp_path / "shape.pt")
+    with pytest.raises(CheckpointError, match="has num_obs = 91, but the distill stage's teacher needs 101"):
+        teacher.load(cfg, stage("distill"))
+    cfg.dagger.teacher = str(CHASE)
+    cfg.sim.substeps = 10
+    with pytest.raises(CheckpointError, match=r"trained with sim.substeps 4 \(this run: 10\).*leave them to --teacher"):
+        teacher.load(cfg, stage("distill"))
+    cfg.sim.substeps, cfg.dagger.teacher_stage = 4, "kick"
+    with pytest.raises(CheckpointError, match="is a 'chase' teacher, but dagger.teacher_stage is 'kick'"):
+        teacher.load(cfg, stage("distill"))
+    with pytest.raises(ValueError, match="--stage distill learns from a teacher: give --teacher CKPT"):
+        parse_config(["--stage", "distill", "--device", "cpu"])
+    with pytest.raises(ValueError, match="stage 'chase' learns by itself: leave --teacher out"):
+        Runner(parse_config(["--stage", "chase", "--device", "cpu", "--teacher", str(CHASE)]))
+
+
+def test_teacher_sets_the_runs_task_and_control_and_the_command_line_still_overrides():
+    cfg = parse_config(["--stage", "distill", "--device", "cpu", "--teacher", str(CHASE), "--nworld", "8",
+                        "--task.episode-length-s", "7"])
+    chase = load_checkpoint(CHASE)["config"]
+    assert (cfg.sim.dt, cfg.sim.substeps, cfg.control.delay_substeps) == (0.005, 4, (0, 3))
+    assert cfg.task.robot_annulus == tuple(chase["task"]["robot_annulus"]) and cfg.task.episode_length_s == 7
+    assert cfg.sim.nworld == 8 and cfg.dagger.teacher == str(CHASE) and cfg.dagger.teacher_stage == "chase"
+
+
+# --- a run on the CPU: checkpoint, resume, evaluation, export ----------------------------------------
+
+SMALL = ["--device", "cpu", "--nworld", "4", "--iterations", "2", "--runner.steps-per-env", "8",
+         "--runner.save-interval", "1", "--dagger.buffer-size", "96", "--dagger.mini-batch-size", "32",
+         "--dagger.num-mini-batches", "2", "--dagger.beta-anneal-iterations", "2"]
+
+
+@pytest.fixture(scope="module")
+def distill_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("distill")
+    assert cli_main(["--stage", "distill", "--teacher", str(CHASE), *SMALL, "--runner.log-dir", str(tmp),
+                     "--runner.run-name", "student"]) == 0
+    return tmp, tmp / "student" / "checkpoint.pt"
+
+
+def test_a_short_distill_run_writes_a_checkpoint_and_logs(distill_run):
+    tmp, path = distill_run
+    ckpt = load_checkpoint(path)
+    assert ckpt["stage"] == "distill" and ckpt["iteration"] == 2 and ckpt["dagger_updates"] == 2
+    assert ckpt["networks"]["actor"]["input"] == "history" and ckpt["networks"]["actor"]["input_shape"] == [H, F]
+    assert ckpt["shapes"] == {"num_obs": F, "num_actions": 23} and ckpt["normalizer"]["mean"].shape == (F,)
+    assert ckpt["teacher"]["stage"] == "chase" and ckpt["teacher"]["sha256"] == policies.file_sha256(CHASE)
+    assert ckpt["config"]["sim"]["substeps"] == 4  # the teacher's control
+    rows = [json.loads(line) for line in (tmp / "student" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["dagger/beta"] for r in rows] == [1.0, 0.5] and all(r["loss/imitation"] > 0 for r in rows)
+    assert {"dagger/action_mse/legs", "dagger/action_mse/arms", "train/mean_step_reward"} <= set(rows[-1])
+    assert any(p.name.startswith("events.out.tfevents") for p in (tmp / "student").iterdir())
+
+
+def test_the_distill_run_resumes_with_its_optimizer_schedule_and_teacher(distill_run, tmp_path):
+    tmp, path = distill_run
+    ckpt = load_checkpoint(path)
+    runner = Runner(parse_config(["--stage", "distill", "--resume", str(path), "--iterations", "3",
+                                  "--runner.log-dir", str(tmp), "--runner.run-name", "resumed", "--device", "cpu"]))
+    assert runner.iteration == 2 and runner.algorithm.updates == 2 and runner.algorithm.beta == 0.0
+    for k, state in ckpt["optimizer"]["state"].items():
+        torch.testing.assert_close(runner.algorithm.optimizer.state_dict()["state"][k]["exp_avg"], state["exp_avg"])
+    torch.testing.assert_close(runner.algorithm.normalizer.mean, ckpt["normalizer"]["mean"])
+    resumed = runner.learn()
+    assert load_checkpoint(resumed)["iteration"] == 3 and load_checkpoint(path)["iteration"] == 2
+    other = load_checkpoint(CHASE)
+    save_checkpoint(tmp_path / "other.pt", {**other, "iteration": other["iteration"] + 1})
+    with pytest.raises(CheckpointError, match="resume with its own teacher"):
+        Runner(parse_config(["--stage", "distill", "--resume", str(path), "--iterations", "3", "--teacher",
+                             str(tmp_path / "other.pt"), "--runner.log-dir", str(tmp_path), "--device", "cpu"]))
+
+
+def test_the_student_is_evaluated_under_noisy_perception_on_its_teachers_trials(distill_run, tmp_path, capsys):
+    _, path = distill_run
+    base = ["--protocol", "chase", "--trials", "2", "--episode-s", "0.2", "--device", "cpu"]
+    assert eval_main(["--checkpoint", str(path), *base, "--out", str(tmp_path / "s")]) == 2
+    assert "pass --noisy-perception" in capsys.readouterr().err
+    assert eval_main(["--checkpoint", str(path), "--noisy-perception", *base, "--out", str(tmp_path / "s")]) == 0
+    assert eval_main(["--checkpoint", str(CHASE), *base, "--out", str(tmp_path / "t")]) == 0
+    student, chase = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("s", "t"))
+    assert student["stage"] == "distill" and student["config"]["noisy_perception"]
+    assert student["overall"]["trials"] == chase["overall"]["trials"] == 2
+    assert "noisy perception on" in (tmp_path / "s" / "summary.md").read_text()
+
+
+def test_the_student_exports_to_torchscript_and_onnx_that_equal_torch(distill_run, tmp_path):
+    _, path = distill_run
+    policy = policies.load_policy(path)
+    assert policy.metadata.input_name == "history" and policy.metadata.input_shape == (H, F)
+    paths = policies.export(policy, tmp_path)
+    histories = torch.randn(16, H, F)
+    with torch.no_grad():
+        expected = policy.module(histories).numpy()
+    scripted, _ = policies.load_torchscript(paths["torchscript"], ())
+    session = onnxruntime.InferenceSession(str(paths["onnx"]), providers=["CPUExecutionProvider"])
+    with torch.no_grad():
+        np.testing.assert_allclose(scripted(histories).numpy(), expected, atol=1e-5)
+    np.testing.assert_allclose(session.run(None, {"history": histories.numpy()})[0], expected, atol=1e-5)
+    runtime = load_exported(paths["onnx"])
+    assert runtime.metadata.stage == "distill"
+    np.testing.assert_allclose(runtime(histories[0].numpy()), expected[0], atol=1e-5)

@@ -22,6 +22,7 @@ from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.dagger import DAgger, beta_at
+from warpkick.learn.card import write_card
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.modules import Student, conv_receptive_fields
 from warpkick.learn.runner import Runner
@@ -265,6 +266,10 @@ def test_the_student_is_evaluated_under_noisy_perception_on_its_teachers_trials(
     assert student["stage"] == "distill" and student["config"]["noisy_perception"]
     assert student["overall"]["trials"] == chase["overall"]["trials"] == 2
     assert "noisy perception on" in (tmp_path / "s" / "summary.md").read_text()
+    card = write_card(path.parent, tmp_path / "card", eval_dirs=[tmp_path / "s"]).read_text()
+    assert "--protocol chase --episode-s 0.2 --trials 2 --seed 0 --noisy-perception" in card
+    assert "| loss/imitation |" in card and "| dagger/action_mse/legs |" in card
+    assert f"--dagger.teacher {CHASE}" in card  # the reproduce line names the teacher
 
 
 def test_the_student_exports_to_torchscript_and_onnx_that_equal_torch(distill_run, tmp_path):

@@ -25,7 +25,8 @@ from warpkick.learn.run_folder import check_writable
 
 CURVES = (("train/mean_step_reward", "mean reward per step"), ("episode/length_s", "episode length [s]"),
           ("episode/reached_ball_10s", "reached ball in 10 s"), ("episode/fell", "fell"),
-          ("episode/goals", "goals per episode"), ("perf/env_steps_per_s", "env steps/s"))
+          ("episode/goals", "goals per episode"), ("loss/imitation", "imitation loss (a student's)"),
+          ("perf/env_steps_per_s", "env steps/s"))
 
 
 class CardError(ValueError):
@@ -122,7 +123,8 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "",
     # rows logged after the checkpoint's save (a run killed between saves) are not the checkpoint's
     rows = [row for row in logged if row["iteration"] <= ckpt["iteration"]]
     plot_curves(rows, out / "learning_curve.png", f"{cfg.stage}: {ckpt['device']}")
-    last = {k: v for k, v in rows[-1].items() if k.startswith(("episode/", "train/", "perf/", "policy/"))}
+    last = {k: v for k, v in rows[-1].items()
+            if k.startswith(("episode/", "train/", "perf/", "policy/", "dagger/")) or k == "loss/imitation"}
     lines = [
         f"# `{cfg.stage}` checkpoint", "",
         (f"- stage: `{cfg.stage}`" + (f", warm-started from `{cfg.runner.init}`" if cfg.runner.init else "")

@@ -260,12 +260,18 @@ def test_the_student_is_evaluated_under_noisy_perception_on_its_teachers_trials(
     base = ["--protocol", "chase", "--trials", "2", "--episode-s", "0.2", "--device", "cpu"]
     assert eval_main(["--checkpoint", str(path), *base, "--out", str(tmp_path / "s")]) == 2
     assert "pass --noisy-perception" in capsys.readouterr().err
-    assert eval_main(["--checkpoint", str(path), "--noisy-perception", *base, "--out", str(tmp_path / "s")]) == 0
-    assert eval_main(["--checkpoint", str(CHASE), *base, "--out", str(tmp_path / "t")]) == 0
-    student, chase = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("s", "t"))
-    assert student["stage"] == "distill" and student["config"]["noisy_perception"]
+    assert eval_main(["--checkpoint", str(CHASE), "--noisy-perception", *base, "--out", str(tmp_path / "s")]) == 2
+    assert "--noisy-perception needs a student checkpoint" in capsys.readouterr().err
+    # the student under noisy perception beside its teacher on the true state, on the same trials
+    assert eval_main(["--checkpoint", str(path), "--noisy-perception", "--compare", str(CHASE), *base,
+                      "--out", str(tmp_path / "s")]) == 0
+    student = json.loads((tmp_path / "s" / "metrics.json").read_text())
+    chase = json.loads((tmp_path / "s" / "metrics-checkpoint-1.json").read_text())
+    assert student["stage"] == "distill" and student["config"]["noisy_perception"] and chase["stage"] == "chase"
     assert student["overall"]["trials"] == chase["overall"]["trials"] == 2
-    assert "noisy perception on" in (tmp_path / "s" / "summary.md").read_text()
+    summary = (tmp_path / "s" / "summary.md").read_text()
+    assert "noisy perception on for the students, off for the teachers" in summary
+    assert "student/checkpoint.pt (distill, noisy perception) |" in summary and "(chase) |" in summary
     card = write_card(path.parent, tmp_path / "card", eval_dirs=[tmp_path / "s"]).read_text()
     assert "--protocol chase --episode-s 0.2 --trials 2 --seed 0 --noisy-perception" in card
     assert "| loss/imitation |" in card and "| dagger/action_mse/legs |" in card

@@ -26,7 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_the_four_stages_chain_and_name_what_they_use():
     assert list(stages.STAGES) == ["chase", "kick", "distill", "adapt"]
     chain = [s.init_from for s in stages.STAGES.values()]
-    assert chain == [None, "chase", "kick", "distill"]
+    assert chain == [None, "chase", None, "distill"]  # a student starts fresh and learns from a teacher
+    assert stages.stage("distill").teachers == ("chase", "kick")
     assert stages.stage("kick").warm_starts == ("chase", "kick") and stages.stage("chase").warm_starts == ("chase",)
     assert [s.algorithm for s in stages.STAGES.values()] == ["ppo", "ppo", "dagger", "np3o"]
     assert stages.IMPLEMENTED == ("chase", "kick", "distill") and stages.evaluable() == ("chase", "kick", "distill")

@@ -3,7 +3,7 @@
 Writes metrics.json (per position and overall, with the checkpoint, its config and commit),
 heatmaps.png (grid protocol), summary.md (side by side with the paper's tables) and optionally a GIF.
 Small runs for a CPU: `--grid-step 4 --trials 2`. A student (distill) is evaluated with
-`--noisy-perception`, its teacher without it on the same trials (same protocol, trials and seed).
+`--noisy-perception`; its teacher, given with `--compare`, runs the same trials on the true state.
 """
 
 from __future__ import annotations
@@ -57,9 +57,9 @@ def check_inputs(cfg: EvalConfig, paths: list[str], out: Path) -> None:
     if not (math.isfinite(cfg.episode_s) and cfg.episode_s > 0):
         raise ValueError(f"--episode-s must be a number > 0, got {cfg.episode_s}")
     checked_device(cfg.device)
-    for path in paths:
-        ckpt = load_checkpoint(path)
-        check_perception(cfg, path, ckpt["stage"])
+    checkpoints = {path: load_checkpoint(path) for path in paths}
+    check_perception(cfg, {path: ckpt["stage"] for path, ckpt in checkpoints.items()})
+    for path, ckpt in checkpoints.items():
         if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
             print(f"warning: {path} holds inf/NaN weights (a run that diverged): its actions are not finite, so "
                   "every trial fails and counts as a fall", file=sys.stderr)

@@ -14,7 +14,8 @@ one the policy was trained with, always). A fixed seed gives the same trials, fo
 student of it alike (the student's run inherits its teacher's task, scene and physics), so their rows
 compare. The policy acts deterministically (the Gaussian's mean), on the observation group its stage
 reads: a teacher the true state (`teacher`), a student its history of noisy perception (`history`,
-which needs `--noisy-perception`, so every result says which it measured).
+which needs `--noisy-perception`, so every result says which it measured; teachers beside a student
+in one evaluation still read the true state).
 """
 
 from __future__ import annotations
@@ -59,7 +60,8 @@ class EvalConfig:
     seed: int = 0
     noisy_perception: bool = False
     """Evaluate students (distill), which act from the noisy, 10 Hz, field-of-view-limited ball and the
-    noisy goal: required for a student checkpoint, refused for a teacher (which reads the true state)."""
+    noisy goal: required when a checkpoint is a student, refused when none is; teachers compared with a
+    student read the true state (as they were trained to)."""
     randomize: bool = False
     """Domain-randomize the robot's dynamics as in training (pushes stay off)."""
     device: str = "auto"
@@ -156,14 +158,16 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
     return stage_cfg
 
 
-def check_perception(cfg: EvalConfig, path: str, stage: str) -> None:
-    """Refuse a student without --noisy-perception and a teacher with it."""
-    noisy = stages.stage(stage).noisy_perception
-    if noisy and not cfg.noisy_perception:
-        raise CheckpointError(f"{path} is a {stage!r} student, which acts from noisy perception: pass "
-                              "--noisy-perception")
-    if cfg.noisy_perception and not noisy:
-        raise CheckpointError(f"{path} is a {stage!r} teacher, which observes the true ball and goal; "
+def check_perception(cfg: EvalConfig, checkpoint_stages: dict[str, str]) -> None:
+    """Refuse a student (of the checkpoints' path -> stage) without --noisy-perception, and
+    --noisy-perception with no student to apply to."""
+    students = {path: stage for path, stage in checkpoint_stages.items() if stages.stage(stage).noisy_perception}
+    for path, stage in students.items():
+        if not cfg.noisy_perception:
+            raise CheckpointError(f"{path} is a {stage!r} student, which acts from noisy perception: pass "
+                                  "--noisy-perception")
+    if cfg.noisy_perception and not students:
+        raise CheckpointError(f"{', '.join(checkpoint_stages)}: teachers, which observe the true ball and goal; "
                               "--noisy-perception needs a student checkpoint (stage distill); evaluate teachers "
                               "without it")
 
@@ -172,7 +176,6 @@ def load_policy(path: str, cfg: EvalConfig, device: torch.device) -> tuple[dict,
     """The checkpoint, its deterministic policy on `device` and the observation group it reads."""
     ckpt = load_checkpoint(path)
     policy = policies.load_policy(path, stages=stages.evaluable(), purpose="the evaluation")
-    check_perception(cfg, path, ckpt["stage"])
     return ckpt, policy.module.to(device), stages.stage(ckpt["stage"]).observations["actor"]
 
 

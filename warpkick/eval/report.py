@@ -82,17 +82,21 @@ def summary_markdown(results: list[dict]) -> str:
             return f"{100 * value:.1f} %"
         return f"{value:.3f}" if key.startswith("kick_accuracy") else f"{value:.2f}"
 
-    for r, label in zip(results, policy_labels([r["checkpoint"] for r in results])):
+    noisy = [stages.stage(r["stage"]).noisy_perception for r in results]
+    for r, label, student in zip(results, policy_labels([r["checkpoint"] for r in results]), noisy):
         o = r["overall"]
-        lines.append(f"| {label} ({r['stage']}) | " + " | ".join(cell(k, o.get(k)) for k, _ in cols) + " |")
+        lines.append(f"| {label} ({r['stage']}{', noisy perception' * student}) | "
+                     + " | ".join(cell(k, o.get(k)) for k, _ in cols) + " |")
     head = results[0]
     if head["protocol"] == "grid":  # the paper's tables measure the 9 x 9 grid
         for name, row in PAPER_ROWS.items():
             lines.append(f"| {name} | " + " | ".join(cell(k, row.get(k)) for k, _ in cols) + " |")
     trials = head["overall"]["trials"]
+    perception = ("on" if all(noisy) else "off" if not any(noisy) else
+                  "on for the students, off for the teachers (which read the true state)")
     device = head["device"] + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "")
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
-            f"noisy perception {'on' if stages.stage(head['stage']).noisy_perception else 'off'}, "
+            f"noisy perception {perception}, "
             f"device {device}.\n\n" + "\n".join(lines) + "\n\n"
             "Kick accuracy: over the trials with a kick (the paper's metric); kick rate: the fraction of trials "
             "with one; over all trials, a trial without a kick counts 0. Max ball / angular velocity: mean over "

@@ -97,9 +97,8 @@ def student_note(cfg: StageConfig, path: Path) -> str:
     """How to evaluate a student beside its teacher, on the same trials."""
     protocol = "--protocol chase --episode-s 10 --trials 256" if cfg.dagger.teacher_stage == "chase" else \
         "--protocol grid --trials 50"
-    return (f"[{cfg.stage}] next: evaluate the student under noisy perception, python -m warpkick.eval --checkpoint "
-            f"{path} {protocol} --noisy-perception, and its teacher on the same trials without it: --checkpoint "
-            f"{cfg.dagger.teacher} {protocol}")
+    return (f"[{cfg.stage}] next: evaluate the student under noisy perception beside its teacher on the same trials: "
+            f"python -m warpkick.eval --checkpoint {path} {protocol} --noisy-perception --compare {cfg.dagger.teacher}")
 
 
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:

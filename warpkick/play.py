@@ -142,7 +142,7 @@ class Session:
     """A policy in its env, ready to play (everything checked, nothing written)."""
 
     env: StrikerEnv
-    act: Callable[[torch.Tensor], torch.Tensor]
+    act: Callable[[dict[str, torch.Tensor]], torch.Tensor]
     title: str
     out: Path | None
     """The video to write; None: the viewer."""
@@ -157,7 +157,7 @@ def prepare(cfg: PlayConfig) -> Session:
     viewer = use_viewer(cfg)
     path = resolve(cfg.checkpoint)
     device = torch.device(resolve_device(cfg.device))
-    ckpt, policy, normalizer = load_policy(str(path), ecfg, device)
+    ckpt, policy, group = load_policy(str(path), ecfg, device)
     base = protocol_stage_config(ecfg, ckpt)
     start = placements(cfg, ecfg, base)
     out = None
@@ -172,8 +172,8 @@ def prepare(cfg: PlayConfig) -> Session:
     if start is not None:
         env.fix_placements(*start)
 
-    def act(obs: torch.Tensor) -> torch.Tensor:
-        return policy.act_inference(normalizer(obs))
+    def act(observations: dict[str, torch.Tensor]) -> torch.Tensor:
+        return policy(observations[group])
 
     return Session(env, act, f"{ckpt['stage']} it {ckpt.get('iteration', '?')}", out)
 
@@ -182,11 +182,11 @@ def record(session: Session, seconds: float) -> Recording:
     """Every world from a reset for `seconds`."""
     env = session.env
     recorder = Recorder(env, env.nworld)
-    obs = env.reset()
+    env.reset()
     recorder.capture()
     with torch.no_grad():
         for _ in range(env.steps(seconds)):
-            obs, _, _, _ = env.step(session.act(obs))
+            env.step(session.act(env.observations))
             recorder.capture()
     return recorder.recording()
 
@@ -211,7 +211,7 @@ def view(session: Session) -> None:
     env, act, title = session.env, session.act, session.title
     data = mujoco.MjData(env.mjm)
     recorder = Recorder(env, 1)
-    obs = env.reset()
+    env.reset()
     recorder.capture()
     dt = env.cfg.sim.control_dt
     with mujoco.viewer.launch_passive(env.mjm, data) as handle, torch.no_grad():
@@ -220,7 +220,7 @@ def view(session: Session) -> None:
         handle.cam.distance, handle.cam.elevation = FollowCamera.distance, FollowCamera.elevation_deg
         while handle.is_running():
             tick = time.perf_counter()
-            obs, _, done, _ = env.step(act(obs))
+            _, _, done, _ = env.step(act(env.observations))
             if bool(done[0]):
                 recorder.clear()
             recorder.capture()

@@ -3,7 +3,8 @@
 Writes metrics.json (per position and overall, with the checkpoint, its config and commit),
 heatmaps.png (grid protocol), summary.md (side by side with the paper's tables) and, with --video N,
 trials.mp4: the first N trials with the follow camera and overlay of `python -m warpkick.play`.
-Small runs for a CPU: `--grid-step 4 --trials 2`.
+Small runs for a CPU: `--grid-step 4 --trials 2`. A student (distill) is evaluated with
+`--noisy-perception`; its teacher, given with `--compare`, runs the same trials on the true state.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import tyro
 
 from warpkick import quiet_warp
 from warpkick.eval import metrics, report
-from warpkick.eval.protocol import EvalConfig, run_trials
+from warpkick.eval.protocol import EvalConfig, check_perception, run_trials
 from warpkick.learn.checkpoint import (
     CheckpointError,
     all_finite,
@@ -60,8 +61,9 @@ def check_inputs(cfg: EvalConfig, paths: list[str], out: Path) -> None:
     if not (math.isfinite(cfg.episode_s) and cfg.episode_s > 0):
         raise ValueError(f"--episode-s must be a number > 0, got {cfg.episode_s}")
     checked_device(cfg.device)
-    for path in paths:
-        ckpt = load_checkpoint(path)
+    checkpoints = {path: load_checkpoint(path) for path in paths}
+    check_perception(cfg, {path: ckpt["stage"] for path, ckpt in checkpoints.items()})
+    for path, ckpt in checkpoints.items():
         if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
             print(f"warning: {path} holds inf/NaN weights (a run that diverged): its actions are not finite, so "
                   "every trial fails and counts as a fall", file=sys.stderr)

@@ -1,7 +1,8 @@
 """The on-policy runner: rollouts on the device, updates, logs, checkpoints, resume, time budget.
 
-The stage (`warpkick.stages`) names the algorithm (`warpkick.learn.algorithms`: PPO for the teachers)
-and what its networks read; the runner drives it through the algorithm interface. One iteration =
+The stage (`warpkick.stages`) names the algorithm (`warpkick.learn.algorithms`: PPO for the teachers,
+DAgger for the student) and what its networks read; the runner drives it through the algorithm
+interface. A taught stage's teacher (`learn.teacher`) is checked with the other inputs. One iteration =
 `steps_per_env` env steps of every world (no host copies inside), one update, then one small read of
 the episode statistics. Logs go to `metrics.jsonl` in the run folder and to the loggers
 (`learn.loggers`: TensorBoard, optionally W&B); with `video_interval` a clip of world 0 every that many
@@ -31,7 +32,7 @@ import torch
 from warpkick import stages
 from warpkick.config import StageConfig, stage_config, validate
 from warpkick.kernels.rewards import TERM_NAMES
-from warpkick.learn import algorithms, loggers, run_folder
+from warpkick.learn import algorithms, loggers, run_folder, teacher
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.ppo import LR_MIN
 from warpkick.learn.checkpoint import (
@@ -40,6 +41,7 @@ from warpkick.learn.checkpoint import (
     all_finite,
     check_compatible,
     current_commit,
+    format1_shapes,
     git_state,
     hardware_name,
     history,
@@ -49,7 +51,6 @@ from warpkick.learn.checkpoint import (
     remove_orphans,
     resolve,
     save_checkpoint,
-    teacher_shapes,
 )
 from warpkick.learn.resume import config_changes, continue_metrics, describe, lineage, resumed_run_name
 from warpkick.render import backend, clip, video
@@ -104,6 +105,14 @@ def smoke_run_note(stage: str, iterations: int, nworld: int, steps_per_env: int,
              "--protocol chase --episode-s 10 --trials 64 --device cpu")]
 
 
+def student_note(cfg: StageConfig, path: Path) -> str:
+    """How to evaluate a student beside its teacher, on the same trials."""
+    protocol = "--protocol chase --episode-s 10 --trials 256" if cfg.dagger.teacher_stage == "chase" else \
+        "--protocol grid --trials 50"
+    return (f"[{cfg.stage}] next: evaluate the student under noisy perception beside its teacher on the same trials: "
+            f"python -m warpkick.eval --checkpoint {path} {protocol} --noisy-perception --compare {cfg.dagger.teacher}")
+
+
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
     """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
     there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
@@ -139,13 +148,13 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
     """Every refusal (config, checkpoints, run folder, device, logger, renderer), before an env is built
     (seconds on a CPU) and before anything is written; prints the config. `runner.resume` and
     `runner.init` may name a run folder or `<run folder>@<iteration>`; they are set to the file they name."""
-    validate(cfg)
+    validate(cfg, for_training=True)
     r = cfg.runner
     if r.resume and r.init:
         raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
     stage = stages.trainable(cfg.stage)
     networks = algorithms.networks_for(cfg, stage, StrikerEnv.observation_shapes, StrikerEnv.num_actions)
-    shapes = teacher_shapes(networks)
+    shapes = format1_shapes(networks)
 
     def load(path: str, from_stages: tuple[str, ...], purpose: str) -> dict:
         ckpt = load_checkpoint(path)
@@ -158,6 +167,8 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
     r.resume, r.init = (str(resolve(spec)) if spec else "" for spec in (r.resume, r.init))
     parent = load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
     warm = load(r.init, stage.warm_starts, f"warm-starting {cfg.stage!r}") if r.init else None
+    if stage.teachers:  # refused here if it does not fit; its algorithm loads it
+        teacher.load(cfg, stage, resumed=parent)
     if parent and parent["iteration"] >= r.iterations:
         raise ValueError(f"{r.resume} is at iteration {parent['iteration']}; raise --runner.iterations above it "
                          "to continue")
@@ -327,7 +338,9 @@ class Runner:
         if self.lr_floor_updates:
             print(f"[{cfg.stage}] the learning rate sat at the KL rule's floor ({LR_MIN:g}) after "
                   f"{self.lr_floor_updates} of this session's updates", flush=True)
-        if self.device.type == "cpu":
+        if self.stage.teachers:
+            print(student_note(cfg, path), flush=True)
+        elif self.device.type == "cpu":
             for line in smoke_run_note(cfg.stage, self.iteration - start_iteration, self.env.nworld,
                                        cfg.runner.steps_per_env, last):
                 print(line, flush=True)
@@ -417,5 +430,7 @@ class Runner:
         return (f"[{self.cfg.stage}] it {self.iteration}/{self.cfg.runner.iterations} "
                 f"| {row['perf/env_steps_per_s'] / 1e3:.1f}k steps/s (update {row['perf/update_s']:.2f}s) "
                 f"| r/step {row['train/mean_step_reward']:.3f} | {ep} | std {row['policy/action_std']:.2f} "
-                f"lr {row['policy/learning_rate']:.1e}" + (f" | {bad} bad world-steps" if bad else "")
+                f"lr {row['policy/learning_rate']:.1e}"
+                + (f" | imitation {row['loss/imitation']:.4f} beta {row['dagger/beta']:.2f}" if "dagger/beta" in row
+                   else "") + (f" | {bad} bad world-steps" if bad else "")
                 + f" | ETA {format_duration(eta_s)}")

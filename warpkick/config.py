@@ -13,6 +13,7 @@ import dataclasses
 import json
 import math
 import typing
+from pathlib import Path
 from typing import Annotated, Literal
 
 import tyro
@@ -227,6 +228,42 @@ class PPOConfig:
 
 
 @dataclasses.dataclass
+class NP3OConfig:
+    """N-P3O's own knobs (the `adapt` stage); the PPO ones it shares (clip, epochs, minibatches, learning
+    rate and its KL rule, gamma, lambda, entropy, networks) are `ppo`'s."""
+
+    cost_limit: float | None = None
+    """h: the per-step regularization cost the constraint allows (the cost leaves out `survival`, which
+    is in the objective). The adapt stage's default is 1.5 x the chase gait's per-step cost in its env,
+    measured by `python -m warpkick.eval.cost_limit` into `adapt_cost_limit.json` (paper: 1.5 x the
+    per-step average regularization cost of a walking gait)."""
+    cost_limit_source: str = ""
+    """Where `cost_limit` comes from: the measurement's policy and settings (give one with a limit of
+    your own)."""
+    cost_coefficient: float | None = None
+    """None: constrain the cost (N-P3O). A number beta: fold the cost into the reward instead,
+    r = objective - beta * cost, with no constraint: PPO with a fixed regularization coefficient (the
+    paper's PPO-1.0 and PPO-1.5 ablations; with 1.0 the reward is the kick stage's)."""
+    kappa: float = 1.0
+    """Coefficient of the penalty after the warm-up (the cap of the rsl_rl port's schedule)."""
+    kappa_initial: float = 0.1
+    """Coefficient of the penalty at the first update (the port's initial cost scale)."""
+    kappa_warmup_iterations: int = 100
+    """Updates over which the coefficient rises linearly from `kappa_initial` to `kappa` (the port's
+    compounding schedule reaches its cap after about 107)."""
+    cost_value_loss_coef: float = 1.0
+    cost_critic_hidden: tuple[int, ...] = (512, 256, 128)
+
+
+COST_LIMIT_RECORD = Path(__file__).with_name("adapt_cost_limit.json")
+"""The adapt stage's measured cost limit, its provenance and spread (`python -m warpkick.eval.cost_limit`)."""
+
+
+def measured_cost_limit() -> dict:
+    return json.loads(COST_LIMIT_RECORD.read_text())
+
+
+@dataclasses.dataclass
 class RunnerConfig:
     iterations: Annotated[int, short("--iterations")] = 1500
     steps_per_env: int = 24
@@ -258,6 +295,7 @@ class StageConfig:
     perception: PerceptionConfig = dataclasses.field(default_factory=PerceptionConfig)
     task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    np3o: NP3OConfig = dataclasses.field(default_factory=NP3OConfig)
     runner: RunnerConfig = dataclasses.field(default_factory=RunnerConfig)
 
     def to_dict(self) -> dict:
@@ -305,14 +343,23 @@ def stage_config(stage: str, device: str = "cuda") -> StageConfig:
     """The default config of a stage, full size on CUDA, a small one that finishes in minutes on a CPU."""
     stages.trainable(stage)
     cfg = StageConfig(stage=stage)
-    if stage == "kick":
+    if stage in ("kick", "adapt"):  # adapt refines the kick student in the kick task
         cfg.task.robot_annulus = (0.5, 2.0)
         cfg.task.ball_push_interval_s = 4.0
         cfg.task.only_positive_rewards = False
         cfg.task.approach = "behind_ball"
         cfg.task.ball_velocity_min = -1.0
         cfg.task.ball_velocity_window_s = 2.0
+    if stage == "kick":
         cfg.runner.iterations = 3000
+    if stage == "adapt":
+        # "smaller perturbations to the robot and ball" (paper, Student Adaptation): half the kick stage's
+        # pushes and ball pushes (it gives no values)
+        cfg.randomization.push_force_std, cfg.randomization.push_torque_std = 5.0, 1.0
+        cfg.task.ball_push_speed = 0.05
+        if COST_LIMIT_RECORD.is_file():
+            record = measured_cost_limit()
+            cfg.np3o.cost_limit, cfg.np3o.cost_limit_source = record["limit"], record["source"]
     if not device.startswith("cuda"):
         cfg.sim.nworld = 32
         cfg.runner.iterations = 10

@@ -58,7 +58,7 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("distill", "student (noisy perception, 50-frame history), from kick: imitate the kick teacher", "dagger",
           "kick", {"actor": "history", "teacher": "teacher"}, "kick", True, False),
     Stage("adapt", "student, from distill: refine under noise; smooth, efficient motion (constrained)", "np3o",
-          "kick", {"actor": "history", "critic": "teacher"}, "distill", True, False),
+          "kick", {"actor": "history", "critic": "teacher"}, "distill", True, True),
 )}
 IMPLEMENTED: tuple[str, ...] = tuple(name for name, s in STAGES.items() if s.implemented)
 

@@ -149,9 +149,10 @@ def teacher_shapes(networks: dict) -> dict[str, int]:
 
 
 def check_compatible(ckpt: dict, path: str | Path, *, stages: tuple[str, ...], purpose: str,
-                     shapes: dict[str, int], networks: dict | None = None) -> None:
+                     shapes: dict[str, int], networks: dict | None = None, fresh: tuple[str, ...] | None = None) -> None:
     """Refuse a checkpoint from another stage, with other observation/action sizes or, given `networks`,
-    with other networks (input group, shapes, hidden sizes)."""
+    with other networks (input group, shapes, hidden sizes). With `fresh` (a warm start) only the
+    networks in `networks` are compared, and those named in `fresh` may be missing from the checkpoint."""
     if ckpt["stage"] not in stages:
         raise CheckpointError(
             f"{path} is a {ckpt['stage']!r} checkpoint; {purpose} needs one from stage {' or '.join(map(repr, stages))}")
@@ -162,7 +163,10 @@ def check_compatible(ckpt: dict, path: str | Path, *, stages: tuple[str, ...], p
                                   "different observation/action layout and cannot be loaded")
     if networks is None:
         return
-    for name in sorted(set(networks) | set(ckpt["networks"])):
+    names = set(networks) | set(ckpt["networks"])
+    if fresh is not None:
+        names = {n for n in networks if n in ckpt["networks"] or n not in fresh}
+    for name in sorted(names):
         got, expected = ckpt["networks"].get(name), networks.get(name)
         if got != expected:
             raise CheckpointError(f"{path} has the {name} network {got}, but {purpose} needs {expected}: give a "

@@ -107,13 +107,15 @@ class Runner:
         if r.resume and r.init:
             raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
         self.stage = stages.trainable(cfg.stage)
+        algorithms.check(cfg, self.stage)
         # what checkpoints record and loads check: every network, and format 1's teacher shapes
         self.networks = algorithms.networks_for(cfg, self.stage, StrikerEnv.observation_shapes,
                                                 StrikerEnv.num_actions)
         self.shapes = teacher_shapes(self.networks)
         # every refusal comes before the env is built (seconds on a CPU) and before anything is written
         parent = self._load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
-        warm = self._load(r.init, self.stage.warm_starts, f"warm-starting {cfg.stage!r}") if r.init else None
+        warm = self._load(r.init, self.stage.warm_starts, f"warm-starting {cfg.stage!r}",
+                          fresh=algorithms.resolve(self.stage).fresh_on_warm_start) if r.init else None
         if parent and parent["iteration"] >= r.iterations:
             raise ValueError(f"{r.resume} is at iteration {parent['iteration']}; raise --runner.iterations above it "
                              "to continue")
@@ -154,9 +156,10 @@ class Runner:
 
     # --- checkpoints -----------------------------------------------------------------------------
 
-    def _load(self, path: str, from_stages: tuple[str, ...], purpose: str) -> dict:
+    def _load(self, path: str, from_stages: tuple[str, ...], purpose: str, fresh: tuple[str, ...] | None = None) -> dict:
         ckpt = load_checkpoint(path)
-        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=self.shapes, networks=self.networks)
+        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=self.shapes, networks=self.networks,
+                         fresh=fresh)
         if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
             raise CheckpointError(f"{path} holds inf/NaN weights (a run that diverged); {purpose} needs an earlier "
                                   "checkpoint")
@@ -306,7 +309,7 @@ class Runner:
     def _note_learning_rate(self, row: dict) -> None:
         """Count the updates that end at the floor of PPO's KL rule, and say so the first time."""
         lr = row.get("policy/learning_rate")
-        if self.stage.algorithm != "ppo" or self.cfg.ppo.schedule != "adaptive" or lr is None or lr > LR_MIN * 1.001:
+        if self.stage.algorithm not in ("ppo", "np3o") or self.cfg.ppo.schedule != "adaptive" or lr is None or lr > LR_MIN * 1.001:
             return
         self.lr_floor_updates += 1
         if self.lr_floor_updates == 1:

@@ -15,10 +15,12 @@ import torch
 
 def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_values: torch.Tensor,
         gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Returns and advantages over a (T, N) rollout; `dones` cut the bootstrap after a step."""
+    """Returns and advantages over a (T, N, *channels) rollout (N-P3O's costs: a channel per cost);
+    the (T, N) `dones` cut the bootstrap after a step."""
     advantages = torch.zeros_like(rewards)
     running = torch.zeros_like(last_values)
     next_values = last_values
+    dones = dones.reshape(dones.shape + (1,) * (rewards.dim() - dones.dim()))
     for t in reversed(range(rewards.shape[0])):
         not_done = 1.0 - dones[t]
         delta = rewards[t] + gamma * not_done * next_values - values[t]

@@ -10,7 +10,10 @@ stats say whether everything stayed finite (`finite`) and what to log (`logged()
 and `load_state_dict(state, warm_start)` are what a checkpoint holds of it (networks, normalizers,
 optimizer, learning rate), and the class's `networks_for(...)` every network's input group and
 shapes, which checkpoints record and loads check. A stage names its algorithm (`stages.Stage.algorithm`);
-`ppo` trains the teachers, `dagger` (distill) and `np3o` (adapt) will sit beside it.
+`ppo` trains the teachers, `np3o` adapts the student (the regularization constrained, or folded into
+the reward at a fixed coefficient for the ablations); `dagger` (distill) will sit beside them. A class's
+`fresh_on_warm_start` names the networks a warm start from an earlier stage may lack (they start untrained),
+an optional `config_problems(cfg)` what it cannot train with (`check`: refused before the env is built).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from typing import Protocol, runtime_checkable
 import torch
 
 from warpkick.config import StageConfig
+from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.learn.algorithms.ppo import PPO
 from warpkick.stages import Stage
 
@@ -61,7 +65,7 @@ class Algorithm(Protocol):
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None: ...
 
 
-ALGORITHMS: dict[str, type] = {"ppo": PPO}
+ALGORITHMS: dict[str, type] = {"ppo": PPO, "np3o": NP3O}
 
 
 def resolve(stage: Stage) -> type:
@@ -70,6 +74,13 @@ def resolve(stage: Stage) -> type:
         raise ValueError(f"stage {stage.name!r} trains with {stage.algorithm!r}, which is not implemented yet; "
                          f"algorithms: {', '.join(ALGORITHMS)}")
     return ALGORITHMS[stage.algorithm]
+
+
+def check(cfg: StageConfig, stage: Stage) -> None:
+    """Refuse, in one ValueError, what the stage's algorithm cannot train with (before the env is built)."""
+    problems = getattr(resolve(stage), "config_problems", lambda cfg: [])(cfg)
+    if problems:
+        raise ValueError("; ".join(problems))
 
 
 def networks_for(cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int) -> dict:

@@ -117,6 +117,8 @@ class PPO:
             out["normalizer"] = {"input": group, "input_shape": list(dims[group])}
         return out
 
+    fresh_on_warm_start: tuple[str, ...] = ()
+
     @classmethod
     def build(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int,
               num_envs: int, device: torch.device) -> PPO:

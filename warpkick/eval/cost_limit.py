@@ -1,0 +1,140 @@
+"""The adapt stage's cost limit: h = 1.5 x the per-step regularization cost of the chase gait in its env.
+
+    python -m warpkick.eval.cost_limit --checkpoint checkpoints/chase/checkpoint.pt --worlds 64 --seconds 20 \\
+        --seeds 0 1 2
+
+The paper sets h to 1.5 x the per-step average regularization cost of a walking gait. Here the gait
+is a shipped teacher (the chase teacher by default) walking the adapt stage's env (`stage_config
+("adapt")`: the kick task, its smaller pushes, domain randomization, episodes that end and restart as
+in training) with its own control settings (dt, substeps, action scale and clip, actuation delay),
+for `seconds` from the episode starts of each seed. The cost is N-P3O's (`np3o.objective_and_cost`):
+every regularization term but `survival`, which is in the objective.
+
+Its actions are sampled from its Gaussian (`--stochastic`, the default), because the constraint is
+met or not by the adapted student's training rollouts, which sample theirs: exploration adds to the
+action-rate, torque and acceleration terms, and a limit measured on the mean action would be spent on
+exploration noise alone. `--no-stochastic` measures the mean action's cost, for comparison.
+
+The record (default: warpkick/adapt_cost_limit.json, which the adapt stage's config reads) holds the
+limit, the gait's cost, its spread over worlds and seeds, the checkpoint and its hash, the settings
+(which the adapt stage checks its own against) and the command that reproduces it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import tyro
+
+from warpkick import quiet_warp
+from warpkick.config import COST_LIMIT_RECORD, StageConfig, stage_config
+from warpkick.eval.landscape import driver_policy
+from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost, survival_reward
+from warpkick.learn.checkpoint import current_commit, file_digest
+from warpkick.sim.core import resolve_device
+from warpkick.sim.env import StrikerEnv
+
+
+@dataclasses.dataclass
+class CostLimitConfig:
+    checkpoint: str = "checkpoints/chase/checkpoint.pt"
+    """The gait whose cost sets the limit (a teacher; its control settings are used)."""
+    worlds: int = 64
+    seconds: float = 20.0
+    """Rollout per seed [s]; episodes that end (falls, the 20 s time limit) restart as in training."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Env seeds (starts, randomization, pushes, perception) and action-noise seeds, one rollout each."""
+    stochastic: bool = True
+    """Sample the gait's actions from its Gaussian, as the adapted student's training rollouts do."""
+    factor: float = 1.5
+    """h = factor x the gait's per-step cost (paper: 1.5)."""
+    device: str = "auto"
+    out: str = str(COST_LIMIT_RECORD)
+    """The record to write ('' prints it only)."""
+
+
+def env_config(cfg: CostLimitConfig, gait: StageConfig, seed: int) -> StageConfig:
+    """The adapt stage's env with the gait's control settings."""
+    env_cfg = stage_config("adapt", resolve_device(cfg.device))
+    env_cfg.sim.dt, env_cfg.sim.substeps, env_cfg.control = gait.sim.dt, gait.sim.substeps, gait.control
+    env_cfg.sim.nworld, env_cfg.sim.device, env_cfg.runner.seed = cfg.worlds, resolve_device(cfg.device), seed
+    return env_cfg
+
+
+def rollout_costs(cfg: CostLimitConfig, act, env_cfg: StageConfig, seed: int) -> tuple[np.ndarray, int]:
+    """Each world's mean cost per step over the rollout, and the number of falls."""
+    torch.manual_seed(seed)
+    env = StrikerEnv(env_cfg)
+    survival = survival_reward(env_cfg)
+    total = torch.zeros(env.nworld, device=env.torch_device)
+    falls = 0
+    obs = env.reset()
+    steps = env.steps(cfg.seconds)
+    with torch.no_grad():
+        for t in range(1, steps + 1):
+            obs, _, done, time_out = env.step(act(obs))
+            total += objective_and_cost(env.task_reward, env.regularization_reward, survival)[1]
+            falls += int((done & ~time_out).sum())
+            if t % 250 == 0:
+                print(f"[cost-limit] seed {seed}: step {t}/{steps}", flush=True)
+    return (total / steps).cpu().numpy(), falls
+
+
+def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
+    if cfg.worlds < 1 or not cfg.seconds > 0 or not cfg.seeds or not cfg.factor > 0:
+        raise ValueError("give --worlds >= 1, --seconds > 0, at least one seed and --factor > 0")
+    device = torch.device(resolve_device(cfg.device))
+    ckpt, act = driver_policy(cfg.checkpoint, cfg.stochastic, device)
+    gait = StageConfig.from_dict(ckpt["config"])
+    per_seed, per_world, falls = [], [], 0
+    for seed in cfg.seeds:
+        env_cfg = env_config(cfg, gait, seed)
+        print(f"[cost-limit] seed {seed}: {cfg.worlds} worlds x {cfg.seconds:g} s of {cfg.checkpoint} in the adapt env",
+              flush=True)
+        costs, fell = rollout_costs(cfg, act, env_cfg, seed)
+        per_seed.append(float(costs.mean()))
+        per_world.append(costs)
+        falls += fell
+    per_world = np.concatenate(per_world)
+    gait_cost = float(per_world.mean())
+    limit = cfg.factor * gait_cost
+    actions = "stochastic" if cfg.stochastic else "mean"
+    settings = {**cost_settings(env_cfg), "control.delay_substeps": list(env_cfg.control.delay_substeps),
+                "worlds": cfg.worlds, "seconds": cfg.seconds, "seeds": list(cfg.seeds), "actions": actions}
+    command = "python -m warpkick.eval.cost_limit " + shlex.join(sys.argv[1:] if argv is None else argv)
+    source = (f"{cfg.factor:g} x {gait_cost:.5f}, the per-step cost of {cfg.checkpoint} ({ckpt['stage']}, "
+              f"{actions} actions) in the adapt env at dt {env_cfg.sim.dt:g} x {env_cfg.sim.substeps}, "
+              f"{cfg.worlds} worlds x {cfg.seconds:g} s x seeds {list(cfg.seeds)}: {command}")
+    return {"limit": limit, "factor": cfg.factor, "gait_cost_per_step": gait_cost, "source": source,
+            "spread": {"worlds_std": float(per_world.std()), "worlds_min": float(per_world.min()),
+                       "worlds_max": float(per_world.max()), "seeds": per_seed, "seeds_std": float(np.std(per_seed))},
+            "falls": falls, "checkpoint": cfg.checkpoint, "checkpoint_sha256": file_digest(cfg.checkpoint),
+            "settings": settings, "command": command, "commit": current_commit()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    quiet_warp()
+    cfg = tyro.cli(CostLimitConfig, args=sys.argv[1:] if argv is None else argv, description=__doc__)
+    try:
+        record = measure(cfg, argv)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    s = record["spread"]
+    print(f"gait cost {record['gait_cost_per_step']:.5f} per step (worlds: std {s['worlds_std']:.5f}, "
+          f"{s['worlds_min']:.5f}-{s['worlds_max']:.5f}; seeds: {', '.join(f'{c:.5f}' for c in s['seeds'])}), "
+          f"{record['falls']} falls -> limit h = {record['limit']:.5f}")
+    if cfg.out:
+        Path(cfg.out).write_text(json.dumps(record, indent=1) + "\n")
+        print(f"wrote {cfg.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

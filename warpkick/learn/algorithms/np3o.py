@@ -1,0 +1,383 @@
+"""N-P3O (Lee et al. 2023, "Evaluation of constrained RL algorithms for legged locomotion"): PPO on the
+task objective with the regularization cost constrained, not weighted; the `adapt` stage's algorithm.
+
+The problem (paper: Refinement through constrained RL): maximize the discounted objective subject to a
+per-step cost of at most h. P3O (Zhang et al. 2022) turns the constraint J_C(pi') <= d into the exact
+penalty kappa * ReLU(L_C) of its first-order surrogate L_C = E[r A_C] + (1 - gamma)(J_C - d), with r the
+probability ratio; N-P3O normalizes the cost advantages, Â_C = (A_C - mu) / sigma, and maps the
+violation into the same scale, ((1 - gamma)(J_C - d) + mu) / sigma, so that L_C / sigma keeps its sign
+whatever the cost's magnitude. With the per-step limit h, d = h / (1 - gamma). Per minibatch:
+
+    loss = L_clip(A)                                                        PPO's clipped surrogate
+         + kappa * sum_k ReLU( mean max(r Â_k, clip(r) Â_k) + v_k )         pessimistic cost surrogate
+         + c_V L_V + c_C L_VC - c_H H                                       value losses, entropy
+    v_k  = ((1 - gamma) J_k - h_k + mu_k) / sigma_k
+
+J_k is the mean of the cost lambda-returns over the rollout, mu_k and sigma_k the mean and std of its
+cost advantages; kappa rises linearly from `kappa_initial` to `kappa` over `kappa_warmup_iterations`
+updates. Several cost channels k are supported (a cost critic output and a limit each); `adapt` uses one.
+
+This follows the rsl_rl-based N-P3O port zeonsunlightyu/LocomotionWithNP3O (`algorithm/np3o.py`,
+`runner/rollout_storage.py`: the normalized violation, the clipped pessimistic cost surrogate, the
+ReLU per channel, kappa times their sum), with these differences: a time-out bootstraps the cost
+through the cost critic, c += gamma * V_C(s), as the reward through the value critic (the port adds
+gamma times the step's cost itself); J, mu and sigma are one number per channel and update (the port
+averages the violation per minibatch); kappa's warm-up is linear with a stated length (the port
+compounds 1.0004**iteration); the cost critic's gradient norm is clipped apart from the policy's, so
+that with kappa = 0 the policy takes PPO's step exactly. OmniSafe's and SafePO's P3O are the
+unnormalized original (episode cost against a return limit).
+
+The objective is the task reward plus `survival` (+1 per second, a regularization term in the paper's
+table): the cost is the other regularization terms' penalty, >= 0 per step. In the cost, survival
+would be a constant negative offset, so that "1.5 x the gait's cost" would scale the offset too and a
+constraint on it would be met by a shorter episode; in the objective it keeps what a fall costs where
+the PPO stages have it. With `cost_coefficient` beta the cost is folded into the reward instead,
+r = objective - beta * cost (with beta = 1 the kick stage's reward), and kappa is 0: PPO with a fixed
+regularization coefficient, the paper's PPO-1.0 / PPO-1.5 ablations.
+
+As in `ppo.py`: actions are sampled in rollouts, observations normalized by empirical normalizers that
+learn during rollouts, the learning rate follows the KL rule on the device, and an update reads the
+host once, with a flag that every loss and gradient norm stayed finite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from warpkick import stages
+from warpkick.config import COST_LIMIT_RECORD, NP3OConfig, PPOConfig, StageConfig, measured_cost_limit
+from warpkick.kernels import rewards
+from warpkick.learn.algorithms.ppo import (
+    adapt_learning_rate,
+    gaussian_kl,
+    network,
+    surrogate_loss,
+    value_loss,
+)
+from warpkick.learn.modules import ActorCritic, EmpiricalNormalization, mlp
+from warpkick.learn.storage import RolloutStorage
+from warpkick.stages import Stage
+
+if TYPE_CHECKING:
+    from warpkick.learn.algorithms import EnvStep
+
+NUM_COSTS = 1
+"""Cost channels of the `adapt` stage: the aggregated regularization penalty."""
+
+
+def survival_reward(cfg: StageConfig) -> float:
+    """The per-step reward of `survival` (its weight x dt: the term is 1 at every step)."""
+    column = stages.stage(cfg.stage).reward_column
+    weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
+    return float(weights[rewards.TERM_NAMES.index("survival")])
+
+
+def objective_and_cost(task_reward: torch.Tensor, regularization_reward: torch.Tensor,
+                       survival: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """What N-P3O maximizes (task terms + survival) and what it constrains (the other regularization
+    terms' penalty, >= 0), from the env's weighted sums and the per-step survival reward."""
+    return task_reward + survival, survival - regularization_reward
+
+
+def cost_settings(cfg: StageConfig) -> dict:
+    """What a per-step cost depends on beyond the policy: the control period and the cost's weights."""
+    column = stages.stage(cfg.stage).reward_column
+    weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
+    return {"sim.dt": cfg.sim.dt, "sim.substeps": cfg.sim.substeps,
+            "cost_step_weights": {t.name: float(w) for t, w in zip(rewards.REWARD_TABLE, weights)
+                                  if t.group == "regularization" and t.name != "survival"}}
+
+
+def _describe(settings: dict, keys: list[str]) -> str:
+    return ", ".join(f"{k} {settings[k]}" for k in keys)
+
+
+def kappa_at(update: int, cfg: NP3OConfig) -> float:
+    """The penalty coefficient of the `update`-th update (from 0): the linear warm-up, then `kappa`."""
+    if cfg.kappa_warmup_iterations == 0:
+        return cfg.kappa
+    return cfg.kappa_initial + (cfg.kappa - cfg.kappa_initial) * min(1.0, update / cfg.kappa_warmup_iterations)
+
+
+def normalized_costs(cost_advantages: torch.Tensor, cost_returns: torch.Tensor, limits: torch.Tensor,
+                     gamma: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The cost advantages normalized per channel over the rollout, (T, N, K), and each channel's
+    violation in that scale, ((1 - gamma) J - h + mu) / sigma, (K,): J the mean cost return."""
+    flat_adv, flat_ret = cost_advantages.flatten(0, 1), cost_returns.flatten(0, 1)
+    mu, sigma = flat_adv.mean(0), flat_adv.std(0) + 1e-8
+    violation = ((1.0 - gamma) * flat_ret.mean(0) - limits + mu) / sigma
+    return (cost_advantages - mu) / sigma, violation
+
+
+def cost_surrogate(cost_advantages: torch.Tensor, log_prob: torch.Tensor, old_log_prob: torch.Tensor,
+                   clip: float) -> torch.Tensor:
+    """Per channel (K,): the minibatch mean of max(r Â, clip(r) Â), the pessimistic side for a cost."""
+    ratio = torch.exp(log_prob - old_log_prob)[:, None]
+    return torch.max(cost_advantages * ratio, cost_advantages * ratio.clamp(1.0 - clip, 1.0 + clip)).mean(0)
+
+
+def constraint_penalty(surrogate: torch.Tensor, violation: torch.Tensor, kappa: float | torch.Tensor) -> torch.Tensor:
+    """kappa * sum_k ReLU(cost surrogate_k + violation_k): zero while every constraint's surrogate holds."""
+    return kappa * F.relu(surrogate + violation).sum()
+
+
+@dataclasses.dataclass
+class UpdateStats:
+    surrogate: float
+    value: float
+    cost_value: float
+    penalty: float
+    entropy: float
+    kl: float
+    learning_rate: float
+    action_std: float
+    kappa: float
+    cost_per_step: float
+    """The rollout's mean cost per step (channel 0)."""
+    violation: float
+    """(1 - gamma) J_C - h of the rollout (channel 0): > 0 where the constraint is violated."""
+    limit: float | None
+    """h (channel 0); None where the cost is folded into the reward."""
+    finite: bool
+
+    def logged(self) -> dict[str, float]:
+        out = {"loss/surrogate": self.surrogate, "loss/value": self.value, "loss/cost_value": self.cost_value,
+               "loss/cost_penalty": self.penalty, "loss/entropy": self.entropy, "policy/kl": self.kl,
+               "policy/learning_rate": self.learning_rate, "policy/action_std": self.action_std,
+               "cost/kappa": self.kappa, "cost/per_step": self.cost_per_step}
+        if self.limit is not None:
+            out.update({"cost/limit": self.limit, "cost/violation": self.violation})
+        return out
+
+
+class NP3O:
+    def __init__(self, policy: nn.Module, cost_critic: nn.Module, cfg: NP3OConfig, ppo: PPOConfig,
+                 storage: RolloutStorage, survival: float, groups: tuple[str, str] = ("teacher", "teacher"),
+                 normalizers: tuple[nn.Module, nn.Module] | None = None):
+        """`policy`: distribution(actor observation), evaluate(critic observation) -> (B,), action_std;
+        `cost_critic`: critic observation -> (B, K); `groups`: the actor's and the critics' observation
+        groups; `normalizers`: theirs (one module when the groups are the same)."""
+        if cfg.cost_coefficient is None and cfg.cost_limit is None:
+            raise ValueError("N-P3O needs a cost limit (np3o.cost_limit) or a fixed cost coefficient")
+        self.policy, self.cost_critic = policy, cost_critic
+        self.cfg, self.ppo, self.storage, self.survival = cfg, ppo, storage, survival
+        self.actor_group, self.critic_group = groups
+        self.normalizers = (nn.Identity(), nn.Identity()) if normalizers is None else normalizers
+        device = storage.device
+        self.limits = torch.full((NUM_COSTS,), 0.0 if cfg.cost_limit is None else cfg.cost_limit, device=device)
+        self.updates = 0
+        self._lr = torch.tensor(ppo.learning_rate, device=device)
+        self.optimizer = torch.optim.Adam([*policy.parameters(), *cost_critic.parameters()], lr=self._lr, fused=True)
+        self._violation = torch.zeros(NUM_COSTS, device=device)
+        self._cost_sum = torch.zeros(NUM_COSTS, device=device)
+        self._pending: tuple | None = None
+
+    # --- built for a stage ---------------------------------------------------------------------------
+
+    @staticmethod
+    def observation_groups(stage: Stage) -> tuple[str, str]:
+        """(the actor's group, the value and cost critics' group)."""
+        if set(stage.observations) != {"actor", "critic"}:
+            raise ValueError(f"N-P3O reads an actor and a critic observation group; stage {stage.name!r} gives "
+                             f"{stage.observations}")
+        return stage.observations["actor"], stage.observations["critic"]
+
+    @staticmethod
+    def fields(groups: tuple[str, str], shapes: Mapping[str, tuple[int, ...]],
+               num_actions: int) -> dict[str, tuple[int, ...]]:
+        """What the storage keeps per step: the normalized observations under their groups' names."""
+        return {**{g: tuple(shapes[g]) for g in dict.fromkeys(groups)}, "actions": (num_actions,), "log_prob": (),
+                "mean": (num_actions,), "std": (num_actions,), "values": (), "rewards": (), "dones": (),
+                "costs": (NUM_COSTS,), "cost_values": (NUM_COSTS,)}
+
+    @classmethod
+    def networks_for(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]],
+                     num_actions: int) -> dict:
+        actor, critic = cls.observation_groups(stage)
+        out = {"actor": network(actor, dims[actor], cfg.ppo.actor_hidden, num_actions),
+               "critic": network(critic, dims[critic], cfg.ppo.critic_hidden, 1),
+               "cost_critic": network(critic, dims[critic], cfg.np3o.cost_critic_hidden, NUM_COSTS)}
+        if cfg.ppo.normalize_observations:
+            out["normalizer"] = {"input": actor, "input_shape": list(dims[actor])}
+            if critic != actor:
+                out["critic_normalizer"] = {"input": critic, "input_shape": list(dims[critic])}
+        return out
+
+    @staticmethod
+    def config_problems(cfg: StageConfig) -> list[str]:
+        """What N-P3O cannot train with: a missing or non-positive limit, a bad schedule, or the measured
+        limit under other settings than it was measured with (its per-step cost would not compare)."""
+        n, problems = cfg.np3o, []
+        if n.cost_coefficient is not None:
+            return [] if n.cost_coefficient >= 0 else [f"np3o.cost_coefficient must be >= 0, got {n.cost_coefficient}"]
+        if n.cost_limit is None or not n.cost_limit > 0:
+            problems.append(f"np3o.cost_limit must be a per-step cost > 0, got {n.cost_limit}: measure the adapt "
+                            "stage's with `python -m warpkick.eval.cost_limit`, or give --np3o.cost-limit")
+        if not 0 <= n.kappa_initial <= n.kappa or n.kappa_warmup_iterations < 0:
+            problems.append(f"np3o needs 0 <= kappa_initial <= kappa and kappa_warmup_iterations >= 0, got "
+                            f"{n.kappa_initial}, {n.kappa}, {n.kappa_warmup_iterations}")
+        if COST_LIMIT_RECORD.is_file() and n.cost_limit_source == measured_cost_limit()["source"]:
+            measured, here = measured_cost_limit()["settings"], cost_settings(cfg)
+            differ = [k for k in here if here[k] != measured[k]]
+            if differ:
+                problems.append(f"np3o.cost_limit {n.cost_limit:.4g} was measured with {_describe(measured, differ)}, "
+                                f"this run has {_describe(here, differ)} ({COST_LIMIT_RECORD.name}): run with those "
+                                "settings, measure under these (`python -m warpkick.eval.cost_limit`), or give "
+                                "--np3o.cost-limit and --np3o.cost-limit-source")
+        return problems
+
+    fresh_on_warm_start = ("critic", "cost_critic", "critic_normalizer")
+    """Networks a warm start may lack (a distilled student has no critics): they start untrained."""
+
+    @classmethod
+    def build(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int,
+              num_envs: int, device: torch.device) -> NP3O:
+        groups = cls.observation_groups(stage)
+        shapes = {g: tuple(dims[g]) for g in groups}
+        if any(len(shape) != 1 for shape in shapes.values()):
+            raise ValueError(f"stage {stage.name!r}: N-P3O builds its networks on flat observation groups, got {shapes}")
+        (actor_dim,), (critic_dim,) = shapes[groups[0]], shapes[groups[1]]
+        policy = ActorCritic(actor_dim, critic_dim, num_actions, cfg.ppo.actor_hidden, cfg.ppo.critic_hidden,
+                             cfg.ppo.init_noise_std)
+        cost_critic = mlp(critic_dim, cfg.np3o.cost_critic_hidden, NUM_COSTS)
+
+        def normalizer(dim: int) -> nn.Module:
+            return EmpiricalNormalization(dim) if cfg.ppo.normalize_observations else nn.Identity()
+
+        actor_norm = normalizer(actor_dim)
+        critic_norm = actor_norm if groups[0] == groups[1] else normalizer(critic_dim)
+        for module in (policy, cost_critic, actor_norm, critic_norm):
+            module.to(device)
+        storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(groups, shapes, num_actions), device)
+        return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, survival_reward(cfg), groups,
+                   (actor_norm, critic_norm))
+
+    # --- the algorithm interface ---------------------------------------------------------------------
+
+    @property
+    def learning_rate(self) -> float:
+        return float(self._lr)
+
+    def set_learning_rate(self, value: float) -> None:
+        self._lr.fill_(value)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self._lr
+
+    @property
+    def constrained(self) -> bool:
+        return self.cfg.cost_coefficient is None
+
+    def _observe(self, observations: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        actor_obs = self.normalizers[0](observations[self.actor_group])
+        if self.critic_group == self.actor_group:
+            return actor_obs, actor_obs
+        return actor_obs, self.normalizers[1](observations[self.critic_group])
+
+    @torch.no_grad()
+    def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        actor_obs, critic_obs = self._observe(observations)
+        dist = self.policy.distribution(actor_obs)
+        actions = dist.sample()
+        self._pending = (actor_obs, critic_obs, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev,
+                         self.policy.evaluate(critic_obs), self.cost_critic(critic_obs))
+        return actions
+
+    @torch.no_grad()
+    def process_env_step(self, step: EnvStep) -> None:
+        actor_obs, critic_obs, actions, log_prob, mean, std, values, cost_values = self._pending
+        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward, self.survival)
+        reward = objective if self.constrained else objective - self.cfg.cost_coefficient * cost
+        time_out = step.time_out.float()
+        self._cost_sum += cost.sum()
+        observed = {self.actor_group: actor_obs, self.critic_group: critic_obs}
+        self.storage.add(**observed, actions=actions, log_prob=log_prob, mean=mean, std=std, values=values,
+                         rewards=reward + self.ppo.gamma * values * time_out,
+                         costs=cost[:, None] + self.ppo.gamma * cost_values * time_out[:, None],
+                         cost_values=cost_values, dones=step.done.float())
+        self._pending = None
+
+    @torch.no_grad()
+    def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:
+        for norm in self.normalizers:  # the bootstrap observation does not update the statistics
+            norm.eval()
+        _, critic_obs = self._observe(observations)
+        for norm in self.normalizers:
+            norm.train()
+        storage, gamma, lam = self.storage, self.ppo.gamma, self.ppo.lam
+        storage.compute_returns(self.policy.evaluate(critic_obs), gamma, lam, self.ppo.normalize_advantage)
+        storage.compute_returns(self.cost_critic(critic_obs), gamma, lam, False, rewards="costs",
+                                values="cost_values", out="cost_")
+        storage.data["cost_advantages"], self._violation = normalized_costs(
+            storage["cost_advantages"], storage["cost_returns"], self.limits, gamma)
+
+    def update(self) -> UpdateStats:
+        cfg, ppo = self.cfg, self.ppo
+        kappa = kappa_at(self.updates, cfg) if self.constrained else 0.0
+        totals = torch.zeros(6, device=self.storage.device)
+        finite = torch.ones((), dtype=torch.bool, device=totals.device)
+        n = 0
+        observed = tuple(dict.fromkeys((self.actor_group, self.critic_group)))
+        names = (*observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages", "cost_values",
+                 "cost_returns", "cost_advantages")
+        for batch in self.storage.minibatches(names, ppo.num_mini_batches, ppo.num_learning_epochs):
+            actor_obs, critic_obs = batch[self.actor_group], batch[self.critic_group]
+            dist = self.policy.distribution(actor_obs)
+            log_prob = dist.log_prob(batch["actions"]).sum(-1)
+            entropy = dist.entropy().sum(-1).mean()
+            kl = gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean()
+            if ppo.schedule == "adaptive":
+                self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), ppo.desired_kl))
+            surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], ppo.clip_param)
+            penalty = constraint_penalty(
+                cost_surrogate(batch["cost_advantages"], log_prob, batch["log_prob"], ppo.clip_param),
+                self._violation, kappa)
+            v_loss = value_loss(self.policy.evaluate(critic_obs), batch["values"], batch["returns"], ppo.clip_param,
+                                ppo.use_clipped_value_loss)
+            c_loss = value_loss(self.cost_critic(critic_obs), batch["cost_values"], batch["cost_returns"],
+                                ppo.clip_param, ppo.use_clipped_value_loss)
+            loss = (surrogate + penalty + ppo.value_loss_coef * v_loss + cfg.cost_value_loss_coef * c_loss
+                    - ppo.entropy_coef * entropy)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), ppo.max_grad_norm)
+            cost_grad_norm = nn.utils.clip_grad_norm_(self.cost_critic.parameters(), ppo.max_grad_norm)
+            finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm) & torch.isfinite(cost_grad_norm)
+            self.optimizer.step()
+            totals += torch.stack([surrogate.detach(), v_loss.detach(), c_loss.detach(), penalty.detach(),
+                                   entropy.detach(), kl.detach()])
+            n += 1
+        cost_per_step = self._cost_sum / (self.storage.num_steps * self.storage.num_envs)
+        self._cost_sum.zero_()
+        discounted_per_step = (1.0 - ppo.gamma) * self.storage["cost_returns"].flatten(0, 1).mean(0)
+        self.storage.clear()
+        self.updates += 1
+        logged = torch.cat([totals / n, self._lr.reshape(1), self.policy.action_std.detach().mean().reshape(1),
+                            cost_per_step[:1], (discounted_per_step - self.limits)[:1], finite.reshape(1).float()])
+        s, v, c, p, e, k, lr, std, cost, violation, ok = logged.tolist()  # the update's one host read
+        limit = self.cfg.cost_limit if self.constrained else None
+        return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, violation, limit, finite=ok == 1.0)
+
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "cost_critic": self.cost_critic.state_dict(),
+                "normalizer": self.normalizers[0].state_dict(), "critic_normalizer": self.normalizers[1].state_dict(),
+                "optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate,
+                "np3o_updates": self.updates}
+
+    def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
+        """A checkpoint's networks; with `warm_start` False (a resumed run) also the optimizer and the
+        warm-up's position. A warm start keeps the learning rate it reached (as PPO's)."""
+        self.policy.load_state_dict(state["policy"])
+        self.normalizers[0].load_state_dict(state["normalizer"])
+        if "cost_critic" in state:
+            self.cost_critic.load_state_dict(state["cost_critic"])
+            self.normalizers[1].load_state_dict(state["critic_normalizer"])
+        if not warm_start:
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.updates = state["np3o_updates"]
+        self.set_learning_rate(state["learning_rate"])

@@ -1,0 +1,175 @@
+"""N-P3O's pieces against hand-computed minibatches: the penalty, its gradient, the normalized violation,
+cost returns with time-outs, the warm-up, and the fixed-coefficient (PPO-beta) mode."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch import nn
+
+from warpkick.config import NP3OConfig, PPOConfig
+from warpkick.learn.algorithms import EnvStep
+from warpkick.learn.algorithms.np3o import (
+    NP3O,
+    constraint_penalty,
+    cost_surrogate,
+    kappa_at,
+    normalized_costs,
+    objective_and_cost,
+)
+from warpkick.learn.algorithms.ppo import PPO
+from warpkick.learn.modules import ActorCritic
+from warpkick.learn.storage import RolloutStorage, gae
+
+CLIP = 0.2
+# four samples of one cost channel: normalized cost advantages and the new/old probability ratios
+ADVANTAGES = torch.tensor([[1.0], [-1.0], [2.0], [-1.0]])
+RATIOS = torch.tensor([1.1, 0.7, 1.5, 1.5])
+# max(r A, clip(r) A) per sample: 1.1 (in the clip range), -0.7 (r A > clip(r) A = -0.8), 3.0 (3.0 > 2.4),
+# -1.2 (the clipped -1.2 > -1.5: constant in r)
+SURROGATE = (1.1 - 0.7 + 3.0 - 1.2) / 4
+# d surrogate / d log_prob_i = r_i A_i / 4 where the unclipped term is taken, 0 where the clipped one is
+SURROGATE_GRAD = torch.tensor([1.1, -0.7, 3.0, 0.0]) / 4
+
+
+def penalty_and_grad(violation: float, kappa: float) -> tuple[float, torch.Tensor]:
+    log_prob = torch.log(RATIOS).requires_grad_()
+    surrogate = cost_surrogate(ADVANTAGES, log_prob, torch.zeros(4), CLIP)
+    assert surrogate.item() == pytest.approx(SURROGATE)
+    penalty = constraint_penalty(surrogate, torch.tensor([violation]), kappa)
+    penalty.backward()
+    return penalty.item(), log_prob.grad
+
+
+def test_the_penalty_is_zero_while_the_constraint_surrogate_holds():
+    penalty, grad = penalty_and_grad(violation=-1.0, kappa=2.0)  # 0.55 - 1 < 0
+    assert penalty == 0.0
+    torch.testing.assert_close(grad, torch.zeros(4))
+
+
+def test_a_violated_constraint_pushes_along_the_pessimistic_cost_surrogate():
+    penalty, grad = penalty_and_grad(violation=0.25, kappa=2.0)
+    assert penalty == pytest.approx(2.0 * (SURROGATE + 0.25))
+    torch.testing.assert_close(grad, 2.0 * SURROGATE_GRAD)
+
+
+def test_channels_are_penalized_each_on_its_own():
+    surrogate = torch.tensor([0.5, 0.5, 0.5])
+    violation = torch.tensor([-1.0, 0.25, 1.0])  # the first one holds
+    assert constraint_penalty(surrogate, violation, 0.5).item() == pytest.approx(0.5 * (0.75 + 1.5))
+
+
+def test_the_normalized_violation_has_the_sign_of_the_discounted_cost_over_the_limit():
+    gamma = 0.9
+    adv = torch.tensor([[[0.5], [1.5]], [[-1.0], [3.0]]])  # (T=2, N=2, K=1): mu = 1, sigma = sqrt(8.5/3)
+    returns = torch.tensor([[[2.0], [4.0]], [[6.0], [8.0]]])  # J = 5: (1 - gamma) J = 0.5
+    mu, sigma = 1.0, (8.5 / 3.0) ** 0.5
+    for limit in (0.2, 3.0):
+        normalized, violation = normalized_costs(adv, returns, torch.tensor([limit]), gamma)
+        torch.testing.assert_close(normalized, (adv - mu) / sigma)
+        assert violation.item() == pytest.approx((0.5 - limit + mu) / sigma, rel=1e-5)
+    assert normalized_costs(adv, returns, torch.tensor([0.2]), gamma)[1].item() > 0  # 0.5 + 1 > 0.2: violated
+    assert normalized_costs(adv, returns, torch.tensor([3.0]), gamma)[1].item() < 0  # 0.5 + 1 < 3: satisfied
+    # whatever the cost's scale: costs and limit x 100 leave the normalized violation as it is
+    scaled = normalized_costs(100 * adv, 100 * returns, torch.tensor([20.0]), gamma)[1]
+    torch.testing.assert_close(scaled, normalized_costs(adv, returns, torch.tensor([0.2]), gamma)[1])
+
+
+def test_the_warm_up_rises_linearly_to_kappa():
+    cfg = NP3OConfig(kappa=1.0, kappa_initial=0.2, kappa_warmup_iterations=4)
+    assert [kappa_at(i, cfg) for i in (0, 2, 4, 10)] == pytest.approx([0.2, 0.6, 1.0, 1.0])
+    assert kappa_at(0, NP3OConfig(kappa=0.7, kappa_warmup_iterations=0)) == 0.7
+
+
+def test_survival_is_in_the_objective_and_the_cost_is_the_other_regularization_penalty():
+    task, regularization, survival = torch.tensor([0.3, 0.0]), torch.tensor([0.02 - 0.05, 0.02]), 0.02
+    objective, cost = objective_and_cost(task, regularization, survival)
+    torch.testing.assert_close(objective, torch.tensor([0.32, 0.02]))
+    torch.testing.assert_close(cost, torch.tensor([0.05, 0.0]))
+
+
+class ConstantCritic(nn.Module):
+    """A cost critic that says `value` everywhere (a known bootstrap)."""
+
+    def __init__(self, value: float):
+        super().__init__()
+        self.bias = nn.Parameter(torch.tensor([value]))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.bias.expand(obs.shape[0], 1)
+
+
+def make_np3o(steps: int, envs: int, cfg: NP3OConfig, ppo: PPOConfig, cost_value: float = 0.5, survival=0.02):
+    torch.manual_seed(0)
+    policy = ActorCritic(4, 4, 2, (8,), (8,), 0.5)
+    storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2),
+                             torch.device("cpu"))
+    return NP3O(policy, ConstantCritic(cost_value), cfg, ppo, storage, survival)
+
+
+def test_cost_returns_bootstrap_time_outs_through_the_cost_critic_and_stop_at_falls():
+    gamma, lam, v_c, survival = 0.9, 0.8, 0.5, 0.02
+    algo = make_np3o(3, 2, NP3OConfig(cost_limit=0.1), PPOConfig(gamma=gamma, lam=lam), v_c, survival)
+    costs = torch.tensor([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]])
+    dones = torch.tensor([[False, False], [True, True], [False, False]])
+    time_outs = torch.tensor([[False, False], [True, False], [False, False]])  # env 1 fell at t=1
+    obs = torch.randn(3, 2, 4)
+    for t in range(3):
+        algo.act({"teacher": obs[t]})
+        algo.process_env_step(EnvStep({}, torch.zeros(2), dones[t], time_outs[t], torch.zeros(2),
+                                      survival - costs[t]))
+    stored = costs + gamma * v_c * time_outs.float()
+    torch.testing.assert_close(algo.storage["costs"][..., 0], stored)
+    algo.compute_returns({"teacher": torch.randn(2, 4)})
+    # by hand: a time-out ends the episode with c + gamma V_C(s), a fall with c alone; after both the
+    # rollout's last step bootstraps with V_C of the last observation
+    expected_returns, expected_adv = gae(stored, torch.full((3, 2), v_c), dones.float(), torch.full((2,), v_c),
+                                         gamma, lam)
+    torch.testing.assert_close(algo.storage["cost_returns"][..., 0], expected_returns)
+    assert expected_returns[1, 0].item() == pytest.approx(0.3 + gamma * v_c)  # the time-out step
+    assert expected_returns[1, 1].item() == pytest.approx(0.4)  # the fall
+    normalized, violation = normalized_costs(expected_adv[..., None], expected_returns[..., None],
+                                             torch.tensor([0.1]), gamma)
+    torch.testing.assert_close(algo.storage["cost_advantages"], normalized)
+    torch.testing.assert_close(algo._violation, violation)
+
+
+def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalty_off():
+    survival = 0.02
+    for beta in (1.0, 1.5):
+        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta), PPOConfig(num_mini_batches=2), survival=survival)
+        assert not algo.constrained
+        algo.act({"teacher": torch.randn(4, 4)})
+        task, regularization = torch.tensor([0.3, 0.1, 0.0, 0.2]), torch.tensor([-0.03, 0.01, 0.02, -0.1])
+        no = torch.zeros(4, dtype=torch.bool)
+        algo.process_env_step(EnvStep({}, task + regularization, no, no, task, regularization))
+        # r = task + survival - beta * (survival - regularization): beta = 1 is the kick stage's reward
+        torch.testing.assert_close(algo.storage["rewards"][0], task + survival - beta * (survival - regularization))
+        algo.compute_returns({"teacher": torch.randn(4, 4)})
+        stats = algo.update()
+        assert stats.finite and stats.kappa == 0.0 and stats.penalty == 0.0 and stats.limit is None
+        assert "cost/limit" not in stats.logged()
+
+
+def test_a_satisfied_constraint_leaves_the_policy_step_of_ppo():
+    """With the constraint far from active the penalty is zero, and the policy moves exactly as PPO's."""
+    ppo_cfg = PPOConfig(num_learning_epochs=2, num_mini_batches=2, schedule="fixed")
+    algo = make_np3o(4, 8, NP3OConfig(cost_limit=1e6), ppo_cfg)
+    torch.manual_seed(1)
+    obs, rewards = torch.randn(5, 8, 4), torch.randn(4, 8)
+    ppo = PPO(ActorCritic(4, 4, 2, (8,), (8,), 0.5), ppo_cfg, RolloutStorage(4, 8, PPO.fields("teacher", (4,), 2),
+                                                                             torch.device("cpu")))
+    ppo.policy.load_state_dict(algo.policy.state_dict())
+    no = torch.zeros(8, dtype=torch.bool)
+    for learner in (algo, ppo):
+        torch.manual_seed(2)
+        for t in range(4):
+            learner.act({"teacher": obs[t]})
+            # N-P3O's objective, task + survival (0.02), is PPO's reward; its cost, 0.02 a step, is far below the limit
+            learner.process_env_step(EnvStep({}, rewards[t], no, no, rewards[t] - 0.02, torch.zeros(8)))
+        learner.compute_returns({"teacher": obs[4]})
+        torch.manual_seed(3)
+        stats = learner.update()
+    assert stats.finite
+    for (name, a), b in zip(algo.policy.state_dict().items(), ppo.policy.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=name)

@@ -18,17 +18,31 @@ import numpy as np
 
 from warpkick.kernels import evaluation as col
 
-# the paper's numbers, for the summary tables (Tables "Comparison between N-P3O and PPO" and
-# "Evaluation of student policies"; energy of the teacher from the latter)
+# the paper's two ablation tables as printed: "Comparison between N-P3O and PPO with fixed regularization
+# coefficients" (constrained_rl) and "Evaluation of student policies before and after adaptation, and a
+# teacher policy with perfect perception" (adaptation); N-P3O's row of the first is the adapted student
+PAPER_TABLES = {
+    "constrained_rl": {
+        "N-P3O": {"success_rate": 0.795, "max_ball_velocity": 1.05, "max_angular_velocity": 2.13, "energy_j_per_s": 108.6},
+        "PPO-1.0": {"success_rate": 0.648, "max_ball_velocity": 1.41, "max_angular_velocity": 3.21,
+                    "energy_j_per_s": 255.8},
+        "PPO-1.5": {"success_rate": 0.434, "max_ball_velocity": 1.21, "max_angular_velocity": 2.86,
+                    "energy_j_per_s": 185.7},
+    },
+    "adaptation": {
+        "student after adaptation": {"success_rate": 0.795, "kick_accuracy": 0.956, "energy_j_per_s": 110.8},
+        "student before adaptation": {"success_rate": 0.523, "kick_accuracy": 0.807, "energy_j_per_s": 256.2},
+        "teacher (w/o sensor noise)": {"success_rate": 0.811, "kick_accuracy": 0.954, "energy_j_per_s": 240.1},
+    },
+}
+# one row per policy for the evaluation's summary (the adapted student's energy as the adaptation table has it)
+_RL, _ADAPT = PAPER_TABLES["constrained_rl"], PAPER_TABLES["adaptation"]
 PAPER_ROWS = {
-    "paper: student after adaptation (N-P3O)": {"success_rate": 0.795, "kick_accuracy": 0.956, "energy_j_per_s": 110.8,
-                                                "max_ball_velocity": 1.05, "max_angular_velocity": 2.13},
-    "paper: student before adaptation": {"success_rate": 0.523, "kick_accuracy": 0.807, "energy_j_per_s": 256.2},
-    "paper: teacher (w/o sensor noise)": {"success_rate": 0.811, "kick_accuracy": 0.954, "energy_j_per_s": 240.1},
-    "paper: PPO-1.0": {"success_rate": 0.648, "max_ball_velocity": 1.41, "max_angular_velocity": 3.21,
-                       "energy_j_per_s": 255.8},
-    "paper: PPO-1.5": {"success_rate": 0.434, "max_ball_velocity": 1.21, "max_angular_velocity": 2.86,
-                       "energy_j_per_s": 185.7},
+    "paper: student after adaptation (N-P3O)": {**_RL["N-P3O"], **_ADAPT["student after adaptation"]},
+    "paper: student before adaptation": _ADAPT["student before adaptation"],
+    "paper: teacher (w/o sensor noise)": _ADAPT["teacher (w/o sensor noise)"],
+    "paper: PPO-1.0": _RL["PPO-1.0"],
+    "paper: PPO-1.5": _RL["PPO-1.5"],
 }
 METRICS = ("success_rate", "kick_accuracy", "kick_rate", "kick_accuracy_all", "max_ball_velocity", "peak_ball_velocity",
            "max_angular_velocity", "energy_j_per_s", "fall_rate", "reach_10s", "mean_reach_time_s")

@@ -1,0 +1,143 @@
+"""The adapt stage's pieces around N-P3O: the measured cost limit (reproduced by its command, read by the
+stage config, refused under other settings), the credit-assignment figure's returns, and the ablation
+command's tables and refusals."""
+
+from __future__ import annotations
+
+import json
+import shlex
+
+import numpy as np
+import pytest
+import torch
+
+from warpkick.config import COST_LIMIT_RECORD, measured_cost_limit, stage_config
+from warpkick.eval import ablation, credit
+from warpkick.eval.cost_limit import main as cost_limit_main
+from warpkick.eval.metrics import PAPER_TABLES
+from warpkick.learn.algorithms.np3o import NP3O
+from warpkick.learn.checkpoint import save_checkpoint
+
+
+def run_cost_limit(args: list[str]) -> dict:
+    assert cost_limit_main(args) == 0
+    out = args[args.index("--out") + 1]
+    with open(out) as f:
+        return json.load(f)
+
+
+def test_the_limit_command_reproduces_its_number_from_its_record(tmp_path):
+    args = ["--worlds", "2", "--seconds", "0.4", "--seeds", "0", "1", "--device", "cpu", "--out", str(tmp_path / "a.json")]
+    first = run_cost_limit(args)
+    assert first["limit"] == pytest.approx(1.5 * first["gait_cost_per_step"])
+    assert first["gait_cost_per_step"] > 0 and first["settings"]["seeds"] == [0, 1]
+    assert first["gait_cost_per_step"] == pytest.approx(np.mean(first["spread"]["seeds"]))
+    # the record's own command, with only --out changed, gives the same number
+    again = shlex.split(first["command"])[3:]
+    again[again.index("--out") + 1] = str(tmp_path / "b.json")
+    second = run_cost_limit(again)
+    assert second["limit"] == first["limit"] and second["source"].split(": python")[0] == first["source"].split(
+        ": python")[0]
+
+
+@pytest.mark.slow
+def test_the_shipped_limit_reproduces_its_first_seed(tmp_path):
+    record = measured_cost_limit()
+    args = shlex.split(record["command"])[3:]
+    seeds = args.index("--seeds")
+    args[seeds + 1:seeds + 1 + len(record["settings"]["seeds"])] = [str(record["settings"]["seeds"][0])]
+    rerun = run_cost_limit(args + ["--out", str(tmp_path / "r.json")])
+    assert rerun["gait_cost_per_step"] == pytest.approx(record["spread"]["seeds"][0], rel=1e-5)
+
+
+def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings():
+    record = measured_cost_limit()
+    assert COST_LIMIT_RECORD.name == "adapt_cost_limit.json"
+    cfg = stage_config("adapt", "cpu")
+    assert cfg.np3o.cost_limit == record["limit"] and cfg.np3o.cost_limit_source == record["source"]
+    assert record["limit"] == pytest.approx(record["factor"] * record["gait_cost_per_step"])
+    cfg.sim.dt, cfg.sim.substeps = record["settings"]["sim.dt"], record["settings"]["sim.substeps"]
+    assert NP3O.config_problems(cfg) == []
+    cfg.sim.dt, cfg.sim.substeps = 0.002, 10
+    (problem,) = NP3O.config_problems(cfg)
+    assert "was measured with sim.dt 0.005, sim.substeps 4" in problem and "this run has sim.dt 0.002" in problem
+    cfg.task.reward_weights = {"action_rate": -2.0}
+    cfg.sim.dt, cfg.sim.substeps = record["settings"]["sim.dt"], record["settings"]["sim.substeps"]
+    assert "cost_step_weights" in NP3O.config_problems(cfg)[0]
+    # a limit of one's own is taken as given
+    cfg.np3o.cost_limit, cfg.np3o.cost_limit_source = 0.2, "mine"
+    assert NP3O.config_problems(cfg) == []
+    cfg.np3o.cost_limit = None
+    assert "np3o.cost_limit must be a per-step cost > 0" in NP3O.config_problems(cfg)[0]
+
+
+def test_discounted_future_returns_stop_at_dones_and_normalize_to_the_unit_interval():
+    r = np.array([[1.0], [0.0], [2.0], [1.0]])
+    dones = np.array([[0.0], [1.0], [0.0], [0.0]])
+    g = credit.discounted_future(r, dones, 0.5)
+    np.testing.assert_allclose(g[:, 0], [1.0, 0.0, 2.5, 1.0])
+    np.testing.assert_allclose(credit.normalized(g[:, 0]), [0.4, 0.0, 1.0, 0.4])
+    assert not credit.normalized(np.ones(3)).any()
+
+
+def test_kick_onsets_are_first_touches_after_a_gap():
+    touching = np.zeros(40, dtype=bool)
+    touching[[3, 4, 5, 8, 20, 21, 35]] = True
+    np.testing.assert_array_equal(credit.kick_onsets(touching, 5), [3, 20, 35])
+
+
+def test_the_figure_data_window_sees_the_future_beyond_it():
+    result = {"rewards": [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]], "dones": [0.0, 0.0, 0.0],
+              "gamma": 0.5, "control_dt": 0.02, "series": list(credit.SERIES), "kick_steps": [0], "window_steps": 2}
+    data = credit.figure_data(result)
+    np.testing.assert_allclose(data["time_s"], [0.0, 0.02])
+    np.testing.assert_allclose(data["returns"]["ball_velocity"], [0.0, 1.0])  # 0.25 -> 0, 0.5 -> 1
+
+
+def fake_result(success: float, trials: int = 18) -> dict:
+    overall = {"trials": trials, "success_rate": success, "kick_accuracy": 0.9, "max_ball_velocity": 1.2,
+               "max_angular_velocity": 2.5, "energy_j_per_s": 150.0}
+    return {"overall": overall}
+
+
+def test_the_tables_put_every_metric_beside_the_papers_and_mark_rows_not_run():
+    md = ablation.tables_markdown({"np3o": fake_result(0.5), "teacher": fake_result(0.75)}, "# header")
+    rl, adapt = md.split("## ")[1:]
+    assert "| N-P3O | 50.0 % | 79.5 % | 0.900 | - | 1.20 | 1.05 | 2.50 | 2.13 | 150.00 | 108.60 |" in rl
+    assert "| PPO-1.0 | not run | 64.8 % |" in rl and "| PPO-1.5 | not run | 43.4 % |" in rl
+    assert "| student after adaptation | 50.0 % | 79.5 % | 0.900 | 0.956 |" in adapt
+    assert "| student before adaptation | not run | 52.3 % | not run | 0.807 |" in adapt
+    assert "| teacher (w/o sensor noise) | 75.0 % | 81.1 % |" in adapt
+    # every row of the paper's two tables is there
+    for table, rows in PAPER_TABLES.items():
+        for name in rows:
+            assert f"| {name} |" in (rl if table == "constrained_rl" else adapt)
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    """Checkpoint files of each row's stage (only what the refusals read: stage and config)."""
+    tmp = tmp_path_factory.mktemp("rows")
+    for name, stage, coefficient in (("np3o", "adapt", None), ("ppo15", "adapt", 1.5), ("kick", "kick", None)):
+        cfg = stage_config(stage, "cpu")
+        cfg.np3o.cost_coefficient = coefficient
+        save_checkpoint(tmp / f"{name}.pt", {"stage": stage, "config": cfg.to_dict(), "networks": {},
+                                             "policy": {"w": torch.zeros(1)}, "normalizer": {}})
+    return tmp
+
+
+def test_the_ablation_refuses_a_row_of_the_wrong_stage_or_method(checkpoints, tmp_path, capsys):
+    out = ["--out", str(tmp_path / "out"), "--device", "cpu"]
+    assert ablation.main(out) == 2
+    assert "give at least one checkpoint" in capsys.readouterr().err
+    assert ablation.main(["--ppo-1-0", str(checkpoints / "np3o.pt"), *out]) == 2
+    assert "was trained by N-P3O (constrained); that row is PPO-1" in capsys.readouterr().err
+    assert ablation.main(["--np3o", str(checkpoints / "ppo15.pt"), *out]) == 2
+    assert "trained by PPO with coefficient 1.5; that row is N-P3O" in capsys.readouterr().err
+    assert ablation.main(["--before", str(checkpoints / "kick.pt"), *out]) == 2
+    assert "is a 'kick' checkpoint; that row needs one from stage 'distill'" in capsys.readouterr().err
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "ablation.md").write_text("mine")
+    assert ablation.main(["--teacher", str(checkpoints / "kick.pt"), *out]) == 2
+    assert "already holds files" in capsys.readouterr().err
+    assert (tmp_path / "out" / "ablation.md").read_text() == "mine"

@@ -163,10 +163,7 @@ def score_behaviour(cfg: LandscapeConfig, behaviour: str, driver, env_cfg: Stage
                 sums[name] += torch.cat([reward.sum().reshape(1), (task_r + reg_r).sum().reshape(1),
                                          (terms * weights[name]).sum(0)])
             if behaviour.startswith("kick_"):
-                touched = touches > 0
-                direction = kick_to - ball_pos[:, :2]
-                direction = direction / direction.norm(dim=1, keepdim=True)
-                qvel[:, dof:dof + 2] = torch.where(touched[:, None], cfg.kick_speed * direction, qvel[:, dof:dof + 2])
+                scripted_kick(qvel, dof, ball_pos, touches, kick_to, cfg.kick_speed)
     per_second = 1.0 / (steps * env_cfg.sim.control_dt * env.nworld)
     out = {}
     for name, total in sums.items():
@@ -175,6 +172,15 @@ def score_behaviour(cfg: LandscapeConfig, behaviour: str, driver, env_cfg: Stage
                      "reward_per_s": values[0], "raw_per_s": values[1], "falls": falls,
                      "terms_per_s": dict(zip(rewards.TERM_NAMES, values[2:]))}
     return out
+
+
+def scripted_kick(qvel: torch.Tensor, ball_dof: int, ball_pos: torch.Tensor, touches: torch.Tensor,
+                  target: torch.Tensor, speed: float) -> None:
+    """Every world whose robot touches the ball sends it toward `target` (xy) at `speed`: a kick by script."""
+    direction = target - ball_pos[:, :2]
+    direction = direction / direction.norm(dim=1, keepdim=True)
+    ball_vel = qvel[:, ball_dof:ball_dof + 2]
+    qvel[:, ball_dof:ball_dof + 2] = torch.where(touches[:, None] > 0, speed * direction, ball_vel)
 
 
 def mean_value(step_rewards: torch.Tensor, dones: torch.Tensor, gamma: float) -> float:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shlex
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +16,10 @@ from warpkick.config import COST_LIMIT_RECORD, measured_cost_limit, stage_config
 from warpkick.eval import ablation, credit
 from warpkick.eval.cost_limit import main as cost_limit_main
 from warpkick.eval.metrics import PAPER_TABLES
+from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.algorithms.np3o import NP3O
-from warpkick.learn.checkpoint import save_checkpoint
+from warpkick.learn.checkpoint import load_checkpoint, save_checkpoint
+from warpkick.learn.policy import example_input, load_policy
 
 
 def run_cost_limit(args: list[str]) -> dict:
@@ -57,6 +60,9 @@ def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings(
     assert cfg.np3o.cost_limit == record["limit"] and cfg.np3o.cost_limit_source == record["source"]
     assert record["limit"] == pytest.approx(record["factor"] * record["gait_cost_per_step"])
     cfg.sim.dt, cfg.sim.substeps = record["settings"]["sim.dt"], record["settings"]["sim.substeps"]
+    (problem,) = NP3O.config_problems(cfg)
+    assert "stage 'adapt' refines a distilled student: give --init CKPT" in problem
+    cfg.runner.init = "student.pt"
     assert NP3O.config_problems(cfg) == []
     cfg.sim.dt, cfg.sim.substeps = 0.002, 10
     (problem,) = NP3O.config_problems(cfg)
@@ -141,3 +147,71 @@ def test_the_ablation_refuses_a_row_of_the_wrong_stage_or_method(checkpoints, tm
     assert ablation.main(["--teacher", str(checkpoints / "kick.pt"), *out]) == 2
     assert "already holds files" in capsys.readouterr().err
     assert (tmp_path / "out" / "ablation.md").read_text() == "mine"
+
+
+KICK_TEACHER = Path(__file__).resolve().parents[1] / "checkpoints" / "kick-paper" / "checkpoint.pt"
+SMALL = ["--sim.device", "cpu", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
+         "--ppo.num-learning-epochs", "1"]
+
+
+@pytest.fixture(scope="module")
+def student(tmp_path_factory):
+    """A distilled student of the shipped kick teacher (one DAgger iteration)."""
+    runs = tmp_path_factory.mktemp("runs")
+    assert cli_main(["--stage", "distill", "--teacher", str(KICK_TEACHER), "--iterations", "1", "--sim.device", "cpu",
+                     "--nworld", "4", "--runner.steps-per-env", "8", "--runner.log-dir", str(runs),
+                     "--runner.run-name", "distill"]) == 0
+    return runs / "distill" / "checkpoint.pt"
+
+
+@pytest.mark.parametrize("method", [pytest.param([], id="np3o"),
+                                    pytest.param(["--np3o.cost-coefficient", "1.0"], id="ppo-1.0"),
+                                    pytest.param(["--np3o.cost-coefficient", "1.5"], id="ppo-1.5", marks=pytest.mark.slow)])
+def test_a_short_adapt_run_of_each_method_writes_and_resumes(student, method, tmp_path, capsys):
+    common = [*SMALL, *method, "--runner.log-dir", str(tmp_path)]
+    assert cli_main(["--stage", "adapt", "--init", str(student), "--iterations", "1", "--runner.run-name", "a",
+                     *common]) == 0
+    first = load_checkpoint(tmp_path / "a" / "checkpoint.pt")
+    cfg = first["config"]
+    taught = load_checkpoint(student)["config"]
+    # the student's control, physics and network, the adapt stage's smaller perturbations
+    assert (cfg["sim"]["dt"], cfg["sim"]["substeps"], cfg["student"]) == (taught["sim"]["dt"], taught["sim"]["substeps"],
+                                                                          taught["student"])
+    assert cfg["randomization"]["push_force_std"] < stage_config("kick", "cpu").randomization.push_force_std
+    assert cfg["np3o"]["cost_coefficient"] == (float(method[1]) if method else None)
+    assert set(first["networks"]) == {"actor", "normalizer", "critic", "cost_critic", "critic_normalizer"}
+    row = json.loads((tmp_path / "a" / "metrics.jsonl").read_text().splitlines()[-1])
+    assert row["cost/per_step"] == row["cost/per_step"] and ("cost/limit" in row) == (not method)
+    # the student came over unchanged but for one update: the frame normalizer is the distilled one
+    torch.testing.assert_close(first["normalizer"]["mean"], load_checkpoint(student)["normalizer"]["mean"])
+    assert "python -m warpkick.eval.ablation --" in capsys.readouterr().out
+    assert cli_main(["--stage", "adapt", "--resume", str(tmp_path / "a" / "checkpoint.pt"), "--iterations", "2",
+                     "--runner.run-name", "b", *common]) == 0
+    second = load_checkpoint(tmp_path / "b" / "checkpoint.pt")
+    assert second["iteration"] == 2 and second["np3o_updates"] == 2 and second["config"]["np3o"] == cfg["np3o"]
+    # the adapted student is a policy the evaluation and export read
+    policy = load_policy(tmp_path / "b" / "checkpoint.pt")
+    assert policy.metadata.stage == "adapt" and policy.metadata.input_shape == (50, policy.metadata.observation_dim)
+    assert policy.module(example_input(policy.metadata, 2)).shape == (2, 23)
+
+
+def test_adapt_refuses_a_missing_or_wrong_student(tmp_path, capsys):
+    assert cli_main(["--stage", "adapt", *SMALL]) == 2
+    assert "refines a distilled student: give --init CKPT" in capsys.readouterr().err
+    assert cli_main(["--stage", "adapt", "--init", str(KICK_TEACHER), *SMALL, "--runner.log-dir", str(tmp_path)]) == 2
+    assert "is a 'kick' checkpoint; --stage adapt refines a student" in capsys.readouterr().err
+
+
+def test_the_ablation_tables_of_a_student_before_and_after_and_its_teacher_on_the_same_trials(student, tmp_path):
+    assert cli_main(["--stage", "adapt", "--init", str(student), "--iterations", "1", "--runner.run-name", "a", *SMALL,
+                     "--runner.log-dir", str(tmp_path)]) == 0
+    out = tmp_path / "ablation"
+    args = ["--np3o", str(tmp_path / "a" / "checkpoint.pt"), "--before", str(student), "--teacher", str(KICK_TEACHER),
+            "--grid-step", "4", "--trials", "1", "--episode-s", "0.4", "--device", "cpu", "--out", str(out)]
+    assert ablation.main(args) == 0
+    md = (out / "ablation.md").read_text()
+    assert "9 grid trials per policy" in md and "| PPO-1.0 | not run | 64.8 % |" in md
+    rows = json.loads((out / "ablation.json").read_text())["rows"]
+    assert set(rows) == {"np3o", "before", "teacher"}
+    assert rows["np3o"]["config"]["noisy_perception"] and not rows["teacher"]["config"]["noisy_perception"]
+    assert ablation.main(args) == 2  # the folder now holds its tables

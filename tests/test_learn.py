@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 from pathlib import Path
@@ -17,6 +18,7 @@ from warpkick.eval.protocol import eval_flags
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
 from warpkick.learn.algorithms import EnvStep
+from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
 from warpkick.learn.card import running_mean, write_card
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -287,8 +289,8 @@ def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--sim.nworld", "0"]) == 2
     assert "sim.nworld must be >= 1" in capsys.readouterr().err
-    with pytest.raises(SystemExit, match="not implemented yet"):
-        cli_main(["--stage", "distill"])
+    assert cli_main(["--stage", "adapt", "--sim.device", "cpu"]) == 2
+    assert "--stage adapt refines a distilled student: give --init CKPT" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="unknown stage"):
         cli_main(["--stage", "dribble"])
 
@@ -314,6 +316,7 @@ def test_a_card_reproduces_an_evaluation_with_the_options_its_protocol_reads():
     assert eval_flags(c) == "--protocol grid --episode-s 20 --trials 50 --grid-step 1 --seed 0"
     assert eval_flags({**c, "protocol": "chase", "episode_s": 10.0}) == "--protocol chase --episode-s 10 --trials 50 --seed 0"
     assert eval_flags({**c, "protocol": "real"}) == "--protocol real --episode-s 20 --seed 0"  # 3 trials, fixed positions
+    assert eval_flags({**c, "noisy_perception": True}).endswith("--seed 0 --noisy-perception")  # a student's
 
 
 # --- the algorithm seam, storage and checkpoints ---------------------------------------------------
@@ -324,8 +327,9 @@ def test_the_stage_resolves_its_algorithm_and_ppo_through_the_interface_makes_th
     from warpkick.learn import algorithms
 
     assert algorithms.resolve(stages.stage("kick")) is PPO
-    with pytest.raises(ValueError, match="trains with 'dagger', which is not implemented yet"):
-        algorithms.resolve(stages.stage("distill"))
+    assert algorithms.resolve(stages.stage("adapt")) is NP3O
+    with pytest.raises(ValueError, match="trains with 'sac', which is not implemented yet"):
+        algorithms.resolve(dataclasses.replace(stages.stage("adapt"), algorithm="sac"))
     cfg = stage_config("chase", "cpu")
     cfg.ppo = PPOConfig(actor_hidden=(32,), critic_hidden=(32,), init_noise_std=0.5, num_mini_batches=2,
                         num_learning_epochs=4, normalize_observations=False)

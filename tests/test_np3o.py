@@ -81,11 +81,11 @@ def test_the_warm_up_rises_linearly_to_kappa():
     assert kappa_at(0, NP3OConfig(kappa=0.7, kappa_warmup_iterations=0)) == 0.7
 
 
-def test_survival_is_in_the_objective_and_the_cost_is_the_other_regularization_penalty():
-    task, regularization, survival = torch.tensor([0.3, 0.0]), torch.tensor([0.02 - 0.05, 0.02]), 0.02
-    objective, cost = objective_and_cost(task, regularization, survival)
-    torch.testing.assert_close(objective, torch.tensor([0.32, 0.02]))
-    torch.testing.assert_close(cost, torch.tensor([0.05, 0.0]))
+def test_the_objective_is_the_task_reward_and_the_cost_the_negated_regularization_reward():
+    task, regularization = torch.tensor([0.3, 0.0]), torch.tensor([0.02 - 0.05, 0.02])  # survival 0.02 included
+    objective, cost = objective_and_cost(task, regularization)
+    torch.testing.assert_close(objective, task)
+    torch.testing.assert_close(cost, torch.tensor([0.03, -0.02]))
 
 
 class ConstantCritic(nn.Module):
@@ -99,25 +99,24 @@ class ConstantCritic(nn.Module):
         return self.bias.expand(obs.shape[0], 1)
 
 
-def make_np3o(steps: int, envs: int, cfg: NP3OConfig, ppo: PPOConfig, cost_value: float = 0.5, survival=0.02):
+def make_np3o(steps: int, envs: int, cfg: NP3OConfig, ppo: PPOConfig, cost_value: float = 0.5):
     torch.manual_seed(0)
     policy = ActorCritic(4, 4, 2, (8,), (8,), 0.5)
     storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2),
                              torch.device("cpu"))
-    return NP3O(policy, ConstantCritic(cost_value), cfg, ppo, storage, survival)
+    return NP3O(policy, ConstantCritic(cost_value), cfg, ppo, storage)
 
 
 def test_cost_returns_bootstrap_time_outs_through_the_cost_critic_and_stop_at_falls():
-    gamma, lam, v_c, survival = 0.9, 0.8, 0.5, 0.02
-    algo = make_np3o(3, 2, NP3OConfig(cost_limit=0.1), PPOConfig(gamma=gamma, lam=lam), v_c, survival)
+    gamma, lam, v_c = 0.9, 0.8, 0.5
+    algo = make_np3o(3, 2, NP3OConfig(cost_limit=0.1), PPOConfig(gamma=gamma, lam=lam), v_c)
     costs = torch.tensor([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]])
     dones = torch.tensor([[False, False], [True, True], [False, False]])
     time_outs = torch.tensor([[False, False], [True, False], [False, False]])  # env 1 fell at t=1
     obs = torch.randn(3, 2, 4)
     for t in range(3):
         algo.act({"teacher": obs[t]})
-        algo.process_env_step(EnvStep({}, torch.zeros(2), dones[t], time_outs[t], torch.zeros(2),
-                                      survival - costs[t]))
+        algo.process_env_step(EnvStep({}, torch.zeros(2), dones[t], time_outs[t], torch.zeros(2), -costs[t]))
     stored = costs + gamma * v_c * time_outs.float()
     torch.testing.assert_close(algo.storage["costs"][..., 0], stored)
     algo.compute_returns({"teacher": torch.randn(2, 4)})
@@ -135,16 +134,15 @@ def test_cost_returns_bootstrap_time_outs_through_the_cost_critic_and_stop_at_fa
 
 
 def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalty_off():
-    survival = 0.02
     for beta in (1.0, 1.5):
-        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta), PPOConfig(num_mini_batches=2), survival=survival)
+        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta), PPOConfig(num_mini_batches=2))
         assert not algo.constrained
         algo.act({"teacher": torch.randn(4, 4)})
         task, regularization = torch.tensor([0.3, 0.1, 0.0, 0.2]), torch.tensor([-0.03, 0.01, 0.02, -0.1])
         no = torch.zeros(4, dtype=torch.bool)
         algo.process_env_step(EnvStep({}, task + regularization, no, no, task, regularization))
-        # r = task + survival - beta * (survival - regularization): beta = 1 is the kick stage's reward
-        torch.testing.assert_close(algo.storage["rewards"][0], task + survival - beta * (survival - regularization))
+        # r = task - beta * cost = task + beta * regularization: beta = 1 is the kick stage's reward
+        torch.testing.assert_close(algo.storage["rewards"][0], task + beta * regularization)
         algo.compute_returns({"teacher": torch.randn(4, 4)})
         stats = algo.update()
         assert stats.finite and stats.kappa == 0.0 and stats.penalty == 0.0 and stats.limit is None
@@ -165,8 +163,8 @@ def test_a_satisfied_constraint_leaves_the_policy_step_of_ppo():
         torch.manual_seed(2)
         for t in range(4):
             learner.act({"teacher": obs[t]})
-            # N-P3O's objective, task + survival (0.02), is PPO's reward; its cost, 0.02 a step, is far below the limit
-            learner.process_env_step(EnvStep({}, rewards[t], no, no, rewards[t] - 0.02, torch.zeros(8)))
+            # N-P3O's objective, the task reward, is PPO's reward; its cost, 0.01 a step, is far below the limit
+            learner.process_env_step(EnvStep({}, rewards[t], no, no, rewards[t], torch.full((8,), -0.01)))
         learner.compute_returns({"teacher": obs[4]})
         torch.manual_seed(3)
         stats = learner.update()

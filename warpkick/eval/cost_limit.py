@@ -8,7 +8,7 @@ is a shipped teacher (the chase teacher by default) walking the adapt stage's en
 ("adapt")`: the kick task, its smaller pushes, domain randomization, episodes that end and restart as
 in training) with its own control settings (dt, substeps, action scale and clip, actuation delay),
 for `seconds` from the episode starts of each seed. The cost is N-P3O's (`np3o.objective_and_cost`):
-every regularization term but `survival`, which is in the objective.
+the negated aggregated regularization reward of the reward table (survival included).
 
 Its actions are sampled from its Gaussian (`--stochastic`, the default), because the constraint is
 met or not by the adapted student's training rollouts, which sample theirs: exploration adds to the
@@ -35,7 +35,7 @@ import tyro
 from warpkick import quiet_warp
 from warpkick.config import COST_LIMIT_RECORD, StageConfig, stage_config
 from warpkick.eval.landscape import driver_policy
-from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost, survival_reward
+from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost
 from warpkick.learn.checkpoint import current_commit, file_digest
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
@@ -71,7 +71,6 @@ def rollout_costs(cfg: CostLimitConfig, act, env_cfg: StageConfig, seed: int) ->
     """Each world's mean cost per step over the rollout, and the number of falls."""
     torch.manual_seed(seed)
     env = StrikerEnv(env_cfg)
-    survival = survival_reward(env_cfg)
     total = torch.zeros(env.nworld, device=env.torch_device)
     falls = 0
     obs = env.reset()
@@ -79,7 +78,7 @@ def rollout_costs(cfg: CostLimitConfig, act, env_cfg: StageConfig, seed: int) ->
     with torch.no_grad():
         for t in range(1, steps + 1):
             obs, _, done, time_out = env.step(act(obs))
-            total += objective_and_cost(env.task_reward, env.regularization_reward, survival)[1]
+            total += objective_and_cost(env.task_reward, env.regularization_reward)[1]
             falls += int((done & ~time_out).sum())
             if t % 250 == 0:
                 print(f"[cost-limit] seed {seed}: step {t}/{steps}", flush=True)

@@ -8,8 +8,8 @@ that the cycles go on) from 1.5 m behind the ball facing the goal. With `kick_sp
 scripted kick that sends the ball goalward at that speed (`landscape.scripted_kick`), so that a gait
 without a kick of its own (the chase teacher) still plays kick cycles; 0 leaves the kicks to the
 policy. Per step the kick stage's weighted rewards are recorded: `regularization` (the table's
-regularization group but `survival`, a constant: the negative of N-P3O's cost), and the
-`head_tracking_ball` and `ball_velocity` task terms. Each one's discounted future return
+regularization group, the negative of N-P3O's cost), and the `head_tracking_ball` and `ball_velocity`
+task terms. Each one's discounted future return
 G_t = r_t + gamma (1 - done_t) G_{t+1} (the stage's gamma) is normalized to [0, 1] over the window
 shown; a kick is the first touch after `kick_gap_s` without one. The world with the most kicks is
 kept; the window ends just before its (`cycles` + 1)-th kick.
@@ -33,7 +33,6 @@ from warpkick import quiet_warp
 from warpkick.config import StageConfig, stage_config
 from warpkick.eval.landscape import driver_policy, placements, scripted_kick
 from warpkick.kernels import rewards
-from warpkick.learn.algorithms.np3o import objective_and_cost, survival_reward
 from warpkick.learn.run_folder import check_writable
 from warpkick.sim.core import resolve_device, torch_view
 from warpkick.sim.env import StrikerEnv
@@ -109,7 +108,6 @@ def record(cfg: CreditConfig) -> dict:
     weights = torch.as_tensor(env.scorer.step_weight_np, device=env.torch_device)
     terms = torch_view(env.scorer.scores.terms)
     picked = [rewards.TERM_NAMES.index(name) for name in SERIES[1:]]
-    survival = survival_reward(env_cfg)
     ball_pos, touches = torch_view(env.state.task.ball.ball_pos), torch_view(env.state.core.contacts.ball_robot_count)
     goal = torch.tensor([env_cfg.scene.goal_x, 0.0], device=env.torch_device)
     steps = env.steps(cfg.seconds)
@@ -119,7 +117,7 @@ def record(cfg: CreditConfig) -> dict:
     with torch.no_grad():
         for t in range(steps):
             obs, _, done, _ = env.step(act(obs))
-            series[t, :, 0] = -objective_and_cost(env.task_reward, env.regularization_reward, survival)[1]
+            series[t, :, 0] = env.regularization_reward
             series[t, :, 1:] = terms[:, picked] * weights[picked]
             dones[t], touching[t] = done.float(), (touches > 0).float()
             if cfg.kick_speed > 0:

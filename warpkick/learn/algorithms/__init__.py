@@ -10,8 +10,8 @@ stats say whether everything stayed finite (`finite`) and what to log (`logged()
 and `load_state_dict(state, warm_start)` are what a checkpoint holds of it (networks, normalizers,
 optimizer, learning rate), and the class's `networks_for(...)` every network's input group and
 shapes, which checkpoints record and loads check. A stage names its algorithm (`stages.Stage.algorithm`);
-`ppo` trains the teachers, `np3o` adapts the student (the regularization constrained, or folded into
-the reward at a fixed coefficient for the ablations); `dagger` (distill) will sit beside them. A class's
+`ppo` trains the teachers, `dagger` the student (distill), `np3o` adapts it (the regularization
+constrained, or folded into the reward at a fixed coefficient for the ablations). A class's
 `fresh_on_warm_start` names the networks a warm start from an earlier stage may lack (they start untrained),
 an optional `config_problems(cfg)` what it cannot train with (`check`: refused before the env is built).
 """
@@ -25,6 +25,7 @@ from typing import Protocol, runtime_checkable
 import torch
 
 from warpkick.config import StageConfig
+from warpkick.learn.algorithms.dagger import DAgger
 from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.learn.algorithms.ppo import PPO
 from warpkick.stages import Stage
@@ -65,7 +66,7 @@ class Algorithm(Protocol):
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None: ...
 
 
-ALGORITHMS: dict[str, type] = {"ppo": PPO, "np3o": NP3O}
+ALGORITHMS: dict[str, type] = {"ppo": PPO, "dagger": DAgger, "np3o": NP3O}
 
 
 def resolve(stage: Stage) -> type:

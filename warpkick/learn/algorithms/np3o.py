@@ -27,16 +27,20 @@ compounds 1.0004**iteration); the cost critic's gradient norm is clipped apart f
 that with kappa = 0 the policy takes PPO's step exactly. OmniSafe's and SafePO's P3O are the
 unnormalized original (episode cost against a return limit).
 
-The objective is the task reward plus `survival` (+1 per second, a regularization term in the paper's
-table): the cost is the other regularization terms' penalty, >= 0 per step. In the cost, survival
-would be a constant negative offset, so that "1.5 x the gait's cost" would scale the offset too and a
-constraint on it would be met by a shorter episode; in the objective it keeps what a fall costs where
-the PPO stages have it. With `cost_coefficient` beta the cost is folded into the reward instead,
-r = objective - beta * cost (with beta = 1 the kick stage's reward), and kappa is 0: PPO with a fixed
-regularization coefficient, the paper's PPO-1.0 / PPO-1.5 ablations.
+The objective is the task reward alone and the cost the negated aggregated regularization reward, as
+the paper writes them (Table "Reward functions": `survival` is a regularization term, so the cost is
+the other terms' penalty minus the survival bonus). With `cost_coefficient` beta the cost is folded
+into the reward instead, r = task - beta * cost = task + beta * regularization (with beta = 1 the kick
+stage's reward), and kappa is 0: PPO with a fixed regularization coefficient, the paper's PPO-1.0 /
+PPO-1.5 ablations.
 
-As in `ppo.py`: actions are sampled in rollouts, observations normalized by empirical normalizers that
-learn during rollouts, the learning rate follows the KL rule on the device, and an update reads the
+In `adapt` the actor is the distilled student (`modules.Student` on its history of noisy frames) and
+the value and cost critics read the privileged state (`StudentActorCritic`). A warm start from a
+`distill` checkpoint takes its student and frame normalizer; the critics start untrained. The frame
+normalizer stays as distillation left it (the student's weights were fitted to those statistics, and
+the perception that feeds it is the same); the critics' normalizer learns during rollouts.
+
+As in `ppo.py`: actions are sampled in rollouts, the learning rate follows the KL rule on the device, and an update reads the
 host once, with a flag that every loss and gradient norm stayed finite.
 """
 
@@ -53,6 +57,7 @@ from torch import nn
 from warpkick import stages
 from warpkick.config import COST_LIMIT_RECORD, NP3OConfig, PPOConfig, StageConfig, measured_cost_limit
 from warpkick.kernels import rewards
+from warpkick.learn.algorithms.dagger import student_networks
 from warpkick.learn.algorithms.ppo import (
     adapt_learning_rate,
     gaussian_kl,
@@ -60,7 +65,7 @@ from warpkick.learn.algorithms.ppo import (
     surrogate_loss,
     value_loss,
 )
-from warpkick.learn.modules import ActorCritic, EmpiricalNormalization, mlp
+from warpkick.learn.modules import EmpiricalNormalization, StudentActorCritic, build_student, mlp
 from warpkick.learn.storage import RolloutStorage
 from warpkick.stages import Stage
 
@@ -71,18 +76,10 @@ NUM_COSTS = 1
 """Cost channels of the `adapt` stage: the aggregated regularization penalty."""
 
 
-def survival_reward(cfg: StageConfig) -> float:
-    """The per-step reward of `survival` (its weight x dt: the term is 1 at every step)."""
-    column = stages.stage(cfg.stage).reward_column
-    weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
-    return float(weights[rewards.TERM_NAMES.index("survival")])
-
-
-def objective_and_cost(task_reward: torch.Tensor, regularization_reward: torch.Tensor,
-                       survival: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """What N-P3O maximizes (task terms + survival) and what it constrains (the other regularization
-    terms' penalty, >= 0), from the env's weighted sums and the per-step survival reward."""
-    return task_reward + survival, survival - regularization_reward
+def objective_and_cost(task_reward: torch.Tensor, regularization_reward: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """What N-P3O maximizes (the task reward) and what it constrains (the negated regularization reward),
+    from the env's weighted sums."""
+    return task_reward, -regularization_reward
 
 
 def cost_settings(cfg: StageConfig) -> dict:
@@ -91,7 +88,7 @@ def cost_settings(cfg: StageConfig) -> dict:
     weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
     return {"sim.dt": cfg.sim.dt, "sim.substeps": cfg.sim.substeps,
             "cost_step_weights": {t.name: float(w) for t, w in zip(rewards.REWARD_TABLE, weights)
-                                  if t.group == "regularization" and t.name != "survival"}}
+                                  if t.group == "regularization"}}
 
 
 def _describe(settings: dict, keys: list[str]) -> str:
@@ -158,17 +155,19 @@ class UpdateStats:
 
 class NP3O:
     def __init__(self, policy: nn.Module, cost_critic: nn.Module, cfg: NP3OConfig, ppo: PPOConfig,
-                 storage: RolloutStorage, survival: float, groups: tuple[str, str] = ("teacher", "teacher"),
+                 storage: RolloutStorage, groups: tuple[str, str] = ("teacher", "teacher"),
                  normalizers: tuple[nn.Module, nn.Module] | None = None):
         """`policy`: distribution(actor observation), evaluate(critic observation) -> (B,), action_std;
         `cost_critic`: critic observation -> (B, K); `groups`: the actor's and the critics' observation
-        groups; `normalizers`: theirs (one module when the groups are the same)."""
+        groups; `normalizers`: theirs, the actor's frozen, the critics' learning during rollouts (where
+        the groups are the same, the actor's normalizes both)."""
         if cfg.cost_coefficient is None and cfg.cost_limit is None:
             raise ValueError("N-P3O needs a cost limit (np3o.cost_limit) or a fixed cost coefficient")
         self.policy, self.cost_critic = policy, cost_critic
-        self.cfg, self.ppo, self.storage, self.survival = cfg, ppo, storage, survival
+        self.cfg, self.ppo, self.storage = cfg, ppo, storage
         self.actor_group, self.critic_group = groups
         self.normalizers = (nn.Identity(), nn.Identity()) if normalizers is None else normalizers
+        self.normalizers[0].eval()
         device = storage.device
         self.limits = torch.full((NUM_COSTS,), 0.0 if cfg.cost_limit is None else cfg.cost_limit, device=device)
         self.updates = 0
@@ -199,23 +198,32 @@ class NP3O:
     @classmethod
     def networks_for(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]],
                      num_actions: int) -> dict:
+        """The student's networks (as `distill` records them, so that its checkpoints warm-start this one),
+        the value and the cost critic, and the critics' normalizer."""
         actor, critic = cls.observation_groups(stage)
-        out = {"actor": network(actor, dims[actor], cfg.ppo.actor_hidden, num_actions),
+        if len(dims[actor]) != 2:
+            raise ValueError(f"stage {stage.name!r}: N-P3O adapts a student, whose actor reads a history of frames; "
+                             f"its actor group {actor!r} is {tuple(dims[actor])}")
+        out = {**student_networks(cfg, actor, dims[actor], num_actions),
                "critic": network(critic, dims[critic], cfg.ppo.critic_hidden, 1),
                "cost_critic": network(critic, dims[critic], cfg.np3o.cost_critic_hidden, NUM_COSTS)}
         if cfg.ppo.normalize_observations:
-            out["normalizer"] = {"input": actor, "input_shape": list(dims[actor])}
-            if critic != actor:
-                out["critic_normalizer"] = {"input": critic, "input_shape": list(dims[critic])}
+            out["critic_normalizer"] = {"input": critic, "input_shape": list(dims[critic])}
         return out
 
     @staticmethod
     def config_problems(cfg: StageConfig) -> list[str]:
-        """What N-P3O cannot train with: a missing or non-positive limit, a bad schedule, or the measured
-        limit under other settings than it was measured with (its per-step cost would not compare)."""
+        """What N-P3O cannot train with: no student to refine, a missing or non-positive limit, a bad
+        schedule, or the measured limit under other settings than it was measured with (its per-step
+        cost would not compare)."""
         n, problems = cfg.np3o, []
+        if not (cfg.runner.init or cfg.runner.resume):
+            problems.append(f"stage {cfg.stage!r} refines a distilled student: give --init CKPT (a distill checkpoint) "
+                            "or --resume an adapt run")
         if n.cost_coefficient is not None:
-            return [] if n.cost_coefficient >= 0 else [f"np3o.cost_coefficient must be >= 0, got {n.cost_coefficient}"]
+            if n.cost_coefficient < 0:
+                problems.append(f"np3o.cost_coefficient must be >= 0, got {n.cost_coefficient}")
+            return problems
         if n.cost_limit is None or not n.cost_limit > 0:
             problems.append(f"np3o.cost_limit must be a per-step cost > 0, got {n.cost_limit}: measure the adapt "
                             "stage's with `python -m warpkick.eval.cost_limit`, or give --np3o.cost-limit")
@@ -238,25 +246,20 @@ class NP3O:
     @classmethod
     def build(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int,
               num_envs: int, device: torch.device) -> NP3O:
+        """The student (with its frame normalizer), the critics on the privileged state and their
+        normalizer, untrained: a warm start loads the student."""
         groups = cls.observation_groups(stage)
-        shapes = {g: tuple(dims[g]) for g in groups}
-        if any(len(shape) != 1 for shape in shapes.values()):
-            raise ValueError(f"stage {stage.name!r}: N-P3O builds its networks on flat observation groups, got {shapes}")
-        (actor_dim,), (critic_dim,) = shapes[groups[0]], shapes[groups[1]]
-        policy = ActorCritic(actor_dim, critic_dim, num_actions, cfg.ppo.actor_hidden, cfg.ppo.critic_hidden,
-                             cfg.ppo.init_noise_std)
+        cls.networks_for(cfg, stage, dims, num_actions)  # refuses an actor that is not a student
+        (history_length, frame_dim), (critic_dim,) = dims[groups[0]], dims[groups[1]]
+        student, frame_normalizer = build_student(cfg, frame_dim, history_length, num_actions)
+        policy = StudentActorCritic(student, critic_dim, cfg.ppo.critic_hidden)
         cost_critic = mlp(critic_dim, cfg.np3o.cost_critic_hidden, NUM_COSTS)
-
-        def normalizer(dim: int) -> nn.Module:
-            return EmpiricalNormalization(dim) if cfg.ppo.normalize_observations else nn.Identity()
-
-        actor_norm = normalizer(actor_dim)
-        critic_norm = actor_norm if groups[0] == groups[1] else normalizer(critic_dim)
-        for module in (policy, cost_critic, actor_norm, critic_norm):
+        critic_normalizer = EmpiricalNormalization(critic_dim) if cfg.ppo.normalize_observations else nn.Identity()
+        for module in (policy, cost_critic, frame_normalizer, critic_normalizer):
             module.to(device)
+        shapes = {g: tuple(dims[g]) for g in groups}
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(groups, shapes, num_actions), device)
-        return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, survival_reward(cfg), groups,
-                   (actor_norm, critic_norm))
+        return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer))
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
@@ -291,7 +294,7 @@ class NP3O:
     @torch.no_grad()
     def process_env_step(self, step: EnvStep) -> None:
         actor_obs, critic_obs, actions, log_prob, mean, std, values, cost_values = self._pending
-        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward, self.survival)
+        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward)
         reward = objective if self.constrained else objective - self.cfg.cost_coefficient * cost
         time_out = step.time_out.float()
         self._cost_sum += cost.sum()
@@ -304,11 +307,9 @@ class NP3O:
 
     @torch.no_grad()
     def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:
-        for norm in self.normalizers:  # the bootstrap observation does not update the statistics
-            norm.eval()
+        self.normalizers[1].eval()  # the bootstrap observation does not update the statistics
         _, critic_obs = self._observe(observations)
-        for norm in self.normalizers:
-            norm.train()
+        self.normalizers[1].train()
         storage, gamma, lam = self.storage, self.ppo.gamma, self.ppo.lam
         storage.compute_returns(self.policy.evaluate(critic_obs), gamma, lam, self.ppo.normalize_advantage)
         storage.compute_returns(self.cost_critic(critic_obs), gamma, lam, False, rewards="costs",
@@ -371,12 +372,16 @@ class NP3O:
 
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
         """A checkpoint's networks; with `warm_start` False (a resumed run) also the optimizer and the
-        warm-up's position. A warm start keeps the learning rate it reached (as PPO's)."""
-        self.policy.load_state_dict(state["policy"])
+        warm-up's position. A warm start from `distill` takes its student and frame normalizer, at the
+        configured learning rate (the critics are new); one from `adapt` everything but the optimizer,
+        and keeps the learning rate it reached (as PPO's)."""
         self.normalizers[0].load_state_dict(state["normalizer"])
-        if "cost_critic" in state:
-            self.cost_critic.load_state_dict(state["cost_critic"])
-            self.normalizers[1].load_state_dict(state["critic_normalizer"])
+        if state["stage"] == "distill":
+            self.policy.student.load_state_dict(state["policy"])
+            return
+        self.policy.load_state_dict(state["policy"])
+        self.cost_critic.load_state_dict(state["cost_critic"])
+        self.normalizers[1].load_state_dict(state["critic_normalizer"])
         if not warm_start:
             self.optimizer.load_state_dict(state["optimizer"])
             self.updates = state["np3o_updates"]

@@ -40,8 +40,8 @@ the value and cost critics read the privileged state (`StudentActorCritic`). A w
 normalizer stays as distillation left it (the student's weights were fitted to those statistics, and
 the perception that feeds it is the same); the critics' normalizer learns during rollouts.
 
-As in `ppo.py`: actions are sampled in rollouts, the learning rate follows the KL rule on the device, and an update reads the
-host once, with a flag that every loss and gradient norm stayed finite.
+As in `ppo.py`: actions are sampled in rollouts, the learning rate follows the KL rule on the device,
+and an update reads the host once, with a flag that every loss and gradient norm stayed finite.
 """
 
 from __future__ import annotations

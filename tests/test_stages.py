@@ -30,7 +30,7 @@ def test_the_four_stages_chain_and_name_what_they_use():
     assert stages.stage("distill").teachers == ("chase", "kick")
     assert stages.stage("kick").warm_starts == ("chase", "kick") and stages.stage("chase").warm_starts == ("chase",)
     assert [s.algorithm for s in stages.STAGES.values()] == ["ppo", "ppo", "dagger", "np3o"]
-    assert stages.IMPLEMENTED == ("chase", "kick", "distill") and stages.evaluable() == ("chase", "kick", "distill")
+    assert stages.IMPLEMENTED == tuple(stages.STAGES) and stages.evaluable() == tuple(stages.STAGES)
     for s in stages.STAGES.values():
         assert s.reward_column in rewards.STAGE_COLUMNS or (s.reward_column is None and s.teachers)
         assert set(s.observations.values()) <= set(observations.GROUPS)
@@ -53,10 +53,11 @@ def test_a_stage_scores_with_its_own_column_and_a_student_with_its_teachers():
     assert chase["feet_yaw"] == -1.0 and kick["feet_yaw"] == 0.0  # the columns differ; neither stands in for the other
 
 
-def test_an_unknown_stage_or_weight_column_is_refused():
+def test_an_unknown_stage_or_weight_column_is_refused(monkeypatch):
     with pytest.raises(ValueError, match="unknown stage 'dribble'; stages: chase, kick, distill, adapt"):
         stages.stage("dribble")
-    with pytest.raises(ValueError, match="stage 'adapt' is not implemented yet; available: chase, kick, distill"):
+    monkeypatch.setitem(stages.STAGES, "adapt", dataclasses.replace(stages.stage("adapt"), implemented=False))
+    with pytest.raises(ValueError, match="stage 'adapt' is not implemented yet; available: "):
         stages.trainable("adapt")
     with pytest.raises(ValueError, match="not implemented yet"):
         stage_config("adapt", "cpu")

@@ -78,7 +78,7 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("distill", "student (noisy perception, 50-frame history): imitate a chase or kick teacher", "dagger",
           None, {"actor": "history", "teacher": "teacher"}, None, True, True, teachers=("chase", "kick")),
     Stage("adapt", "student, from distill: refine under noise; smooth, efficient motion (constrained)", "np3o",
-          "kick", {"actor": "history", "critic": "teacher"}, "distill", True, False),
+          "kick", {"actor": "history", "critic": "teacher"}, "distill", True, True),
 )}
 IMPLEMENTED: tuple[str, ...] = tuple(name for name, s in STAGES.items() if s.implemented)
 

@@ -142,6 +142,26 @@ class Student(nn.Module):
         return self.log_std.exp()
 
 
+class StudentActorCritic(nn.Module):
+    """N-P3O's policy in `adapt`: the student (the actor, on its history) and a value critic MLP on the
+    privileged state; the interface of `ActorCritic`."""
+
+    def __init__(self, student: Student, num_critic_obs: int, critic_hidden: tuple[int, ...]):
+        super().__init__()
+        self.student = student
+        self.critic = mlp(num_critic_obs, critic_hidden, 1)
+
+    def distribution(self, history: torch.Tensor) -> Normal:
+        return self.student.distribution(history)
+
+    def evaluate(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(critic_obs).squeeze(-1)
+
+    @property
+    def action_std(self) -> torch.Tensor:
+        return self.student.action_std
+
+
 def build_student(cfg: StageConfig, frame_dim: int, history_length: int,
                   num_actions: int) -> tuple[Student, nn.Module]:
     """The student and its normalizer of frames (applied to each frame of a history)."""

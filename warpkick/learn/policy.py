@@ -4,9 +4,9 @@ exported to TorchScript and ONNX with everything a runtime needs to drive the T1
 A policy maps what it observes to the 23 joint actions, deterministically (the Gaussian's mean):
 - a teacher (`chase`, `kick`): the frozen observation normalizer and the actor MLP, reading one
   `TEACHER_LAYOUT` vector: input `observation`, (batch, TEACHER_DIM).
-- a student (`distill`): the frozen normalizer of frames and the Conv1d student network
-  (`modules.Student`), reading its last `HISTORY_LENGTH` `STUDENT_LAYOUT` frames, oldest first:
-  input `history`, (batch, 50, STUDENT_DIM).
+- a student (`distill`, and `adapt`, which refines it): the frozen normalizer of frames and the Conv1d
+  student network (`modules.Student`), reading its last `HISTORY_LENGTH` `STUDENT_LAYOUT` frames,
+  oldest first: input `history`, (batch, 50, STUDENT_DIM).
 
 The exported files carry `PolicyMetadata` as JSON (TorchScript: the extra file `warpkick_policy.json`;
 ONNX: the metadata property `warpkick_policy`), so `read_metadata(path)` needs nothing but the file:
@@ -182,6 +182,12 @@ def build_student(ckpt: dict, cfg: StageConfig) -> nn.Module:
     return NormalizedStudent(student, mean, std).eval()
 
 
+def build_adapted_student(ckpt: dict, cfg: StageConfig) -> nn.Module:
+    """An `adapt` checkpoint's student: N-P3O's policy holds it under `student.`, beside the value critic."""
+    student = {k.removeprefix("student."): v for k, v in ckpt["policy"].items() if k.startswith("student.")}
+    return build_student({**ckpt, "policy": student}, cfg)
+
+
 @dataclasses.dataclass(frozen=True)
 class PolicyKind:
     build: Callable[[dict, StageConfig], nn.Module]
@@ -194,6 +200,7 @@ BUILDERS: dict[str, PolicyKind] = {
     "chase": PolicyKind(build_teacher, observations.TEACHER_LAYOUT, "observation", 1),
     "kick": PolicyKind(build_teacher, observations.TEACHER_LAYOUT, "observation", 1),
     "distill": PolicyKind(build_student, observations.STUDENT_LAYOUT, "history", observations.HISTORY_LENGTH),
+    "adapt": PolicyKind(build_adapted_student, observations.STUDENT_LAYOUT, "history", observations.HISTORY_LENGTH),
 }
 
 

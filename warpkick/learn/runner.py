@@ -113,6 +113,21 @@ def student_note(cfg: StageConfig, path: Path) -> str:
             f"python -m warpkick.eval --checkpoint {path} {protocol} --noisy-perception --compare {cfg.dagger.teacher}")
 
 
+ABLATION_ROWS = {None: "--np3o", 1.0: "--ppo-1-0", 1.5: "--ppo-1-5"}
+"""The ablation command's option for an adapt run of each method (np3o.cost_coefficient)."""
+
+
+def adapted_note(cfg: StageConfig, path: Path) -> str:
+    """Where an adapted student goes next: the paper's ablation tables, beside the student it started from."""
+    option = ABLATION_ROWS.get(cfg.np3o.cost_coefficient)
+    if option is None:
+        return (f"[{cfg.stage}] np3o.cost_coefficient {cfg.np3o.cost_coefficient:g} is none of the paper's ablations "
+                "(N-P3O, PPO-1.0, PPO-1.5): evaluate it with python -m warpkick.eval --noisy-perception")
+    return (f"[{cfg.stage}] next: the paper's ablation tables, python -m warpkick.eval.ablation {option} {path} "
+            f"--before {cfg.runner.init or '<the distilled student>'} (with the other methods' runs and --teacher "
+            "<the kick teacher>)")
+
+
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
     """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
     there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
@@ -153,12 +168,14 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
     if r.resume and r.init:
         raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
     stage = stages.trainable(cfg.stage)
+    algorithms.check(cfg, stage)
     networks = algorithms.networks_for(cfg, stage, StrikerEnv.observation_shapes, StrikerEnv.num_actions)
     shapes = format1_shapes(networks)
 
-    def load(path: str, from_stages: tuple[str, ...], purpose: str) -> dict:
+    def load(path: str, from_stages: tuple[str, ...], purpose: str, fresh: tuple[str, ...] | None = None) -> dict:
         ckpt = load_checkpoint(path)
-        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=shapes, networks=networks)
+        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=shapes, networks=networks,
+                         fresh=fresh)
         if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
             raise CheckpointError(f"{path} holds inf/NaN weights (a run that diverged); {purpose} needs an earlier "
                                   "checkpoint")
@@ -166,7 +183,8 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
 
     r.resume, r.init = (str(resolve(spec)) if spec else "" for spec in (r.resume, r.init))
     parent = load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
-    warm = load(r.init, stage.warm_starts, f"warm-starting {cfg.stage!r}") if r.init else None
+    warm = load(r.init, stage.warm_starts, f"warm-starting {cfg.stage!r}",
+                fresh=algorithms.resolve(stage).fresh_on_warm_start) if r.init else None
     if stage.teachers:  # refused here if it does not fit; its algorithm loads it
         teacher.load(cfg, stage, resumed=parent)
     if parent and parent["iteration"] >= r.iterations:
@@ -340,6 +358,8 @@ class Runner:
                   f"{self.lr_floor_updates} of this session's updates", flush=True)
         if self.stage.teachers:
             print(student_note(cfg, path), flush=True)
+        elif self.stage.algorithm == "np3o":
+            print(adapted_note(cfg, path), flush=True)
         elif self.device.type == "cpu":
             for line in smoke_run_note(cfg.stage, self.iteration - start_iteration, self.env.nworld,
                                        cfg.runner.steps_per_env, last):
@@ -408,7 +428,7 @@ class Runner:
     def _note_learning_rate(self, row: dict) -> None:
         """Count the updates that end at the floor of PPO's KL rule, and say so the first time."""
         lr = row.get("policy/learning_rate")
-        if self.stage.algorithm != "ppo" or self.cfg.ppo.schedule != "adaptive" or lr is None or lr > LR_MIN * 1.001:
+        if self.stage.algorithm not in ("ppo", "np3o") or self.cfg.ppo.schedule != "adaptive" or lr is None or lr > LR_MIN * 1.001:
             return
         self.lr_floor_updates += 1
         if self.lr_floor_updates == 1:

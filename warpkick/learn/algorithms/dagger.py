@@ -56,6 +56,19 @@ def imitation_loss(kind: str, dist: torch.distributions.Normal, labels: torch.Te
     return -dist.log_prob(labels).sum(-1).mean()
 
 
+def student_networks(cfg: StageConfig, group: str, shape: tuple[int, ...], num_actions: int) -> dict:
+    """The student's networks as checkpoints record them (`actor`, and its frame `normalizer`): DAgger's,
+    and N-P3O's actor in `adapt`, which warm-starts from them."""
+    s = cfg.student
+    encoder = {"frame_embedding": s.frame_embedding, "conv_channels": list(s.conv_channels),
+               "conv_kernels": list(s.conv_kernels), "conv_strides": list(s.conv_strides), "latent_dim": s.latent_dim}
+    out = {"actor": {"input": group, "input_shape": list(shape), "encoder": encoder, "hidden": list(s.hidden),
+                     "output_shape": [num_actions]}}
+    if cfg.dagger.normalize_observations:  # one frame's statistics, applied to every frame of the history
+        out["normalizer"] = {"input": group, "input_shape": list(shape[1:])}
+    return out
+
+
 @dataclasses.dataclass
 class UpdateStats:
     imitation: float
@@ -106,15 +119,7 @@ class DAgger:
     def networks_for(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]],
                      num_actions: int) -> dict:
         group, _ = cls.groups(stage)
-        s = cfg.student
-        encoder = {"frame_embedding": s.frame_embedding, "conv_channels": list(s.conv_channels),
-                   "conv_kernels": list(s.conv_kernels), "conv_strides": list(s.conv_strides),
-                   "latent_dim": s.latent_dim}
-        out = {"actor": {"input": group, "input_shape": list(dims[group]), "encoder": encoder,
-                         "hidden": list(s.hidden), "output_shape": [num_actions]}}
-        if cfg.dagger.normalize_observations:  # one frame's statistics, applied to every frame of the history
-            out["normalizer"] = {"input": group, "input_shape": list(dims[group][1:])}
-        return out
+        return student_networks(cfg, group, dims[group], num_actions)
 
     @classmethod
     def build(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]], num_actions: int,

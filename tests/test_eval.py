@@ -207,27 +207,14 @@ def test_small_grid_writes_metrics_heatmaps_and_summary_reproducibly(checkpoint,
 def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):
     base = ["--grid-step", "4", "--trials", "1", "--episode-s", "0.2", "--device", "cpu", "--out", str(tmp_path)]
     assert eval_main(["--checkpoint", str(checkpoint / "distill.pt"), *base]) == 2
-    assert "'distill' checkpoint" in capsys.readouterr().err
+    assert "is a 'distill' student, which acts from noisy perception: pass --noisy-perception" in capsys.readouterr().err
+    assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--noisy-perception", *base]) == 2
+    assert "--noisy-perception needs a student checkpoint" in capsys.readouterr().err
+    # a "student" with a teacher's observation size
+    assert eval_main(["--checkpoint", str(checkpoint / "distill.pt"), "--noisy-perception", *base]) == 2
+    assert "has num_obs = 101, but the evaluation needs 84" in capsys.readouterr().err
     assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--grid-y", "-5", "4", *base]) == 2
     assert "leaves the" in capsys.readouterr().err
-
-
-def test_video_of_a_few_frames(tmp_path):
-    import os
-
-    from warpkick.sim import scene, t1
-
-    if os.environ.get("MUJOCO_GL") not in ("osmesa", "egl"):
-        pytest.skip("set MUJOCO_GL=osmesa (libosmesa6) or egl to render offscreen")
-    m = scene.soccer_model(stage_config("kick", "cpu").scene)
-    q = t1.standing_qpos(m)
-    frames = np.stack([q, q + 0.01 * np.eye(len(q))[0]])[:, None]  # 2 steps x 1 world
-    note = report.render_gif(tmp_path / "t.gif", m, frames, stride=1)
-    if note.startswith("no video"):
-        pytest.skip(note)
-    from PIL import Image
-
-    assert Image.open(tmp_path / "t.gif").n_frames == 2
 
 
 def test_policy_labels_tell_checkpoints_of_the_same_run_name_apart():

@@ -13,6 +13,7 @@ import dataclasses
 import json
 import math
 import typing
+from pathlib import Path
 from typing import Annotated, Literal
 
 import tyro
@@ -227,6 +228,102 @@ class PPOConfig:
 
 
 @dataclasses.dataclass
+class StudentConfig:
+    """The student network (paper: Student Policy), which `distill` trains and `adapt` refines: each frame
+    of the history, normalized, -> an embedding; a 1-D convolution over time -> a latent; [latent, newest
+    frame] -> MLP -> the actions' mean. The paper gives the history (50 frames), the 64-d latent and the
+    MLP; the embedding and the convolution's layers are this project's choice."""
+
+    frame_embedding: int = 32
+    """Features per frame (Linear + ELU) that the convolution reads as its channels."""
+    conv_channels: tuple[int, ...] = (32, 32, 32)
+    conv_kernels: tuple[int, ...] = (6, 4, 3)
+    conv_strides: tuple[int, ...] = (4, 2, 1)
+    """Conv1d layers over time (ELU after each). Over 50 frames these end in 3 positions that see frames
+    0-33, 8-41 and 16-49: every frame reaches the latent (layers that leave some out are refused)."""
+    latent_dim: int = 64
+    """The encoder's output: a linear map of the last layer's features (paper: 64)."""
+    hidden: tuple[int, ...] = (256, 256, 128)
+    """The MLP on [latent, newest normalized frame] (paper: 256-256-128)."""
+    init_noise_std: float = 0.135
+    """Std of the student's Gaussian around its mean (as the teachers'): DAgger's student acts with the
+    mean and, with the MSE loss, never changes it; N-P3O samples from it, the Gaussian NLL learns it."""
+
+
+@dataclasses.dataclass
+class DAggerConfig:
+    """Distillation by DAgger (Ross et al. 2011): the student acts, the frozen teacher labels every visited
+    state with its mean action from the privileged observation, the student regresses the labels of an
+    aggregation buffer on the device."""
+
+    teacher: Annotated[str, short("--teacher")] = ""
+    """The teacher's checkpoint (stage chase or kick). The CLI takes its task, scene, randomization,
+    control and physics (dt, substeps, solver) sections as this run's defaults, so the student practises
+    the teacher's task with its control settings; options given on the command line still override them."""
+    teacher_stage: str = ""
+    """The teacher checkpoint's stage, which the CLI records from --teacher: the student's episodes are
+    scored with that stage's column of the reward table (for the logs: DAgger learns from actions)."""
+    beta_start: float = 1.0
+    """beta: the probability that a world applies the teacher's action instead of the student's at a step
+    (Ross et al.'s mixture policy), at the first update."""
+    beta_end: float = 0.0
+    beta_anneal_iterations: int = 50
+    """beta falls linearly from beta_start to beta_end over this many updates, then stays there."""
+    buffer_size: int = 393216
+    """Labelled histories the aggregation buffer keeps on the device, the newest ones (FIFO): 4 iterations
+    of 4096 worlds x 24 steps, 6.6 GB; at least one iteration's."""
+    mini_batch_size: int = 8192
+    num_mini_batches: int = 24
+    """Gradient steps per update, on minibatches drawn from the whole buffer, each held sample once
+    before any is drawn again."""
+    learning_rate: float = 5e-4
+    """Adam's rate, fixed."""
+    max_grad_norm: float = 1.0
+    loss: Literal["mse", "gaussian_nll"] = "mse"
+    """The imitation loss on the teacher's mean action: the mean squared error of the student's mean, or
+    the negative log-likelihood of the teacher's action under the student's Gaussian (learns its std too)."""
+    normalize_observations: bool = True
+    """Learn an empirical normalizer of the student frames during distillation, as the teachers' PPO does
+    (updated with each step's newest frame, applied to every frame of the history), frozen in eval/export."""
+
+
+@dataclasses.dataclass
+class NP3OConfig:
+    """N-P3O's own knobs (the `adapt` stage); the PPO ones it shares (clip, epochs, minibatches, learning
+    rate and its KL rule, gamma, lambda, entropy, networks) are `ppo`'s."""
+
+    cost_limit: float | None = None
+    """h: the per-step regularization cost (the negated aggregated regularization reward) the constraint
+    allows. The adapt stage's default is 1.5 x the chase gait's per-step cost in its env,
+    measured by `python -m warpkick.eval.cost_limit` into `adapt_cost_limit.json` (paper: 1.5 x the
+    per-step average regularization cost of a walking gait)."""
+    cost_limit_source: str = ""
+    """Where `cost_limit` comes from: the measurement's policy and settings (give one with a limit of
+    your own)."""
+    cost_coefficient: float | None = None
+    """None: constrain the cost (N-P3O). A number beta: fold the cost into the reward instead,
+    r = objective - beta * cost, with no constraint: PPO with a fixed regularization coefficient (the
+    paper's PPO-1.0 and PPO-1.5 ablations; with 1.0 the reward is the kick stage's)."""
+    kappa: float = 1.0
+    """Coefficient of the penalty after the warm-up (the cap of the rsl_rl port's schedule)."""
+    kappa_initial: float = 0.1
+    """Coefficient of the penalty at the first update (the port's initial cost scale)."""
+    kappa_warmup_iterations: int = 100
+    """Updates over which the coefficient rises linearly from `kappa_initial` to `kappa` (the port's
+    compounding schedule reaches its cap after about 107)."""
+    cost_value_loss_coef: float = 1.0
+    cost_critic_hidden: tuple[int, ...] = (512, 256, 128)
+
+
+COST_LIMIT_RECORD = Path(__file__).with_name("adapt_cost_limit.json")
+"""The adapt stage's measured cost limit, its provenance and spread (`python -m warpkick.eval.cost_limit`)."""
+
+
+def measured_cost_limit() -> dict:
+    return json.loads(COST_LIMIT_RECORD.read_text())
+
+
+@dataclasses.dataclass
 class RunnerConfig:
     iterations: Annotated[int, short("--iterations")] = 1500
     steps_per_env: int = 24
@@ -245,7 +342,26 @@ class RunnerConfig:
     log_interval: int = 1
     """Print a progress line every this many iterations."""
     overwrite: Annotated[bool, short("--overwrite")] = False
-    """Replace the run in an existing run folder (its checkpoint, config, metrics and events are removed)."""
+    """Replace the run in an existing run folder (every file of that run is removed first)."""
+    keep: int = 0
+    """How many of the checkpoint history's `model_<iteration>.pt` files (one per save, beside
+    checkpoint.pt) to keep, the newest; 0 keeps every one."""
+    video_interval: int = 0
+    """Record a clip of world 0 every this many iterations into videos/ and the loggers (IsaacLab's
+    --video); 0: none. Rendering it pauses training for a few seconds on the host."""
+    video_length_s: float = 4.0
+    """Length of a training clip [s] (IsaacLab's 200 steps); its recording spans as many iterations as it takes."""
+    video_size: tuple[int, int] = (480, 272)
+    """Width and height of a training clip [pixels], even numbers up to 1280 x 720."""
+    logger: Literal["tensorboard", "wandb"] = "tensorboard"
+    """tensorboard: event files in the run folder. wandb: those and Weights & Biases (pip install -e
+    ".[wandb]"), whose files go to the run folder's wandb/."""
+    wandb_project: str = "warpkick"
+    wandb_mode: Literal["online", "offline"] = "online"
+    """offline: no network or account needed; `wandb sync` uploads the run folder's wandb/ later."""
+    dry_run: Annotated[bool, short("--dry-run")] = False
+    """Check everything, print the config (the fields changed from the stage's defaults) and exit: nothing
+    is built or written."""
     collective_timeout_s: float = 600.0
     """Under torchrun: how long a rank waits in a collective for the others before it fails (a rank that
     died or hung then stops the job instead of leaving it waiting)."""
@@ -261,6 +377,9 @@ class StageConfig:
     perception: PerceptionConfig = dataclasses.field(default_factory=PerceptionConfig)
     task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    student: StudentConfig = dataclasses.field(default_factory=StudentConfig)
+    dagger: DAggerConfig = dataclasses.field(default_factory=DAggerConfig)
+    np3o: NP3OConfig = dataclasses.field(default_factory=NP3OConfig)
     runner: RunnerConfig = dataclasses.field(default_factory=RunnerConfig)
 
     def to_dict(self) -> dict:
@@ -308,18 +427,36 @@ def stage_config(stage: str, device: str = "cuda") -> StageConfig:
     """The default config of a stage, full size on CUDA, a small one that finishes in minutes on a CPU."""
     stages.trainable(stage)
     cfg = StageConfig(stage=stage)
-    if stage == "kick":
+    if stage in ("kick", "adapt"):  # adapt refines the kick student in the kick task
         cfg.task.robot_annulus = (0.5, 2.0)
         cfg.task.ball_push_interval_s = 4.0
         cfg.task.only_positive_rewards = False
         cfg.task.approach = "behind_ball"
         cfg.task.ball_velocity_min = -1.0
         cfg.task.ball_velocity_window_s = 2.0
+    if stage == "kick":
         cfg.runner.iterations = 3000
+    if stage == "distill":
+        cfg.runner.iterations = 1000
+    if stage == "adapt":
+        # "smaller perturbations to the robot and ball" (paper, Student Adaptation): half the kick stage's
+        # pushes and ball pushes (it gives no values)
+        cfg.randomization.push_force_std, cfg.randomization.push_torque_std = 5.0, 1.0
+        cfg.task.ball_push_speed = 0.05
+        # a fine-tune: Adam's first steps at the teachers' 1e-3 move the distilled student by a KL of tens
+        # (its std is 0.135) before the KL rule can lower the rate
+        cfg.ppo.learning_rate = 1e-4
+        if COST_LIMIT_RECORD.is_file():
+            record = measured_cost_limit()
+            cfg.np3o.cost_limit, cfg.np3o.cost_limit_source = record["limit"], record["source"]
     if not device.startswith("cuda"):
         cfg.sim.nworld = 32
         cfg.runner.iterations = 10
         cfg.runner.save_interval = 5
+        cfg.dagger.buffer_size = 8 * cfg.sim.nworld * cfg.runner.steps_per_env
+        cfg.dagger.mini_batch_size = 512
+        cfg.dagger.num_mini_batches = 8
+        cfg.dagger.beta_anneal_iterations = 5
     return cfg
 
 
@@ -363,8 +500,37 @@ def _non_finite(value, name: str) -> list[str]:
     return [f"{name} = {value}"] if isinstance(value, float) and not math.isfinite(value) else []
 
 
-def validate(cfg: StageConfig) -> None:
-    """Refuse values that would silently corrupt a run, with what to do instead."""
+def dagger_problems(cfg: StageConfig, for_training: bool) -> list[str]:
+    """What is wrong with a student's config; `for_training`: also what only its training needs (an env
+    that evaluates the student runs as many worlds as there are trials, whatever its buffer held)."""
+    d, problems = cfg.dagger, []
+    if not d.teacher:
+        problems.append("dagger.teacher is not set: give --teacher CKPT (a chase or kick teacher checkpoint)")
+    if not (0.0 <= d.beta_end <= 1.0 and 0.0 <= d.beta_start <= 1.0):
+        problems.append(f"dagger.beta_start and dagger.beta_end must be probabilities, got {d.beta_start} and "
+                        f"{d.beta_end}")
+    if d.beta_anneal_iterations < 0:
+        problems.append(f"dagger.beta_anneal_iterations must be >= 0, got {d.beta_anneal_iterations}")
+    rollout = cfg.sim.nworld * cfg.runner.steps_per_env
+    if for_training and d.buffer_size < rollout:
+        problems.append(f"dagger.buffer_size = {d.buffer_size} must hold at least one iteration's samples "
+                        f"(nworld * steps_per_env = {rollout})")
+    if not 1 <= d.mini_batch_size <= d.buffer_size or d.num_mini_batches < 1:
+        problems.append(f"dagger.mini_batch_size must be in [1, buffer_size] and dagger.num_mini_batches >= 1, got "
+                        f"{d.mini_batch_size} and {d.num_mini_batches}")
+    if d.learning_rate <= 0 or d.max_grad_norm <= 0:
+        problems.append("dagger.learning_rate and dagger.max_grad_norm must be > 0")
+    s = cfg.student
+    if not len(s.conv_channels) == len(s.conv_kernels) == len(s.conv_strides) >= 1:
+        problems.append("student.conv_channels, conv_kernels and conv_strides must name the same layers (>= 1)")
+    if s.init_noise_std <= 0:
+        problems.append(f"student.init_noise_std must be > 0, got {s.init_noise_std}")
+    return problems
+
+
+def validate(cfg: StageConfig, for_training: bool = False) -> None:
+    """Refuse values that would silently corrupt a run, with what to do instead (`for_training`: the
+    runner's check, which adds what only the learner needs)."""
     problems = [f"{p} is not a finite number" for section, values in cfg.to_dict().items()
                 for p in _non_finite(values, section)]
     unknown = sorted(set(cfg.task.reward_weights) - set(rewards.TERM_NAMES))
@@ -418,12 +584,25 @@ def validate(cfg: StageConfig) -> None:
     for value, name in ((ppo.learning_rate, "learning_rate"), (ppo.init_noise_std, "init_noise_std")):
         if not math.isfinite(value) or value <= 0:
             problems.append(f"ppo.{name} must be a positive number, got {value}")
+    if stages.stage(cfg.stage).algorithm == "dagger":
+        problems += dagger_problems(cfg, for_training)
+    elif cfg.dagger.teacher:
+        problems.append(f"--teacher is for a stage that learns from a teacher (distill); stage {cfg.stage!r} learns "
+                        "by itself: leave --teacher out")
     r = cfg.runner
     for name in ("iterations", "steps_per_env", "save_interval", "log_interval"):
         if getattr(r, name) < 1:
             problems.append(f"runner.{name} must be >= 1, got {getattr(r, name)}")
     if r.max_minutes < 0:
         problems.append(f"runner.max_minutes must be >= 0 (0: no budget), got {r.max_minutes}")
+    if r.keep < 0 or r.video_interval < 0:
+        problems.append(f"runner.keep and runner.video_interval must be >= 0 (0: all / no clips), got {r.keep} and "
+                        f"{r.video_interval}")
+    if r.video_interval and r.video_length_s <= 0:
+        problems.append(f"runner.video_length_s must be > 0, got {r.video_length_s}")
+    width, height = r.video_size
+    if not (0 < width <= 1280 and 0 < height <= 720 and width % 2 == 0 and height % 2 == 0):
+        problems.append(f"runner.video_size {r.video_size} must be even numbers within 1280 x 720")
     if len(problems) == 1:
         raise ValueError(f"invalid config: {problems[0]}")
     if problems:

@@ -10,8 +10,12 @@
 
 A trial ends at its first fall, when the ball leaves the field, or after `episode_s` (no pushes, no
 ball disturbances; the robot's dynamics are nominal unless `randomize`; the actuation delay is the
-one the policy was trained with, always). A fixed seed gives the same
-trials. The policy acts deterministically (the Gaussian's mean).
+one the policy was trained with, always). A fixed seed gives the same trials, for a teacher and for a
+student of it alike (the student's run inherits its teacher's task, scene and physics), so their rows
+compare. The policy acts deterministically (the Gaussian's mean), on the observation group its stage
+reads: a teacher the true state (`teacher`), a student its history of noisy perception (`history`,
+which needs `--noisy-perception`, so every result says which it measured; teachers beside a student
+in one evaluation still read the true state).
 """
 
 from __future__ import annotations
@@ -27,9 +31,9 @@ import warp as wp
 from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels import evaluation
-from warpkick.kernels.observations import TEACHER_DIM
-from warpkick.learn.checkpoint import check_compatible, load_checkpoint
-from warpkick.learn.modules import build_policy
+from warpkick.learn import policy as policies
+from warpkick.learn.checkpoint import CheckpointError, load_checkpoint
+from warpkick.render.record import Recorder
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
@@ -55,18 +59,23 @@ class EvalConfig:
     episode_s: float = 20.0
     """Time limit of a trial [s] (chase: 10 s, the criterion's horizon)."""
     seed: int = 0
+    noisy_perception: bool = False
+    """Evaluate students (distill), which act from the noisy, 10 Hz, field-of-view-limited ball and the
+    noisy goal: required when a checkpoint is a student, refused when none is; teachers compared with a
+    student read the true state (as they were trained to)."""
     randomize: bool = False
     """Domain-randomize the robot's dynamics as in training (pushes stay off)."""
     device: str = "auto"
     out: str = ""
     """Output folder; default: eval-<protocol> beside the (first) checkpoint."""
-    kick_speed: float = 0.5
+    kick_speed: float = evaluation.KICK_SPEED
     """Ball speed [m/s] that marks a kick when reached within `touch_window` steps of a touch."""
-    touch_window: int = 10
+    touch_window: int = evaluation.TOUCH_WINDOW
     near_distance: float = 0.5
     """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
     video: int = 0
-    """Render this many trials of the (first) checkpoint to a GIF (MuJoCo offscreen)."""
+    """Render this many trials of the (first) checkpoint, one after another, to trials.mp4 (the renderer
+    of `python -m warpkick.play`, which shows one trial with more options)."""
 
 
 def eval_flags(c: dict) -> str:
@@ -77,7 +86,7 @@ def eval_flags(c: dict) -> str:
         flags += f" --trials {c['trials']} --grid-step {c['grid_step']:g}"
     elif c["protocol"] == "chase":
         flags += f" --trials {c['trials']}"
-    return flags + f" --seed {c['seed']}"
+    return flags + f" --seed {c['seed']}" + (" --noisy-perception" if c.get("noisy_perception") else "")
 
 
 @dataclasses.dataclass
@@ -151,21 +160,31 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
     return stage_cfg
 
 
-def load_policy(path: str, cfg: EvalConfig, device: torch.device):
-    ckpt = load_checkpoint(path, device)
-    check_compatible(ckpt, path, stages=stages.evaluable(), purpose="the evaluation",
-                     shapes={"num_obs": TEACHER_DIM, "num_actions": 23})
-    stage_cfg = StageConfig.from_dict(ckpt["config"])
-    policy, normalizer = build_policy(stage_cfg, ckpt["shapes"]["num_obs"], ckpt["shapes"]["num_actions"])
-    policy.load_state_dict(ckpt["policy"])
-    normalizer.load_state_dict(ckpt["normalizer"])
-    return ckpt, policy.to(device).eval(), normalizer.to(device).eval()
+def check_perception(cfg: EvalConfig, checkpoint_stages: dict[str, str]) -> None:
+    """Refuse a student (of the checkpoints' path -> stage) without --noisy-perception, and
+    --noisy-perception with no student to apply to."""
+    students = {path: stage for path, stage in checkpoint_stages.items() if stages.stage(stage).noisy_perception}
+    for path, stage in students.items():
+        if not cfg.noisy_perception:
+            raise CheckpointError(f"{path} is a {stage!r} student, which acts from noisy perception: pass "
+                                  "--noisy-perception")
+    if cfg.noisy_perception and not students:
+        raise CheckpointError(f"{', '.join(checkpoint_stages)}: teachers, which observe the true ball and goal; "
+                              "--noisy-perception needs a student checkpoint (stage distill); evaluate teachers "
+                              "without it")
+
+
+def load_policy(path: str, cfg: EvalConfig, device: torch.device) -> tuple[dict, torch.nn.Module, str]:
+    """The checkpoint, its deterministic policy on `device` and the observation group it reads."""
+    ckpt = load_checkpoint(path)
+    policy = policies.load_policy(path, stages=stages.evaluable(), purpose="the evaluation")
+    return ckpt, policy.module.to(device), stages.stage(ckpt["stage"]).observations["actor"]
 
 
 def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     """Evaluate one checkpoint; returns the per-trial record and what is needed to report it."""
     device = torch.device(resolve_device(cfg.device))
-    ckpt, policy, normalizer = load_policy(path, cfg, device)
+    ckpt, policy, group = load_policy(path, cfg, device)
     base = protocol_stage_config(cfg, ckpt)
     trials = make_trials(cfg, base)
     n = len(trials.position)
@@ -173,19 +192,21 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     env = StrikerEnv(stage_cfg)
     if cfg.protocol != "chase":
         env.fix_placements(trials.ball_xy, trials.robot_pose)
-    obs = env.reset()
+    recorder = Recorder(env, record_worlds) if record_worlds else None
+    env.reset()
+    if recorder:
+        recorder.capture()
     record = evaluation.start(n, env.device)
     horizon = env.steps(cfg.episode_s)
     goal = wp.vec2(stage_cfg.scene.goal_x, 0.0)
-    qpos_frames = []
     t0 = time.time()
     with torch.no_grad():
         for step in range(1, horizon + 1):
-            obs, _, _, _ = env.step(policy.act_inference(normalizer(obs)))
+            env.step(policy(env.observations[group]))
             evaluation.accumulate(env.state, goal, step, stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window,
                                   cfg.near_distance, record)
-            if record_worlds:
-                qpos_frames.append(env.physics["qpos"].numpy()[:record_worlds].copy())
+            if recorder:
+                recorder.capture()
             if step % 50 == 0:
                 active = int(record.numpy()[:, evaluation.ACTIVE].sum())
                 rate = step * n / (time.time() - t0)
@@ -197,4 +218,4 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     health, _ = env.read_health()
     return {"record": record.numpy().copy(), "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,
             "steps": step, "wall_time_s": wall, "bad_world_steps": health,
-            "qpos_frames": np.array(qpos_frames), "mjm": env.mjm, "device": str(device)}
+            "recording": recorder.recording() if recorder else None, "mjm": env.mjm, "device": str(device)}

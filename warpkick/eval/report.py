@@ -82,47 +82,24 @@ def summary_markdown(results: list[dict]) -> str:
             return f"{100 * value:.1f} %"
         return f"{value:.3f}" if key.startswith("kick_accuracy") else f"{value:.2f}"
 
-    for r, label in zip(results, policy_labels([r["checkpoint"] for r in results])):
+    noisy = [stages.stage(r["stage"]).noisy_perception for r in results]
+    for r, label, student in zip(results, policy_labels([r["checkpoint"] for r in results]), noisy):
         o = r["overall"]
-        lines.append(f"| {label} ({r['stage']}) | " + " | ".join(cell(k, o.get(k)) for k, _ in cols) + " |")
+        lines.append(f"| {label} ({r['stage']}{', noisy perception' * student}) | "
+                     + " | ".join(cell(k, o.get(k)) for k, _ in cols) + " |")
     head = results[0]
     if head["protocol"] == "grid":  # the paper's tables measure the 9 x 9 grid
         for name, row in PAPER_ROWS.items():
             lines.append(f"| {name} | " + " | ".join(cell(k, row.get(k)) for k, _ in cols) + " |")
     trials = head["overall"]["trials"]
+    perception = ("on" if all(noisy) else "off" if not any(noisy) else
+                  "on for the students, off for the teachers (which read the true state)")
     device = head["device"] + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "")
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
-            f"noisy perception {'on' if stages.stage(head['stage']).noisy_perception else 'off'}, "
+            f"noisy perception {perception}, "
             f"device {device}.\n\n" + "\n".join(lines) + "\n\n"
             "Kick accuracy: over the trials with a kick (the paper's metric); kick rate: the fraction of trials "
             "with one; over all trials, a trial without a kick counts 0. Max ball / angular velocity: mean over "
             "trials of each trial's peak. Energy: mean mechanical joint power while the robot is within 0.5 m of "
             "the ball. The robot runs with the actuation delay it was trained with."
             + (" Paper rows are copied from its tables for comparison." if head["protocol"] == "grid" else "") + "\n")
-
-
-def render_gif(path: Path, mjm, qpos_frames: np.ndarray, stride: int = 2) -> str:
-    """Offscreen MuJoCo rendering (EGL on a GPU host, OSMesa on a CPU); returns a note on failure."""
-    import mujoco
-    from PIL import Image
-
-    try:
-        renderer = mujoco.Renderer(mjm, height=360, width=640)
-    except Exception as e:  # noqa: BLE001 - no GL context here: say so and carry on
-        return f"no video: MuJoCo could not open an offscreen GL context ({e}); set MUJOCO_GL=egl or osmesa"
-    data = mujoco.MjData(mjm)
-    camera = mujoco.MjvCamera()
-    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    camera.trackbodyid = mjm.body("Trunk").id
-    camera.distance, camera.elevation, camera.azimuth = 4.0, -25.0, 135.0
-    frames = []
-    for world in range(qpos_frames.shape[1]):
-        for q in qpos_frames[::stride, world]:
-            data.qpos[:] = q
-            mujoco.mj_forward(mjm, data)
-            renderer.update_scene(data, camera)
-            frames.append(Image.fromarray(renderer.render()))
-    renderer.close()
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=40 * stride, loop=0)
-    return f"video: {path}"
-

@@ -362,6 +362,9 @@ class RunnerConfig:
     dry_run: Annotated[bool, short("--dry-run")] = False
     """Check everything, print the config (the fields changed from the stage's defaults) and exit: nothing
     is built or written."""
+    collective_timeout_s: float = 600.0
+    """Under torchrun: how long a rank waits in a collective for the others before it fails (a rank that
+    died or hung then stops the job instead of leaving it waiting)."""
 
 
 @dataclasses.dataclass

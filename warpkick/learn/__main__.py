@@ -15,6 +15,9 @@ with N-P3O under noisy perception and takes its scene, control, physics, percept
 (`learn.student.inherit`); `--np3o.cost-coefficient 1.0` (or 1.5) adapts it by PPO with the
 regularization in the reward instead (the paper's PPO-1.0 / PPO-1.5).
 
+`torchrun --nproc-per-node N -m warpkick.learn ...` trains on N GPUs of a host, `sim.nworld` worlds
+each (`warpkick.learn.distributed`); rank 0 prints and writes.
+
 `--resume CKPT` continues the run of CKPT with its own config: only the options given here change it
 (each change is printed and recorded in the new run's parent.json), and it writes a new run folder.
 CKPT is a checkpoint file, a run folder (`runs/<run>`: its latest checkpoint) or `runs/<run>@<iteration>`
@@ -31,6 +34,7 @@ import tyro
 
 from warpkick import quiet_warp, stages
 from warpkick.config import StageConfig, short_forms, stage_config
+from warpkick.learn import distributed
 from warpkick.learn.checkpoint import load_checkpoint, resolve
 from warpkick.learn.resume import resumed_config
 
@@ -93,6 +97,11 @@ def parse_config(argv: list[str]) -> StageConfig:
     return cfg
 
 
+def error(message: object) -> None:
+    prefix = f"[rank {distributed.rank()}] " if distributed.launched() else ""
+    print(f"{prefix}error: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     quiet_warp()
@@ -104,18 +113,21 @@ def main(argv: list[str] | None = None) -> int:
         if cfg.runner.dry_run:
             print(f"[{cfg.stage}] dry run: it would write {plan(cfg).run_dir}; nothing was built or written")
             return 0
+        distributed.setup(cfg.sim.device, cfg.runner.collective_timeout_s)
         runner = Runner(cfg)
     except ValueError as e:  # a bad option, checkpoint or run folder, found before anything is built or written
-        print(f"error: {e}", file=sys.stderr)
+        error(e)
         return 2
     try:
         runner.learn()
     except RunFolderError as e:  # another run took the folder while this one was being built
-        print(f"error: {e}", file=sys.stderr)
+        error(e)
         return 2
     except NonFiniteError as e:
-        print(f"error: {e}", file=sys.stderr)
+        error(e)
         return 1
+    finally:
+        distributed.teardown()
     return 0
 
 

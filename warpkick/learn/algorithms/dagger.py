@@ -25,6 +25,7 @@ import torch
 from torch import nn
 
 from warpkick.config import DAggerConfig, StageConfig
+from warpkick.learn import distributed
 from warpkick.learn import teacher as teachers
 from warpkick.learn.modules import EmpiricalNormalization, Student, build_student
 from warpkick.learn.storage import AggregationBuffer, RolloutStorage
@@ -175,14 +176,16 @@ class DAgger:
                                   batch["labels"])
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            distributed.average_gradients(self.student.parameters())
             grad_norm = nn.utils.clip_grad_norm_(self.student.parameters(), cfg.max_grad_norm)
             finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
             self.optimizer.step()
             total += loss.detach()
         error = (self.storage["student_actions"] - self.storage["labels"]).square()
         mse = torch.stack([error[..., idx].mean() for idx in self.group_index.values()])
-        logged = torch.cat([(total / cfg.num_mini_batches).reshape(1), self.student.action_std.detach().mean()
-                            .reshape(1), self.storage["teacher_acted"].mean().reshape(1), mse, finite.reshape(1)])
+        logged = distributed.mean(torch.cat([(total / cfg.num_mini_batches).reshape(1),
+                                             self.student.action_std.detach().mean().reshape(1),
+                                             self.storage["teacher_acted"].mean().reshape(1), mse, finite.reshape(1)]))
         imitation, std, teacher_fraction, *group_mse, ok = logged.tolist()  # the update's one host read
         stats = UpdateStats(imitation, self.learning_rate, std, self.beta, teacher_fraction,
                             dict(zip(self.group_index, group_mse)), self.buffer.size, finite=ok == 1.0)

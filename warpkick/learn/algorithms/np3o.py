@@ -57,6 +57,7 @@ from torch import nn
 from warpkick import stages
 from warpkick.config import COST_LIMIT_RECORD, NP3OConfig, PPOConfig, StageConfig, measured_cost_limit
 from warpkick.kernels import rewards
+from warpkick.learn import distributed
 from warpkick.learn.algorithms.dagger import student_networks
 from warpkick.learn.algorithms.ppo import (
     adapt_learning_rate,
@@ -314,8 +315,9 @@ class NP3O:
         storage.compute_returns(self.policy.evaluate(critic_obs), gamma, lam, self.ppo.normalize_advantage)
         storage.compute_returns(self.cost_critic(critic_obs), gamma, lam, False, rewards="costs",
                                 values="cost_values", out="cost_")
-        storage.data["cost_advantages"], self._violation = normalized_costs(
+        storage.data["cost_advantages"], violation = normalized_costs(
             storage["cost_advantages"], storage["cost_returns"], self.limits, gamma)
+        self._violation = distributed.mean(violation)  # one constraint for every rank, as for the KL
 
     def update(self) -> UpdateStats:
         cfg, ppo = self.cfg, self.ppo
@@ -331,7 +333,7 @@ class NP3O:
             dist = self.policy.distribution(actor_obs)
             log_prob = dist.log_prob(batch["actions"]).sum(-1)
             entropy = dist.entropy().sum(-1).mean()
-            kl = gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean()
+            kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
             if ppo.schedule == "adaptive":
                 self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), ppo.desired_kl))
             surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], ppo.clip_param)
@@ -346,6 +348,7 @@ class NP3O:
                     - ppo.entropy_coef * entropy)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            distributed.average_gradients([*self.policy.parameters(), *self.cost_critic.parameters()])
             grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), ppo.max_grad_norm)
             cost_grad_norm = nn.utils.clip_grad_norm_(self.cost_critic.parameters(), ppo.max_grad_norm)
             finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm) & torch.isfinite(cost_grad_norm)
@@ -358,8 +361,9 @@ class NP3O:
         discounted_per_step = (1.0 - ppo.gamma) * self.storage["cost_returns"].flatten(0, 1).mean(0)
         self.storage.clear()
         self.updates += 1
-        logged = torch.cat([totals / n, self._lr.reshape(1), self.policy.action_std.detach().mean().reshape(1),
-                            cost_per_step[:1], (discounted_per_step - self.limits)[:1], finite.reshape(1).float()])
+        logged = distributed.mean(torch.cat([totals / n, self._lr.reshape(1),
+                                             self.policy.action_std.detach().mean().reshape(1), cost_per_step[:1],
+                                             (discounted_per_step - self.limits)[:1], finite.reshape(1).float()]))
         s, v, c, p, e, k, lr, std, cost, violation, ok = logged.tolist()  # the update's one host read
         limit = self.cfg.cost_limit if self.constrained else None
         return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, violation, limit, finite=ok == 1.0)

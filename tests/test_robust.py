@@ -84,7 +84,7 @@ def test_resume_continues_the_run_it_resumes(parent_run, tmp_path, capsys):
     resuming = next(line for line in out.splitlines() if "resuming" in line)
     assert "runner.iterations 2 -> 3" in resuming and "runner.seed 7 -> 1" in resuming and "sim.dt" not in resuming
     assert "  sim.dt: 0.002 -> 0.005" in out  # the config's changes from the stage defaults, printed at the start
-    assert "lowered the learning rate to its floor 1e-05" in out and "sat at the KL rule's floor" in out
+    assert "the learning rate is at the KL rule's floor 1e-05" in out and "sat at the KL rule's floor" in out
     assert path.parent.parent == tmp_path and path.parent.name.startswith("parent-resume-")
     record = json.loads((path.parent / "parent.json").read_text())
     assert record["checkpoint"] == str(parent.resolve()) and record["iteration"] == 2 and record["metrics_rows"] == 2

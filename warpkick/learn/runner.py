@@ -464,9 +464,10 @@ class Runner:
             return
         self.lr_floor_updates += 1
         if self.lr_floor_updates == 1:
-            say(f"[{self.cfg.stage}] it {self.iteration}: the KL rule lowered the learning rate to its floor "
-                  f"{LR_MIN:g} (KL {row['policy/kl']:.3g}, target {self.cfg.ppo.desired_kl:g}): updates move the "
-                  "policy far more than the target allows", flush=True)
+            say(f"[{self.cfg.stage}] it {self.iteration}: the learning rate is at the KL rule's floor {LR_MIN:g} "
+                f"(KL {row['policy/kl']:.3g}, target {self.cfg.ppo.desired_kl:g}; the rule lowers it while the KL "
+                "exceeds twice the target): even the smallest steps move the policy about as far as the target "
+                "allows", flush=True)
 
     def _log(self, row: dict, metrics_file) -> None:
         self.logger.scalars(row, self.iteration)

@@ -27,6 +27,7 @@ from torch import nn
 from warpkick.config import DAggerConfig, StageConfig
 from warpkick.learn import distributed
 from warpkick.learn import teacher as teachers
+from warpkick.learn.algorithms.ppo import gradient_step
 from warpkick.learn.modules import EmpiricalNormalization, Student, build_student
 from warpkick.learn.storage import AggregationBuffer, RolloutStorage
 from warpkick.sim import t1
@@ -174,12 +175,7 @@ class DAgger:
         for batch in self.buffer.minibatches(("history", "labels"), cfg.mini_batch_size, cfg.num_mini_batches):
             loss = imitation_loss(cfg.loss, self.student.distribution(self.normalizer(batch["history"])),
                                   batch["labels"])
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            distributed.average_gradients(self.student.parameters())
-            grad_norm = nn.utils.clip_grad_norm_(self.student.parameters(), cfg.max_grad_norm)
-            finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
-            self.optimizer.step()
+            finite &= gradient_step(self.optimizer, loss, (self.student,), cfg.max_grad_norm)
             total += loss.detach()
         error = (self.storage["student_actions"] - self.storage["labels"]).square()
         mse = torch.stack([error[..., idx].mean() for idx in self.group_index.values()])

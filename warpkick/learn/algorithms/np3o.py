@@ -62,6 +62,7 @@ from warpkick.learn.algorithms.dagger import student_networks
 from warpkick.learn.algorithms.ppo import (
     adapt_learning_rate,
     gaussian_kl,
+    gradient_step,
     network,
     surrogate_loss,
     value_loss,
@@ -346,13 +347,7 @@ class NP3O:
                                 ppo.clip_param, ppo.use_clipped_value_loss)
             loss = (surrogate + penalty + ppo.value_loss_coef * v_loss + cfg.cost_value_loss_coef * c_loss
                     - ppo.entropy_coef * entropy)
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            distributed.average_gradients([*self.policy.parameters(), *self.cost_critic.parameters()])
-            grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), ppo.max_grad_norm)
-            cost_grad_norm = nn.utils.clip_grad_norm_(self.cost_critic.parameters(), ppo.max_grad_norm)
-            finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm) & torch.isfinite(cost_grad_norm)
-            self.optimizer.step()
+            finite &= gradient_step(self.optimizer, loss, (self.policy, self.cost_critic), ppo.max_grad_norm)
             totals += torch.stack([surrogate.detach(), v_loss.detach(), c_loss.detach(), penalty.detach(),
                                    entropy.detach(), kl.detach()])
             n += 1

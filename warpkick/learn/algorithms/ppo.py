@@ -63,6 +63,21 @@ def value_loss(values, old_values, returns, clip: float, clipped: bool) -> torch
     return torch.max((values - returns).square(), (values_clipped - returns).square()).mean()
 
 
+def gradient_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, modules: tuple[nn.Module, ...],
+                  max_grad_norm: float) -> torch.Tensor:
+    """One optimizer step on `loss` (every learner's): gradients averaged over the ranks under torchrun,
+    each module's clipped by norm on its own. Returns whether the loss and every gradient norm were finite
+    (a device bool, read with the update's statistics)."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    distributed.average_gradients([p for module in modules for p in module.parameters()])
+    finite = torch.isfinite(loss.detach())
+    for module in modules:
+        finite = finite & torch.isfinite(nn.utils.clip_grad_norm_(module.parameters(), max_grad_norm))
+    optimizer.step()
+    return finite
+
+
 @dataclasses.dataclass
 class UpdateStats:
     surrogate: float
@@ -188,12 +203,7 @@ class PPO:
             surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], cfg.clip_param)
             v_loss = value_loss(values, batch["values"], batch["returns"], cfg.clip_param, cfg.use_clipped_value_loss)
             loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            distributed.average_gradients(self.policy.parameters())
-            grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
-            finite &= torch.isfinite(loss.detach()) & torch.isfinite(grad_norm)
-            self.optimizer.step()
+            finite &= gradient_step(self.optimizer, loss, (self.policy,), cfg.max_grad_norm)
             totals += torch.stack([surrogate.detach(), v_loss.detach(), entropy.detach(), kl.detach()])
             n += 1
         self.storage.clear()

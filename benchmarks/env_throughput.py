@@ -62,7 +62,7 @@ def bench(nworld: int, steps: int, dt: float, substeps: int) -> dict:
         row["core_env_steps_per_s"] = steps * nworld / seconds
         seconds = timed_replays(env._graphed_step, steps)
         row["env_env_steps_per_s"] = steps * nworld / seconds
-    row["contacts_per_world"] = float(core.data.nacon.numpy()[0]) / nworld
+    row["contacts_per_world"] = core.physics.contacts_per_world
     row["bad_world_steps"], _ = env.read_health()
     del env
     torch.cuda.empty_cache()

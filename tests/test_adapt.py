@@ -56,7 +56,7 @@ def test_the_shipped_limit_reproduces_its_first_seed(tmp_path):
 def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings():
     record = measured_cost_limit()
     assert COST_LIMIT_RECORD.name == "adapt_cost_limit.json"
-    cfg = stage_config("adapt", "cpu")
+    cfg = stage_config("adapt", "cpu", smoke=True)
     assert cfg.np3o.cost_limit == record["limit"] and cfg.np3o.cost_limit_source == record["source"]
     assert record["limit"] == pytest.approx(record["factor"] * record["gait_cost_per_step"])
     cfg.sim.dt, cfg.sim.substeps = record["settings"]["sim.dt"], record["settings"]["sim.substeps"]
@@ -125,7 +125,7 @@ def checkpoints(tmp_path_factory):
     """Checkpoint files of each row's stage (only what the refusals read: stage and config)."""
     tmp = tmp_path_factory.mktemp("rows")
     for name, stage, coefficient in (("np3o", "adapt", None), ("ppo15", "adapt", 1.5), ("kick", "kick", None)):
-        cfg = stage_config(stage, "cpu")
+        cfg = stage_config(stage, "cpu", smoke=True)
         cfg.np3o.cost_coefficient = coefficient
         save_checkpoint(tmp / f"{name}.pt", {"stage": stage, "config": cfg.to_dict(), "networks": {},
                                              "policy": {"w": torch.zeros(1)}, "normalizer": {}})
@@ -150,7 +150,7 @@ def test_the_ablation_refuses_a_row_of_the_wrong_stage_or_method(checkpoints, tm
 
 
 KICK_TEACHER = Path(__file__).resolve().parents[1] / "checkpoints" / "kick-paper" / "checkpoint.pt"
-SMALL = ["--sim.device", "cpu", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
+SMALL = ["--sim.device", "cpu", "--smoke", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
          "--ppo.num-learning-epochs", "1"]
 
 
@@ -158,7 +158,7 @@ SMALL = ["--sim.device", "cpu", "--nworld", "4", "--runner.steps-per-env", "8", 
 def student(tmp_path_factory):
     """A distilled student of the shipped kick teacher (one DAgger iteration)."""
     runs = tmp_path_factory.mktemp("runs")
-    assert cli_main(["--stage", "distill", "--teacher", str(KICK_TEACHER), "--iterations", "1", "--sim.device", "cpu",
+    assert cli_main(["--stage", "distill", "--teacher", str(KICK_TEACHER), "--iterations", "1", "--sim.device", "cpu", "--smoke",
                      "--nworld", "4", "--runner.steps-per-env", "8", "--runner.log-dir", str(runs),
                      "--runner.run-name", "distill"]) == 0
     return runs / "distill" / "checkpoint.pt"
@@ -177,7 +177,7 @@ def test_a_short_adapt_run_of_each_method_writes_and_resumes(student, method, tm
     # the student's control, physics and network, the adapt stage's smaller perturbations
     assert (cfg["sim"]["dt"], cfg["sim"]["substeps"], cfg["student"]) == (taught["sim"]["dt"], taught["sim"]["substeps"],
                                                                           taught["student"])
-    assert cfg["randomization"]["push_force_std"] < stage_config("kick", "cpu").randomization.push_force_std
+    assert cfg["randomization"]["push_force_std"] < stage_config("kick", "cpu", smoke=True).randomization.push_force_std
     assert cfg["np3o"]["cost_coefficient"] == (float(method[1]) if method else None)
     assert set(first["networks"]) == {"actor", "normalizer", "critic", "cost_critic", "critic_normalizer"}
     row = json.loads((tmp_path / "a" / "metrics.jsonl").read_text().splitlines()[-1])

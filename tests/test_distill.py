@@ -103,7 +103,7 @@ def test_the_buffer_keeps_the_newest_samples_and_draws_each_once_per_pass():
 
 def student_config(nworld: int = 4, **dagger) -> StageConfig:
     """A distill run's config with the shipped chase teacher, as `--teacher` makes it, on nominal dynamics."""
-    cfg = teacher.inherit(stage_config("distill", "cpu"), CHASE, load_checkpoint(CHASE))
+    cfg = teacher.inherit(stage_config("distill", "cpu", smoke=True), CHASE, load_checkpoint(CHASE))
     cfg.sim.nworld, cfg.sim.device = nworld, "cpu"
     cfg.randomization.enabled = False
     cfg.runner.steps_per_env = 8
@@ -178,7 +178,7 @@ def test_a_teacher_of_the_wrong_stage_shape_or_control_is_refused(tmp_path):
     ckpt = load_checkpoint(CHASE)
     save_checkpoint(tmp_path / "distill.pt", {**ckpt, "stage": "distill"})
     with pytest.raises(CheckpointError, match="'distill' checkpoint; the distill stage's teacher is a 'chase' or 'kick'"):
-        teacher.inherit(stage_config("distill", "cpu"), tmp_path / "distill.pt", load_checkpoint(tmp_path / "distill.pt"))
+        teacher.inherit(stage_config("distill", "cpu", smoke=True), tmp_path / "distill.pt", load_checkpoint(tmp_path / "distill.pt"))
     cfg.dagger.teacher = str(tmp_path / "distill.pt")
     with pytest.raises(CheckpointError, match="needs one from stage 'chase' or 'kick'"):
         teacher.load(cfg, stage("distill"))
@@ -194,13 +194,13 @@ def test_a_teacher_of_the_wrong_stage_shape_or_control_is_refused(tmp_path):
     with pytest.raises(CheckpointError, match="is a 'chase' teacher, but dagger.teacher_stage is 'kick'"):
         teacher.load(cfg, stage("distill"))
     with pytest.raises(ValueError, match="--stage distill learns from a teacher: give --teacher CKPT"):
-        parse_config(["--stage", "distill", "--device", "cpu"])
+        parse_config(["--stage", "distill", "--device", "cpu", "--smoke"])
     with pytest.raises(ValueError, match="stage 'chase' learns by itself: leave --teacher out"):
-        Runner(parse_config(["--stage", "chase", "--device", "cpu", "--teacher", str(CHASE)]))
+        Runner(parse_config(["--stage", "chase", "--device", "cpu", "--smoke", "--teacher", str(CHASE)]))
 
 
 def test_teacher_sets_the_runs_task_and_control_and_the_command_line_still_overrides():
-    cfg = parse_config(["--stage", "distill", "--device", "cpu", "--teacher", str(CHASE), "--nworld", "8",
+    cfg = parse_config(["--stage", "distill", "--device", "cpu", "--smoke", "--teacher", str(CHASE), "--nworld", "8",
                         "--task.episode-length-s", "7"])
     chase = load_checkpoint(CHASE)["config"]
     assert (cfg.sim.dt, cfg.sim.substeps, cfg.control.delay_substeps) == (0.005, 4, (0, 3))
@@ -210,7 +210,7 @@ def test_teacher_sets_the_runs_task_and_control_and_the_command_line_still_overr
 
 # --- a run on the CPU: checkpoint, resume, evaluation, export ----------------------------------------
 
-SMALL = ["--device", "cpu", "--nworld", "4", "--iterations", "2", "--runner.steps-per-env", "8",
+SMALL = ["--device", "cpu", "--smoke", "--nworld", "4", "--iterations", "2", "--runner.steps-per-env", "8",
          "--runner.save-interval", "1", "--dagger.buffer-size", "96", "--dagger.mini-batch-size", "32",
          "--dagger.num-mini-batches", "2", "--dagger.beta-anneal-iterations", "2"]
 

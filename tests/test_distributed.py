@@ -61,7 +61,7 @@ def batch(seed: int, rows: int) -> dict[str, torch.Tensor]:
 
 def policy():
     torch.manual_seed(0)
-    actor_critic, _ = build_policy(stage_config("chase", "cpu"), OBS, ACTIONS)
+    actor_critic, _ = build_policy(stage_config("chase", "cpu", smoke=True), OBS, ACTIONS)
     return actor_critic
 
 
@@ -112,7 +112,7 @@ def test_normalizer_statistics_merge_to_those_of_one_normalizer_on_all_rows(tmp_
 
 
 def _ppo_update(rank: int) -> dict:
-    cfg = stage_config("chase", "cpu")
+    cfg = stage_config("chase", "cpu", smoke=True)
     torch.manual_seed(100 + rank)  # different initial weights on each rank: the broadcast must align them
     actor_critic, normalizer = build_policy(cfg, OBS, ACTIONS)
     storage = RolloutStorage(STEPS, ENVS, PPO.fields("teacher", (OBS,), ACTIONS), torch.device("cpu"))
@@ -183,7 +183,7 @@ def torchrun(*args: str, ranks: int = 2) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, check=False, capture_output=True, text=True, cwd=REPO, env=env, timeout=600)
 
 
-SMALL = ("--stage", "chase", "--device", "cpu", "--nworld", "4", "--runner.steps-per-env", "8",
+SMALL = ("--stage", "chase", "--device", "cpu", "--smoke", "--nworld", "4", "--runner.steps-per-env", "8",
          "--runner.log-interval", "1")
 
 

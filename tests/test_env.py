@@ -12,7 +12,7 @@ from warpkick.sim.env import StrikerEnv
 
 
 def make_env(stage="kick", nworld=4, randomize=True, delay=None, **task):
-    cfg = stage_config(stage, "cpu")
+    cfg = stage_config(stage, "cpu", smoke=True)
     cfg.sim.nworld = nworld
     cfg.sim.device = "cpu"
     cfg.randomization.enabled = randomize
@@ -41,7 +41,7 @@ def test_shapes_and_zero_copy_views(kick_env):
     assert out[0] is env.observations["teacher"] and out[1].shape == (4,) and out[2].dtype == torch.bool
     assert torch.isfinite(out[0]).all()
     qpos = env.physics["qpos"]
-    assert qpos.data_ptr() == env.core.data.qpos.ptr  # a view, not a copy
+    assert qpos.data_ptr() == env.core.view.qpos.ptr  # a view, not a copy
     assert env.observations["history"].shape == (4, observations.HISTORY_LENGTH, observations.STUDENT_DIM)
     with pytest.raises(ValueError, match="actions must have shape"):
         env.step(torch.zeros(3, 23))
@@ -51,14 +51,14 @@ def test_ball_out_of_the_field_is_replaced_without_ending_the_episode(kick_env):
     env = kick_env
     env.reset()
     env.step(zeros(env))
-    q = env.core.data.qpos.numpy()
+    q = env.core.view.qpos.numpy()
     b = env.core.index.ball_qposadr
     origin = env.state.task.ball.ball_origin.numpy().copy()
     q[:, b:b + 3] = (8.5, 5.5, 0.11)  # past the corner of the field
-    env.core.data.qpos.assign(q)
+    env.core.view.qpos.assign(q)
     _, _, done, _ = env.step(zeros(env))
     assert not done.any()
-    ball = env.core.data.qpos.numpy()[:, b:b + 2]
+    ball = env.core.view.qpos.numpy()[:, b:b + 2]
     assert np.all(np.abs(ball[:, 0]) <= 7.0) and np.all(np.abs(ball[:, 1]) <= 4.5)
     d = np.linalg.norm(ball - origin, axis=1)
     assert np.all((d >= 0.5 - 1e-4) & (d <= 2.0 + 1e-4))
@@ -75,9 +75,9 @@ def test_falls_end_episodes_and_time_outs_are_flagged():
     assert np.all(env.state.core.clock.episode_step.numpy() == 0)  # reset in place
     env2 = make_env("chase", nworld=2)
     env2.reset()
-    q = env2.core.data.qpos.numpy()
+    q = env2.core.view.qpos.numpy()
     q[0, 2] = 0.3  # world 0 below the fall height
-    env2.core.data.qpos.assign(q)
+    env2.core.view.qpos.assign(q)
     _, _, done, time_out = env2.step(zeros(env2))
     assert done.tolist() == [True, False] and not time_out.any()
 
@@ -86,12 +86,12 @@ def test_a_nan_world_is_reported_and_reset_the_others_untouched():
     env = make_env("chase", nworld=3)
     env.reset()
     env.step(zeros(env))
-    v = env.core.data.qvel.numpy()
+    v = env.core.view.qvel.numpy()
     v[1, 8] = np.nan
-    env.core.data.qvel.assign(v)
+    env.core.view.qvel.assign(v)
     _, _, done, time_out = env.step(zeros(env))
     assert done.tolist() == [False, True, False] and not time_out.any()
-    assert np.isfinite(env.core.data.qpos.numpy()).all() and np.isfinite(env.core.data.qvel.numpy()).all()
+    assert np.isfinite(env.core.view.qpos.numpy()).all() and np.isfinite(env.core.view.qvel.numpy()).all()
     assert np.isfinite(env.observations["teacher"].numpy()).all()
     stats = env.episode_statistics()
     assert stats["health/bad_world_steps"] == 1 and stats["episode/bad_world"] == 1.0
@@ -104,7 +104,7 @@ def test_changing_one_weight_changes_the_reward_by_that_term_only():
     torch.manual_seed(0)
     actions = 0.2 * torch.randn(4, env.num_actions)
     env.step(actions)
-    state = (env.core.data.qpos.numpy().copy(), env.core.data.qvel.numpy().copy())
+    state = (env.core.view.qpos.numpy().copy(), env.core.view.qvel.numpy().copy())
 
     def reward_after(weights):
         env.set_reward_weights(weights)

@@ -85,7 +85,7 @@ def test_energy_counts_only_steps_near_the_ball():
 
 
 def env_with_ball(ball_xy, ball_vel, nworld):
-    cfg = stage_config("kick", "cpu")
+    cfg = stage_config("kick", "cpu", smoke=True)
     cfg.sim.nworld, cfg.sim.device = nworld, "cpu"
     cfg.randomization.enabled = False
     cfg.task.ball_push_interval_s = 0.0
@@ -93,9 +93,9 @@ def env_with_ball(ball_xy, ball_vel, nworld):
     robot = np.tile([0.0, 0.0, 0.0], (nworld, 1))  # far from the ball
     env.fix_placements(np.asarray(ball_xy, np.float32), robot.astype(np.float32))
     env.reset()
-    q = env.core.data.qvel.numpy()
+    q = env.core.view.qvel.numpy()
     q[:, env.core.index.ball_dofadr: env.core.index.ball_dofadr + 3] = ball_vel
-    env.core.data.qvel.assign(q)
+    env.core.view.qvel.assign(q)
     return env
 
 
@@ -113,7 +113,7 @@ def test_a_ball_rolled_into_the_goal_scores_and_one_past_the_post_does_not():
 
 
 def test_grid_protocol_layout_and_refusals():
-    stage_cfg = stage_config("kick", "cpu")
+    stage_cfg = stage_config("kick", "cpu", smoke=True)
     trials = make_trials(EvalConfig(), stage_cfg)
     assert trials.positions.shape == (81, 2) and len(trials.position) == 81 * 50
     assert trials.positions[:, 0].min() == -1.5 and trials.positions[:, 0].max() == 6.5
@@ -126,7 +126,7 @@ def test_grid_protocol_layout_and_refusals():
 
 
 def test_real_world_protocol_plays_on_the_kid_size_field():
-    stage_cfg = stage_config("kick", "cpu")
+    stage_cfg = stage_config("kick", "cpu", smoke=True)
     ckpt = {"config": stage_cfg.to_dict()}
     real = protocol_stage_config(EvalConfig(protocol="real"), ckpt)
     assert (real.scene.field_length, real.scene.field_width, real.scene.goal_x) == (9.0, 6.0, 4.5)
@@ -174,7 +174,7 @@ def test_kick_accuracy_over_all_trials_counts_a_trial_without_a_kick_as_zero():
 def checkpoint(tmp_path_factory):
     """An untrained kick teacher, saved like the runner saves one."""
     tmp = tmp_path_factory.mktemp("ckpt")
-    cfg = stage_config("kick", "cpu")
+    cfg = stage_config("kick", "cpu", smoke=True)
     cfg.sim.device = "cpu"
     cfg.ppo.actor_hidden = cfg.ppo.critic_hidden = (32,)
     torch.manual_seed(0)
@@ -240,10 +240,11 @@ def test_summary_names_the_gpu_and_each_policy():
 
 def test_the_shipped_chase_teacher_evaluates_as_it_did_before_the_refactor(tmp_path):
     """Pinned from commit 88bd005 (before the typed state, the step owner and the algorithm seam), where
-    the same command gave these numbers; the CPU evaluation was bit-identical after them."""
+    the same command gave these numbers on mujoco-warp; the CPU evaluation was bit-identical after them,
+    and after the physics view that both backends fill."""
     chase = Path(__file__).resolve().parents[1] / "checkpoints" / "chase" / "checkpoint.pt"
     assert eval_main(["--checkpoint", str(chase), "--protocol", "chase", "--trials", "8", "--episode-s", "2",
-                      "--device", "cpu", "--seed", "0", "--out", str(tmp_path)]) == 0
+                      "--device", "cpu", "--backend", "mujoco_warp", "--seed", "0", "--out", str(tmp_path)]) == 0
     result = json.loads((tmp_path / "metrics.json").read_text())
     o = result["overall"]
     assert result["simulated_steps"] == 100 and (o["trials"], o["fall_rate"], o["reach_10s"]) == (8, 0.0, 0.125)

@@ -1,4 +1,5 @@
-"""The state the task reads, and the contact classes, against C MuJoCo on the same states."""
+"""The state the task reads, and the contact classes, against C MuJoCo on the same states, for both
+physics backends."""
 
 from __future__ import annotations
 
@@ -14,11 +15,12 @@ from warpkick.sim import scene, t1
 from warpkick.sim.env import StrikerEnv
 
 
-@pytest.fixture(scope="module")
-def stepped_env():
-    cfg = stage_config("kick", "cpu")
+@pytest.fixture(scope="module", params=["mujoco_warp", "mujoco"])
+def stepped_env(request):
+    cfg = stage_config("kick", "cpu", smoke=True)
     cfg.sim.nworld, cfg.sim.device = 6, "cpu"
     cfg.randomization.enabled = False  # C MuJoCo below uses the nominal model
+    cfg.sim.backend = request.param
     env = StrikerEnv(cfg)
     env.reset()
     rng = np.random.default_rng(0)
@@ -33,8 +35,8 @@ def stepped_env():
 def c_mujoco_state(env, w):
     m = env.core.mjm
     d = mujoco.MjData(m)
-    d.qpos[:] = env.core.data.qpos.numpy()[w]
-    d.qvel[:] = env.core.data.qvel.numpy()[w]
+    d.qpos[:] = env.core.view.qpos.numpy()[w]
+    d.qvel[:] = env.core.view.qvel.numpy()[w]
     mujoco.mj_forward(m, d)
     return m, d
 
@@ -70,33 +72,44 @@ def test_extract_state_matches_c_mujoco(stepped_env, w):
     np.testing.assert_allclose(task.ball.ball_pos.numpy()[w], d.qpos[ball.qposadr[0]: ball.qposadr[0] + 3], atol=1e-5)
 
 
+def reference_counts(klass: np.ndarray, contact_list) -> tuple[np.ndarray, int, int]:
+    """(foot-floor contacts per foot, penalized collisions, ball-robot contacts) of a C MuJoCo contact list."""
+    feet, collisions, ball = np.zeros(2, int), 0, 0
+    robot = {contacts.GEOM_LEFT_FOOT, contacts.GEOM_RIGHT_FOOT, contacts.GEOM_ROBOT}
+    for c in contact_list:
+        a, b = klass[c.geom[0]], klass[c.geom[1]]
+        if contacts.GEOM_FLOOR in (a, b):
+            other = b if a == contacts.GEOM_FLOOR else a
+            if other in (contacts.GEOM_LEFT_FOOT, contacts.GEOM_RIGHT_FOOT):
+                feet[other - contacts.GEOM_LEFT_FOOT] += 1
+            elif other == contacts.GEOM_ROBOT:
+                collisions += 1
+        elif a in robot and b in robot:
+            collisions += 1
+        elif contacts.GEOM_BALL in (a, b) and (a in robot or b in robot):
+            ball += 1
+    return feet, collisions, ball
+
+
 def test_contact_classes_match_the_c_mujoco_contact_list(stepped_env):
     env, core = stepped_env, stepped_env.core
-    mujoco_warp.forward(core.model, core.data)  # collide the current state, as mj_forward does below
-    counts = core.state.contacts
-    contacts.classify(core.m, core.data, counts)
-    counts.ball_robot_count.zero_()
-    contacts.add_ball_touches(core.m, core.data, counts)
-    klass = core.index.geom_class
+    counts, klass = core.state.contacts, core.index.geom_class
+    if core.backend == "mujoco_warp":
+        physics = core.physics
+        mujoco_warp.forward(physics.model, physics.data)  # collide the current state, as mj_forward does below
+        contacts.classify(core.m, physics.data, counts)
+        counts.ball_robot_count.zero_()
+        contacts.add_ball_touches(core.m, physics.data, counts)
+        ball_touches = counts.ball_robot_count.numpy()
+        lists = [c_mujoco_state(env, w)[1] for w in range(env.nworld)]
+    else:  # the counts of the last substep's contacts, which each world's Data still holds
+        lists = core.physics.datas
+        ball_touches = core.physics.values.numpy()[:, -1, core.physics.layout.ball_robot].round().astype(int)
     assert counts.foot_contact_count.numpy().sum() > 0  # the robots stand: the comparison is not vacuous
-    for w in range(env.nworld):
-        m, d = c_mujoco_state(env, w)
-        feet, collisions, ball = np.zeros(2, int), 0, 0
-        for c in d.contact[: d.ncon]:
-            a, b = klass[c.geom[0]], klass[c.geom[1]]
-            robot = {contacts.GEOM_LEFT_FOOT, contacts.GEOM_RIGHT_FOOT, contacts.GEOM_ROBOT}
-            if contacts.GEOM_FLOOR in (a, b):
-                other = b if a == contacts.GEOM_FLOOR else a
-                if other in (contacts.GEOM_LEFT_FOOT, contacts.GEOM_RIGHT_FOOT):
-                    feet[other - contacts.GEOM_LEFT_FOOT] += 1
-                elif other == contacts.GEOM_ROBOT:
-                    collisions += 1
-            elif a in robot and b in robot:
-                collisions += 1
-            elif contacts.GEOM_BALL in (a, b) and (a in robot or b in robot):
-                ball += 1
+    for w, d in enumerate(lists):
+        feet, collisions, ball = reference_counts(klass, d.contact[: d.ncon])
         np.testing.assert_array_equal(counts.foot_contact_count.numpy()[w], feet)
-        assert counts.collision_count.numpy()[w] == collisions and counts.ball_robot_count.numpy()[w] == ball
+        assert counts.collision_count.numpy()[w] == collisions and ball_touches[w] == ball
     m = core.mjm
     assert klass[m.geom(scene.FLOOR).id] == contacts.GEOM_FLOOR and klass[m.geom(scene.BALL).id] == contacts.GEOM_BALL
     assert klass[m.geom("left_foot_2").id] == contacts.GEOM_LEFT_FOOT and klass[m.geom("head").id] == contacts.GEOM_ROBOT

@@ -10,7 +10,7 @@ import reference as ref
 import warp as wp
 from kernel_utils import arr, launch, vec_arr, vj
 
-from warpkick.kernels import ball, episode, observations, perception, randomization
+from warpkick.kernels import ball, episode, observations, perception, physics, randomization
 from warpkick.kernels.random import STREAM_BALL_PUSH, STREAM_BALL_REPLACE, STREAM_PERCEPTION, STREAM_PLACEMENT
 from warpkick.kernels.types import NUM_JOINTS, vecj
 from warpkick.sim import t1
@@ -309,12 +309,13 @@ def test_pushes_follow_their_schedule():
     xfrc = wp.zeros((n, 2), dtype=wp.spatial_vector)
     active = []
     for t in range(30):
-        launch(randomization.apply_push, n, [1, 7, arr([t], int), arr(np.full(n, t), int), arr(phase, int), interval,
-                                             duration, 10.0, 2.0], [force, torque, xfrc])
+        launch(randomization.apply_push, n, [7, arr([t], int), arr(np.full(n, t), int), arr(phase, int), interval,
+                                             duration, 10.0, 2.0], [force, torque])
+        launch(physics.apply_trunk_wrench, n, [1, force, torque], [xfrc])  # what mujoco-warp's backend applies
         active.append(np.linalg.norm(force.numpy(), axis=1) > 0)
         np.testing.assert_allclose(xfrc.numpy()[:, 1, :3], force.numpy())
         np.testing.assert_allclose(xfrc.numpy()[:, 1, 3:], torque.numpy())
-        assert np.all(force.numpy()[:, 2] == 0)
+        assert np.all(xfrc.numpy()[:, 0] == 0) and np.all(force.numpy()[:, 2] == 0)
     active = np.array(active)
     t = np.arange(30)
     for w in range(n):

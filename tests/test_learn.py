@@ -12,7 +12,7 @@ import pytest
 import torch
 from torch.distributions import Normal, kl_divergence
 
-from warpkick.config import PPOConfig, stage_config
+from warpkick.config import CPU_MINUTES, CPU_WORLDS, PPOConfig, stage_config
 from warpkick.eval.__main__ import main as eval_main
 from warpkick.eval.protocol import eval_flags
 from warpkick.learn.__main__ import main as cli_main
@@ -145,7 +145,7 @@ def test_the_kl_rule_runs_after_every_minibatch_and_the_optimizer_uses_its_rate(
 # --- runs, checkpoints ----------------------------------------------------------------------------
 
 def tiny(stage, tmp_path, name, **runner):
-    cfg = stage_config(stage, "cpu")
+    cfg = stage_config(stage, "cpu", smoke=True)
     cfg.sim.nworld, cfg.sim.device = 4, "cpu"
     cfg.runner.steps_per_env, cfg.runner.iterations, cfg.runner.save_interval = 8, 2, 1
     cfg.runner.log_dir, cfg.runner.run_name = str(tmp_path), name
@@ -277,19 +277,21 @@ def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path)
 
 
 def test_cli_options_and_short_forms():
-    cfg = parse_config(["--stage", "kick", "--device", "cpu", "--init", "a.pt", "--max-minutes=20", "--nworld", "64",
+    cfg = parse_config(["--stage", "kick", "--device", "cpu", "--smoke", "--init", "a.pt", "--max-minutes=20", "--nworld", "64",
                         "--task.reward-weights", "ball_velocity", "5.0", "--sim.dt", "0.005", "--sim.substeps", "4"])
     assert cfg.stage == "kick" and cfg.runner.init == "a.pt" and cfg.runner.max_minutes == 20 and cfg.sim.nworld == 64
     assert cfg.task.reward_weights == {"ball_velocity": 5.0} and cfg.task.robot_annulus == (0.5, 2.0)
-    assert parse_config(["--stage", "chase", "--device", "cpu"]).sim.nworld == 32  # the small CPU configuration
+    assert parse_config(["--stage", "chase", "--device", "cpu", "--smoke"]).sim.nworld == 32  # the smoke configuration
+    cpu = parse_config(["--stage", "chase", "--device", "cpu"])  # the CPU training configuration: bounded
+    assert (cpu.sim.nworld, cpu.runner.max_minutes, cpu.runner.smoke) == (CPU_WORLDS, CPU_MINUTES, False)
 
 
 def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
-    assert cli_main(["--stage", "kick", "--sim.device", "cpu", "--init", str(tmp_path / "none.pt")]) == 2
+    assert cli_main(["--stage", "kick", "--sim.device", "cpu", "--smoke", "--init", str(tmp_path / "none.pt")]) == 2
     assert "does not exist" in capsys.readouterr().err
-    assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--sim.nworld", "0"]) == 2
+    assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--smoke", "--sim.nworld", "0"]) == 2
     assert "sim.nworld must be >= 1" in capsys.readouterr().err
-    assert cli_main(["--stage", "adapt", "--sim.device", "cpu"]) == 2
+    assert cli_main(["--stage", "adapt", "--sim.device", "cpu", "--smoke"]) == 2
     assert "--stage adapt refines a distilled student: give --init CKPT" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="unknown stage"):
         cli_main(["--stage", "dribble"])
@@ -297,10 +299,10 @@ def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_the_readme_main_job_runs_to_completion(tmp_path, capsys):
-    assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--runner.log-dir", str(tmp_path)]) == 0
+    assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--smoke", "--runner.log-dir", str(tmp_path)]) == 0
     assert list(tmp_path.glob("chase-*/checkpoint.pt"))
     last = capsys.readouterr().out.splitlines()[-2:]  # what it showed, and what to run next
-    assert "this was a CPU smoke run (10 iterations x 32 worlds x 24 steps" in last[0]
+    assert "this was a smoke run (10 iterations x 32 worlds x 24 steps" in last[0]
     assert "python -m warpkick.eval --checkpoint checkpoints/chase/checkpoint.pt" in last[1]
 
 
@@ -330,7 +332,7 @@ def test_the_stage_resolves_its_algorithm_and_ppo_through_the_interface_makes_th
     assert algorithms.resolve(stages.stage("adapt")) is NP3O
     with pytest.raises(ValueError, match="trains with 'sac', which is not implemented yet"):
         algorithms.resolve(dataclasses.replace(stages.stage("adapt"), algorithm="sac"))
-    cfg = stage_config("chase", "cpu")
+    cfg = stage_config("chase", "cpu", smoke=True)
     cfg.ppo = PPOConfig(actor_hidden=(32,), critic_hidden=(32,), init_noise_std=0.5, num_mini_batches=2,
                         num_learning_epochs=4, normalize_observations=False)
     cfg.runner.steps_per_env = 8

@@ -9,7 +9,7 @@ import pytest
 import warp as wp
 
 from warpkick.config import stage_config
-from warpkick.kernels import control
+from warpkick.kernels import control, health
 from warpkick.kernels.types import vecj
 from warpkick.sim import scene, t1
 from warpkick.sim.core import SimCore
@@ -19,10 +19,14 @@ from warpkick.sim.core import SimCore
 LANDING_BAND = (0.62, 0.70)
 
 
-def core_config(nworld: int, randomize: bool = False, **sim):
-    cfg = stage_config("chase", "cpu")
+BACKENDS = ("mujoco_warp", "mujoco")
+
+
+def core_config(nworld: int, randomize: bool = False, backend: str = "mujoco_warp", **sim):
+    cfg = stage_config("chase", "cpu", smoke=True)
     cfg.sim.nworld = nworld
     cfg.sim.device = "cpu"
+    cfg.sim.backend = backend
     cfg.randomization.enabled = randomize
     for k, v in sim.items():
         setattr(cfg.sim, k, v)
@@ -93,7 +97,7 @@ def test_pd_holds_default_pose_with_base_fixed_mujoco_warp():
 
 
 def test_dropped_robot_lands_on_both_feet_c_mujoco():
-    m = scene.soccer_model(stage_config("chase", "cpu").scene)
+    m = scene.soccer_model(stage_config("chase", "cpu", smoke=True).scene)
     d = mujoco.MjData(m)
     d.qpos[:] = t1.standing_qpos(m, clearance=0.02)
     qadr, dadr = joint_addresses(m)
@@ -108,8 +112,9 @@ def test_dropped_robot_lands_on_both_feet_c_mujoco():
     assert LANDING_BAND[0] < min(heights) and max(heights) < LANDING_BAND[1]
 
 
-def test_dropped_robot_lands_on_both_feet_mujoco_warp():
-    core = SimCore(core_config(2))
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_dropped_robot_lands_on_both_feet_in_the_core(backend):
+    core = SimCore(core_config(2, backend=backend))
     core.reset(qpos=t1.standing_qpos(core.mjm, clearance=0.02))
     core.state.actuation.action.zero_()
     heights = []
@@ -117,7 +122,7 @@ def test_dropped_robot_lands_on_both_feet_mujoco_warp():
         core.control_step()
         assert core.state.contacts.collision_count.numpy().sum() == 0, f"step {step}: a non-foot robot geom touches something"
         if step >= 5:
-            heights.append(core.data.qpos.numpy()[:, 2])
+            heights.append(core.view.qpos.numpy()[:, 2])
     assert np.all(core.state.contacts.foot_contact_count.numpy() > 0)
     heights = np.array(heights)
     assert LANDING_BAND[0] < heights.min() and heights.max() < LANDING_BAND[1]
@@ -148,7 +153,7 @@ def test_mujoco_warp_agrees_with_c_mujoco_over_100_steps():
     core.reset(qpos=qpos0, qvel=qvel0)
     for _ in range(10):  # 10 control steps x 10 substeps, zero action -> default pose targets
         core.control_step()
-    q_warp = core.data.qpos.numpy()[0]
+    q_warp = core.view.qpos.numpy()[0]
     assert np.abs(q_warp[:3] - d.qpos[:3]).max() < 1e-4
     assert np.abs(q_warp[qadr] - d.qpos[qadr]).max() < 1e-4
     b = ball.qposadr[0]
@@ -158,16 +163,17 @@ def test_mujoco_warp_agrees_with_c_mujoco_over_100_steps():
 
 # --- resets and randomization -------------------------------------------------------------------
 
-def test_reset_by_mask_changes_exactly_the_masked_worlds():
-    core = SimCore(core_config(6))
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_reset_by_mask_changes_exactly_the_masked_worlds(backend):
+    core = SimCore(core_config(6, backend=backend))
     core.reset()
     for _ in range(3):
         core.control_step()
-    before_q, before_v = core.data.qpos.numpy().copy(), core.data.qvel.numpy().copy()
+    before_q, before_v = core.view.qpos.numpy().copy(), core.view.qvel.numpy().copy()
     target = t1.standing_qpos(core.mjm, clearance=0.1)
     mask = np.array([True, False, True, False, False, True])
     core.reset(mask, qpos=target)
-    q, v = core.data.qpos.numpy(), core.data.qvel.numpy()
+    q, v = core.view.qpos.numpy(), core.view.qvel.numpy()
     np.testing.assert_allclose(q[mask], np.tile(target, (3, 1)), atol=1e-6)
     assert np.all(v[mask] == 0)
     np.testing.assert_array_equal(q[~mask], before_q[~mask])
@@ -175,13 +181,22 @@ def test_reset_by_mask_changes_exactly_the_masked_worlds():
     assert np.all(core.state.clock.episode_step.numpy()[mask] == 0) and np.all(core.state.clock.episode_step.numpy()[~mask] == 3)
 
 
-def test_randomization_is_per_world_in_range_and_reproducible():
-    cfg = core_config(16, randomize=True)
+def subtree_masses(core: SimCore) -> np.ndarray:
+    """(nworld, nbody) subtree masses, a constant the backend derived from each world's masses."""
+    if core.backend == "mujoco_warp":
+        return core.physics.model.body_subtreemass.numpy()
+    return np.stack([m.body_subtreemass for m in core.physics.models])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_randomization_is_per_world_in_range_and_reproducible(backend):
+    cfg = core_config(16, randomize=True, backend=backend)
     r = cfg.randomization
     a, b, c = SimCore(cfg, seed=3), SimCore(cfg, seed=3), SimCore(cfg, seed=4)
     m0 = a.mjm
     ix = a.index
-    mass = a.model.body_mass.numpy()
+    fields = a.physics.model_fields
+    mass = fields.body_mass.numpy()
     scale = mass / np.where(m0.body_mass > 0, m0.body_mass, 1.0)[None]
     robot = [i for i in range(1, m0.nbody) if m0.body_rootid[i] == ix.trunk_body]
     links = [i for i in robot if i != ix.trunk_body]
@@ -189,21 +204,21 @@ def test_randomization_is_per_world_in_range_and_reproducible():
     assert np.all((scale[:, links] >= r.link_mass_scale[0]) & (scale[:, links] <= r.link_mass_scale[1]))
     assert np.all((scale[:, ix.ball_body] >= r.ball_mass_scale[0]) & (scale[:, ix.ball_body] <= r.ball_mass_scale[1]))
     assert len(np.unique(mass[:, ix.trunk_body])) == 16  # every world differs
-    offset = a.model.body_ipos.numpy()[:, ix.trunk_body] - m0.body_ipos[ix.trunk_body]
+    offset = fields.body_ipos.numpy()[:, ix.trunk_body] - m0.body_ipos[ix.trunk_body]
     assert np.all(np.abs(offset) <= r.trunk_com_offset[1] + 1e-6)
     np.testing.assert_allclose(a.state.world.trunk_com_offset.numpy(), offset, atol=1e-6)
-    friction = a.model.dof_frictionloss.numpy()[:, ix.joint_dofadr]
+    friction = fields.dof_frictionloss.numpy()[:, ix.joint_dofadr]
     assert np.all((friction >= r.joint_friction[0]) & (friction <= r.joint_friction[1]))
-    foot = a.model.pair_friction.numpy()[:, ix.foot_pairs, 0] / m0.pair_friction[ix.foot_pairs, 0]
+    foot = fields.pair_friction.numpy()[:, ix.foot_pairs, 0] / m0.pair_friction[ix.foot_pairs, 0]
     assert np.all((foot >= r.foot_friction_scale[0]) & (foot <= r.foot_friction_scale[1]))
-    # the derived constants follow each world's masses (mujoco_warp.set_const)
-    np.testing.assert_allclose(a.model.body_subtreemass.numpy()[:, ix.trunk_body], mass[:, robot].sum(1), rtol=1e-5)
+    # the derived constants follow each world's masses (MuJoCo's set_const)
+    np.testing.assert_allclose(subtree_masses(a)[:, ix.trunk_body], mass[:, robot].sum(1), rtol=1e-5)
     # inertia scaled with mass
-    np.testing.assert_allclose(a.model.body_inertia.numpy()[:, ix.trunk_body] / m0.body_inertia[ix.trunk_body],
+    np.testing.assert_allclose(fields.body_inertia.numpy()[:, ix.trunk_body] / m0.body_inertia[ix.trunk_body],
                                np.repeat(scale[:, ix.trunk_body:ix.trunk_body + 1], 3, 1), rtol=1e-5)
     for name in ("body_mass", "body_ipos", "dof_frictionloss", "pair_friction"):
-        np.testing.assert_array_equal(getattr(a.model, name).numpy(), getattr(b.model, name).numpy())
-        assert not np.array_equal(getattr(a.model, name).numpy(), getattr(c.model, name).numpy())
+        np.testing.assert_array_equal(getattr(fields, name).numpy(), getattr(b.physics.model_fields, name).numpy())
+        assert not np.array_equal(getattr(fields, name).numpy(), getattr(c.physics.model_fields, name).numpy())
     # per-episode actuation draws
     a.reset()
     kp = a.state.actuation.kp.numpy() / t1.KP
@@ -213,13 +228,14 @@ def test_randomization_is_per_world_in_range_and_reproducible():
     assert np.all((delay >= lo) & (delay <= hi)) and len(np.unique(delay)) > 1
 
 
-def test_push_moves_the_trunk():
-    cfg = core_config(2, randomize=True)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_push_moves_the_trunk(backend):
+    cfg = core_config(2, randomize=True, backend=backend)
     cfg.randomization.push_interval_s = 0.1
     cfg.randomization.push_duration_s = 0.1
     cfg.randomization.push_force_std = 150.0
     pushed = SimCore(cfg)
-    cfg_still = core_config(2, randomize=True)
+    cfg_still = core_config(2, randomize=True, backend=backend)
     cfg_still.randomization.push_interval_s = 0.0
     still = SimCore(cfg_still)
     for core in (pushed, still):
@@ -228,9 +244,11 @@ def test_push_moves_the_trunk():
             core.control_step()
     force = pushed.state.pushes.push_force.numpy()
     assert np.all(np.linalg.norm(force[:, :2], axis=1) > 0)
-    xfrc = pushed.data.xfrc_applied.numpy()[:, pushed.index.trunk_body]
+    trunk = pushed.index.trunk_body
+    xfrc = (pushed.physics.data.xfrc_applied.numpy()[:, trunk] if backend == "mujoco_warp"
+            else np.stack([d.xfrc_applied[trunk] for d in pushed.physics.datas]))
     np.testing.assert_allclose(xfrc[:, :3], force, atol=1e-5)
-    moved = np.linalg.norm(pushed.data.qpos.numpy()[:, :2] - still.data.qpos.numpy()[:, :2], axis=1)
+    moved = np.linalg.norm(pushed.view.qpos.numpy()[:, :2] - still.view.qpos.numpy()[:, :2], axis=1)
     assert np.all(moved > 0.02)
 
 
@@ -251,3 +269,24 @@ def test_constraint_overflow_flags_the_world():
     assert np.all(core.state.health.bad.numpy() != 0)
     bad, _ = core.read_health()
     assert bad == 2
+
+
+def test_c_mujoco_flags_a_world_it_restarted_after_an_unstable_step():
+    core = SimCore(core_config(3, backend="mujoco"))
+    core.reset()
+    core.control_step()
+    qvel = core.view.qvel.numpy()
+    qvel[1, 10] = 1e12  # beyond MuJoCo's bound on a velocity: it warns and restarts the world
+    core.control_step()
+    assert core.state.health.bad.numpy().tolist() == [0, health.BAD_UNSTABLE, 0]
+    assert core.read_health() == (1, 0)
+
+
+def test_c_mujoco_flags_a_world_whose_arena_overflowed(monkeypatch):
+    from warpkick.sim.physics import cmujoco
+
+    monkeypatch.setattr(cmujoco, "ARENA_BYTES", 12_000)  # too small for a standing robot's contacts
+    core = SimCore(core_config(2, backend="mujoco"))
+    core.reset()
+    core.control_step()
+    assert np.all(core.state.health.bad.numpy() & health.BAD_CONSTRAINTS)

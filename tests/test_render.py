@@ -60,7 +60,7 @@ def test_osmesa_here_is_refused_with_its_reason_not_a_traceback():
 
 @pytest.fixture(scope="module")
 def model():
-    return scene.soccer_model(stage_config("chase", "cpu").scene)
+    return scene.soccer_model(stage_config("chase", "cpu", smoke=True).scene)
 
 
 def test_the_view_projects_the_ball_onto_its_own_pixels(model):

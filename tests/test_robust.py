@@ -24,7 +24,7 @@ from warpkick.learn.__main__ import parse_config
 from warpkick.learn.card import main as card_main
 from warpkick.learn.checkpoint import all_finite, file_digest, load_checkpoint, save_checkpoint
 from warpkick.learn.run_folder import RunFolderError
-from warpkick.learn.runner import NonFiniteError, Runner, smoke_run_note
+from warpkick.learn.runner import NonFiniteError, Runner, cpu_run_note, smoke_run_note
 from warpkick.sim.env import StrikerEnv
 
 REPO = Path(__file__).resolve().parents[1]
@@ -74,7 +74,7 @@ def error_line(capsys) -> str:
 
 def test_resume_continues_the_run_it_resumes(parent_run, tmp_path, capsys):
     parent = parent_run / "checkpoint.pt"
-    cfg = parse_config(["--resume", str(parent), "--device", "cpu", "--iterations", "3", "--runner.seed", "1",
+    cfg = parse_config(["--resume", str(parent), "--device", "cpu", "--smoke", "--iterations", "3", "--runner.seed", "1",
                         "--ppo.desired-kl", "1e-9", "--runner.log-dir", str(tmp_path)])
     assert (cfg.sim.dt, cfg.sim.substeps, cfg.control.delay_substeps, cfg.sim.nworld) == (0.005, 4, (0, 3), 8)
     assert cfg.task.reward_weights == {"chase_lin_vel": 3.0} and cfg.ppo.actor_hidden == (32, 32)
@@ -102,7 +102,7 @@ def test_resuming_a_shipped_checkpoint_writes_a_new_run_folder(tmp_path, monkeyp
     shutil.copy(REPO / "checkpoints" / "chase" / "checkpoint.pt", shipped)
     before = file_digest(shipped)
     monkeypatch.chdir(tmp_path)
-    assert cli_main(["--resume", str(shipped), "--device", "cpu", "--nworld", "4", "--runner.steps-per-env", "8",
+    assert cli_main(["--resume", str(shipped), "--device", "cpu", "--smoke", "--nworld", "4", "--runner.steps-per-env", "8",
                      "--iterations", "476"]) == 0
     [run] = (tmp_path / "runs").glob("chase-resume-*")
     assert load_checkpoint(run / "checkpoint.pt")["iteration"] == 476
@@ -127,7 +127,7 @@ def test_resume_refuses_its_own_folder_a_diverged_checkpoint_and_init_together(p
     with pytest.raises(ValueError, match="holds inf/NaN weights"):
         Runner(tiny("chase", tmp_path, "x", resume=str(tmp_path / "nan.pt"), iterations=3))
     with pytest.raises(ValueError, match="not both"):
-        Runner(parse_config(["--device", "cpu", "--resume", str(parent_run / "checkpoint.pt"), "--init", "a.pt"]))
+        Runner(parse_config(["--device", "cpu", "--smoke", "--resume", str(parent_run / "checkpoint.pt"), "--init", "a.pt"]))
 
 
 # --- the checkpoint history -------------------------------------------------------------------------
@@ -136,7 +136,7 @@ def test_every_save_is_kept_beside_the_latest_and_resumable_by_iteration(parent_
     assert sorted(p.name for p in parent_run.glob("model_*.pt")) == ["model_1.pt", "model_2.pt"]
     assert file_digest(parent_run / "model_2.pt") == file_digest(parent_run / "checkpoint.pt")
     assert load_checkpoint(parent_run / "model_1.pt")["iteration"] == 1
-    common = ["--device", "cpu", "--iterations", "2", "--runner.log-dir", str(tmp_path)]
+    common = ["--device", "cpu", "--smoke", "--iterations", "2", "--runner.log-dir", str(tmp_path)]
     cfg = parse_config(["--resume", f"{parent_run}@1", *common])
     assert cfg.runner.resume == str(parent_run / "model_1.pt")
     path = Runner(cfg).learn()
@@ -159,7 +159,7 @@ def test_keep_bounds_the_history_and_the_run_folder_records_its_code(tmp_path, c
 
 
 def test_dry_run_prints_the_changed_fields_and_builds_and_writes_nothing(tmp_path, capsys, no_env):
-    assert cli_main(["--device", "cpu", "--nworld", "8", "--runner.log-dir", str(tmp_path / "runs"),
+    assert cli_main(["--device", "cpu", "--smoke", "--nworld", "8", "--runner.log-dir", str(tmp_path / "runs"),
                      "--runner.run-name", "x", "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "sim.nworld: 32 -> 8" in out and f"it would write {tmp_path / 'runs' / 'x'}" in out
@@ -285,7 +285,7 @@ def test_evaluation_warns_of_a_policy_with_non_finite_weights(parent_run, tmp_pa
     (["--runner.video-size", "321", "180"], "runner.video_size (321, 180) must be even numbers"),
 ])
 def test_the_cli_refuses_bad_input_in_one_line_before_building(args, message, tmp_path, capsys, no_env):
-    assert cli_main(["--device", "cpu", "--runner.log-dir", str(tmp_path / "runs"), *args]) == 2
+    assert cli_main(["--device", "cpu", "--smoke", "--runner.log-dir", str(tmp_path / "runs"), *args]) == 2
     assert message in error_line(capsys)
     assert not (tmp_path / "runs").exists()
 
@@ -295,13 +295,13 @@ def test_the_cli_refuses_a_missing_gpu_and_unwritable_log_dirs(tmp_path, capsys,
         assert cli_main(["--device", "cuda"]) == 2
         assert "requested but Warp finds no CUDA device; use --sim.device cpu" in error_line(capsys)
     (tmp_path / "file").write_text("")
-    assert cli_main(["--device", "cpu", "--runner.log-dir", str(tmp_path / "file" / "runs")]) == 2
+    assert cli_main(["--device", "cpu", "--smoke", "--runner.log-dir", str(tmp_path / "file" / "runs")]) == 2
     assert "file is a file, not a folder; give another --runner.log-dir" in error_line(capsys)
     def read_only(prefix, dir):  # as a folder without write permission (root writes anywhere) or a read-only mount
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr(tempfile, "mkdtemp", read_only)
-    assert cli_main(["--device", "cpu", "--runner.log-dir", str(tmp_path / "runs")]) == 2
+    assert cli_main(["--device", "cpu", "--smoke", "--runner.log-dir", str(tmp_path / "runs")]) == 2
     assert f"{tmp_path} does not take new files (Permission denied); give another --runner.log-dir" in error_line(capsys)
     assert not (tmp_path / "runs").exists()
 
@@ -321,7 +321,15 @@ def test_eval_refuses_bad_input_before_evaluating_and_writes_no_folder(parent_ru
 def test_a_cpu_run_says_it_is_a_smoke_run_and_what_to_run_next():
     last = {"episode/count": 30, "episode/length_s": 1.06, "episode/fell": 1.0}
     note = "\n".join(smoke_run_note("chase", 10, 32, 24, last))
-    assert "a CPU smoke run (10 iterations x 32 worlds x 24 steps = 7,680 env steps)" in note and "not a trained policy" in note
-    assert "episodes of 1.1 s, 100 % falls" in note and "trains 4096 worlds" in note
-    assert "python -m warpkick.eval --checkpoint checkpoints/chase/checkpoint.pt --protocol chase" in note
+    assert "a smoke run (10 iterations x 32 worlds x 24 steps = 7,680 env steps)" in note and "not a trained policy" in note
+    assert "episodes of 1.1 s, 100 % falls" in note and "on a CUDA machine 4096 worlds" in note
+    assert "train without --smoke" in note
     assert "no episode ended" in smoke_run_note("chase", 1, 4, 8, {})[0]
+
+
+def test_a_cpu_training_run_says_what_it_did_and_how_to_continue():
+    last = {"episode/count": 30, "episode/length_s": 4.0, "episode/fell": 0.5}
+    note = "\n".join(cpu_run_note("chase", 600_000, 300.0, Path("runs/chase-x"), last))
+    assert "trained 600,000 env steps on the CPU in 5m00s (2,000 env steps/s" in note
+    assert "episodes of 4.0 s, 50 % falls" in note
+    assert "continue: python -m warpkick.learn --resume runs/chase-x --max-minutes 60" in note

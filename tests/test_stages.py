@@ -40,9 +40,9 @@ def test_the_four_stages_chain_and_name_what_they_use():
 
 def test_a_stage_scores_with_its_own_column_and_a_student_with_its_teachers():
     for name in ("chase", "kick"):
-        cfg = stage_config(name, "cpu")
+        cfg = stage_config(name, "cpu", smoke=True)
         assert (step_weights(cfg, {}) == rewards.step_weights(name, cfg.sim.control_dt)).all()
-    student = stage_config("distill", "cpu")
+    student = stage_config("distill", "cpu", smoke=True)
     for teacher in stages.stage("distill").teachers:
         student.dagger.teacher_stage = teacher
         assert (step_weights(student, {}) == rewards.step_weights(teacher, student.sim.control_dt)).all()
@@ -60,7 +60,7 @@ def test_an_unknown_stage_or_weight_column_is_refused(monkeypatch):
     with pytest.raises(ValueError, match="stage 'adapt' is not implemented yet; available: "):
         stages.trainable("adapt")
     with pytest.raises(ValueError, match="not implemented yet"):
-        stage_config("adapt", "cpu")
+        stage_config("adapt", "cpu", smoke=True)
     with pytest.raises(ValueError, match="scores with its teacher's reward column but names no teachers"):
         dataclasses.replace(stages.stage("distill"), teachers=())
     with pytest.raises(ValueError, match="no column for stage 'adapt'"):
@@ -98,7 +98,7 @@ from warpkick.sim.env import StrikerEnv
 quiet_warp()
 wp.set_device("cpu")
 stages.STAGES["spin_demo"] = dataclasses.replace(stages.STAGES["chase"], name="spin_demo", summary="test only")
-cfg = stage_config("spin_demo", "cpu")
+cfg = stage_config("spin_demo", "cpu", smoke=True)
 cfg.sim.nworld, cfg.sim.device = 3, "cpu"
 cfg.task.reward_weights = {"ball_spin": -0.5}
 env = StrikerEnv(cfg)

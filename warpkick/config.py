@@ -1,6 +1,6 @@
 """Every knob of warpkick in typed dataclasses: one config per stage, printable, saved in checkpoints.
 
-`stage_config(name, device)` returns the defaults for a stage; the CLI (tyro) overrides any field,
+`stage_config(name, device, smoke)` returns the defaults for a stage; the CLI (tyro) overrides any field,
 e.g. `--sim.nworld 8192 --task.episode-length-s 20`; the fields every run sets have a short form
 (`short`: `--nworld`, `--device`, `--iterations`, ...). Values the paper gives are the defaults; where
 it is silent the default says so in its comment.
@@ -45,6 +45,12 @@ class SimConfig:
     """Constraint rows allocated per world; a world that needs more is reported and reset."""
     device: Annotated[str, short("--device")] = "auto"
     """Warp/torch device: 'auto' (cuda if present, else cpu), 'cpu', 'cuda', 'cuda:1', ..."""
+    backend: Literal["auto", "mujoco_warp", "mujoco"] = "auto"
+    """Who steps the physics (`warpkick.sim.physics`): 'mujoco_warp' (MJWarp on the device), 'mujoco' (C MuJoCo
+    on the CPU's cores: the fast choice on a CPU); 'auto' is mujoco_warp on CUDA, mujoco on a CPU. The Warp
+    kernels of the task run on the device in both."""
+    threads: int = 0
+    """Threads that step C MuJoCo's worlds (backend mujoco); 0: one per CPU core this process may use."""
     graph: bool = True
     """On CUDA, capture the whole env step once as a CUDA graph and replay it."""
 
@@ -359,6 +365,9 @@ class RunnerConfig:
     wandb_project: str = "warpkick"
     wandb_mode: Literal["online", "offline"] = "online"
     """offline: no network or account needed; `wandb sync` uploads the run folder's wandb/ later."""
+    smoke: Annotated[bool, short("--smoke")] = False
+    """Start from the stage's smoke configuration (32 worlds, 10 iterations): a check in a minute that
+    everything runs end to end, which trains no policy (the tests' size)."""
     dry_run: Annotated[bool, short("--dry-run")] = False
     """Check everything, print the config (the fields changed from the stage's defaults) and exit: nothing
     is built or written."""
@@ -423,8 +432,17 @@ PAPER_KICK_WEIGHTS = ("--task.reward-weights",
                       *(str(x) for item in rewards.paper_kick_weights().items() for x in item))
 
 
-def stage_config(stage: str, device: str = "cuda") -> StageConfig:
-    """The default config of a stage, full size on CUDA, a small one that finishes in minutes on a CPU."""
+CPU_WORLDS = 512
+"""Worlds of the CPU configuration: C MuJoCo's rate per world is about the same from 256 to 1024 worlds on
+2 cores (benchmarks/RESULTS.md), and 512 x 24 steps make PPO minibatches of 3072."""
+CPU_MINUTES = 5.0
+"""The CPU configuration's wall-clock budget: a bounded first run that shows learning; --resume continues it."""
+
+
+def stage_config(stage: str, device: str = "cuda", smoke: bool = False) -> StageConfig:
+    """The default config of a stage: full size on CUDA; on a CPU a training configuration for the C MuJoCo
+    backend (`CPU_WORLDS` worlds, `CPU_MINUTES` of budget); with `smoke` the tiny one that checks in a minute
+    that everything runs (the tests')."""
     stages.trainable(stage)
     cfg = StageConfig(stage=stage)
     if stage in ("kick", "adapt"):  # adapt refines the kick student in the kick task
@@ -449,7 +467,8 @@ def stage_config(stage: str, device: str = "cuda") -> StageConfig:
         if COST_LIMIT_RECORD.is_file():
             record = measured_cost_limit()
             cfg.np3o.cost_limit, cfg.np3o.cost_limit_source = record["limit"], record["source"]
-    if not device.startswith("cuda"):
+    if smoke:
+        cfg.runner.smoke = True
         cfg.sim.nworld = 32
         cfg.runner.iterations = 10
         cfg.runner.save_interval = 5
@@ -457,6 +476,14 @@ def stage_config(stage: str, device: str = "cuda") -> StageConfig:
         cfg.dagger.mini_batch_size = 512
         cfg.dagger.num_mini_batches = 8
         cfg.dagger.beta_anneal_iterations = 5
+    elif not device.startswith("cuda"):
+        cfg.sim.nworld = CPU_WORLDS
+        cfg.runner.max_minutes = CPU_MINUTES
+        cfg.runner.save_interval = 10
+        # 8 iterations of histories (1.7 GB of host memory), each update a sixth of them
+        cfg.dagger.buffer_size = 8 * cfg.sim.nworld * cfg.runner.steps_per_env
+        cfg.dagger.mini_batch_size = 2048
+        cfg.dagger.num_mini_batches = 8
     return cfg
 
 

@@ -66,6 +66,8 @@ class EvalConfig:
     randomize: bool = False
     """Domain-randomize the robot's dynamics as in training (pushes stay off)."""
     device: str = "auto"
+    backend: Literal["auto", "mujoco_warp", "mujoco"] = "auto"
+    """The physics backend of the evaluation (`sim.backend`): auto is mujoco_warp on CUDA, C MuJoCo on a CPU."""
     out: str = ""
     """Output folder; default: eval-<protocol> beside the (first) checkpoint."""
     kick_speed: float = evaluation.KICK_SPEED
@@ -148,6 +150,7 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
     stage_cfg = StageConfig.from_dict(base.to_dict())
     stage_cfg.sim.nworld = nworld
     stage_cfg.sim.device = resolve_device(cfg.device)
+    stage_cfg.sim.backend = cfg.backend
     stage_cfg.runner.seed = cfg.seed
     stage_cfg.task.episode_length_s = cfg.episode_s + 1.0  # trials end by themselves; no time-out resets
     stage_cfg.task.ball_push_interval_s = 0.0

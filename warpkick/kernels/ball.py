@@ -26,11 +26,9 @@ from warpkick.kernels.random import (
     rng_key,
     uniform_range,
 )
-from warpkick.kernels.types import NOT_TOUCHED, Ball, Clock, Contacts, Placement, Robot, RobotModel
+from warpkick.kernels.types import NOT_TOUCHED, Ball, Clock, Contacts, PhysicsView, Placement, Robot, RobotModel
 
 if TYPE_CHECKING:
-    import mujoco_warp as mjw
-
     from warpkick.config import StageConfig
 
 REPLACE_CANDIDATES = 16
@@ -234,7 +232,7 @@ def place(mask: wp.array, cfg: StageConfig, seed: int, clock: Clock, placement: 
     ], outputs=[ball.ball_origin, placement.robot_xy, placement.robot_yaw])
 
 
-def events(m: RobotModel, d: mjw.Data, cfg: StageConfig, seed: int, clock: Clock, contacts: Contacts, robot: Robot,
+def events(m: RobotModel, view: PhysicsView, cfg: StageConfig, seed: int, clock: Clock, contacts: Contacts, robot: Robot,
            ball: Ball) -> None:
     """This step's goal, out-of-field re-placement, ball push and touch count, in that order."""
     sc, t = cfg.scene, cfg.task
@@ -245,10 +243,10 @@ def events(m: RobotModel, d: mjw.Data, cfg: StageConfig, seed: int, clock: Clock
     wp.launch(replace_out_of_field, dim=n, device=device, inputs=[
         m.ball_qposadr, m.ball_dofadr, sc.ball_radius, seed, clock.counter, 0.5 * sc.field_length,
         0.5 * sc.field_width, wp.vec2(*t.replace_annulus), t.robot_annulus[0], ball.ball_origin, robot.base_pos,
-    ], outputs=[d.qpos, d.qvel, ball.ball_pos, ball.ball_vel, ball.replaced])
+    ], outputs=[view.qpos, view.qvel, ball.ball_pos, ball.ball_vel, ball.replaced])
     wp.launch(ball_push, dim=n, device=device, inputs=[
         m.ball_dofadr, seed, clock.counter, clock.episode_step, cfg.sim.steps(t.ball_push_interval_s),
         t.ball_push_speed,
-    ], outputs=[d.qvel, ball.ball_vel])
+    ], outputs=[view.qvel, ball.ball_vel])
     wp.launch(track_touches, dim=n, device=device, inputs=[contacts.ball_robot_count, ball.replaced],
               outputs=[ball.steps_since_touch])

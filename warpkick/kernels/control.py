@@ -35,6 +35,15 @@ def actions_to_targets(
     power_abs[w] = 0.0
 
 
+@wp.func
+def acting_target(substep: int, delay_substeps: int, q_target: vecj, q_target_prev: vecj) -> vecj:
+    """The joint targets acting in a substep: for the first `delay_substeps` substeps of a control step
+    the previous step's still act (a per-world actuation delay)."""
+    if substep < delay_substeps:
+        return q_target_prev
+    return q_target
+
+
 @wp.kernel
 def pd_torque(
     # Model:
@@ -57,15 +66,11 @@ def pd_torque(
     torque: wp.array(dtype=vecj),
     power_abs: wp.array(dtype=float),
 ):
-    """tau = kp (q* - q) - kd qdot, clipped to the effort limit, written to ctrl (motor actuators).
-
-    For the first `delay_substeps[w]` substeps of a control step the previous target still acts: a
-    per-world actuation delay. `power_abs` accumulates the substep mean of sum_j |tau_j qdot_j| [W].
-    """
+    """tau = kp (q* - q) - kd qdot, clipped to the effort limit, written to ctrl (motor actuators),
+    with the targets that act in this substep (`acting_target`). `power_abs` accumulates the substep
+    mean of sum_j |tau_j qdot_j| [W]."""
     w = wp.tid()
-    target = q_target[w]
-    if substep < delay_substeps[w]:
-        target = q_target_prev[w]
+    target = acting_target(substep, delay_substeps[w], q_target[w], q_target_prev[w])
     gains_p = kp[w]
     gains_d = kd[w]
     tau = vecj()

@@ -2,19 +2,29 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import dataclasses
 
 import warp as wp
 
-from warpkick.kernels.types import Health
-
-if TYPE_CHECKING:
-    import mujoco_warp as mjw
+from warpkick.kernels.types import Health, PhysicsView
 
 BAD_NONFINITE = 1
-BAD_CONSTRAINTS = 2  # nefc > njmax: constraints were dropped
+BAD_CONSTRAINTS = 2  # this world's constraints or contacts did not fit its buffers: some were dropped
 BAD_CONTACTS = 4  # the shared contact buffer overflowed: every world's contacts are suspect
 BAD_VELOCITY = 8  # an exploding state (|qvel| above the limit)
+BAD_UNSTABLE = 16  # the simulator found the state unstable and restarted the world itself (C MuJoCo)
+
+
+@dataclasses.dataclass(frozen=True)
+class OverflowBits:
+    """Which bits of a backend's `PhysicsView.overflow` mean what."""
+
+    constraints: int
+    """This world's constraints or contacts were dropped (its own buffers were too small)."""
+    shared_contacts: int
+    """The contact buffer that all worlds share overflowed."""
+    unstable: int
+    """The simulator restarted the world after a bad position, velocity or acceleration."""
 
 
 @wp.kernel
@@ -26,6 +36,7 @@ def check_worlds(
     # In:
     constraint_overflow_bits: int,
     contact_overflow_bits: int,
+    unstable_bits: int,
     max_abs_qvel: float,
     # Out:
     bad: wp.array(dtype=int),
@@ -50,13 +61,14 @@ def check_worlds(
         flags = flags | BAD_CONTACTS
         if w == 0:
             wp.atomic_add(contact_overflow_total, 0, 1)
+    if (overflow[w] & unstable_bits) != 0:
+        flags = flags | BAD_UNSTABLE
     bad[w] = flags
     if flags != 0:
         wp.atomic_add(bad_total, 0, 1)
 
 
-def check(d: mjw.Data, h: Health, constraint_overflow_bits: int, contact_overflow_bits: int,
-          max_abs_qvel: float) -> None:
+def check(view: PhysicsView, bits: OverflowBits, h: Health, max_abs_qvel: float) -> None:
     wp.launch(check_worlds, dim=h.bad.shape[0], device=h.bad.device, inputs=[
-        d.qpos, d.qvel, d.overflow, constraint_overflow_bits, contact_overflow_bits, max_abs_qvel,
+        view.qpos, view.qvel, view.overflow, bits.constraints, bits.shared_contacts, bits.unstable, max_abs_qvel,
     ], outputs=[h.bad, h.bad_total, h.contact_overflow_total])

@@ -1,8 +1,9 @@
 """Domain randomization: per-world model parameters, per-episode parameters and trunk pushes.
 
-- `randomize_model` (once, at env construction) writes the batched MJWarp model fields: link masses
-  (inertia scaled with them) and CoMs, joint friction, foot-floor and ball friction, ball mass. The sim
-  then recomputes the derived constants (`mujoco_warp.set_const`).
+- `randomize_model` (once, at env construction) writes every world's model fields: link masses
+  (inertia scaled with them) and CoMs, joint friction, foot-floor and ball friction, ball mass. The
+  physics backend then puts them into its worlds and recomputes the derived constants (MuJoCo's
+  `set_const`).
 - `sample_actuation` (at each reset) draws what varies per episode: PD gain scales, actuation delay
   and the push schedule's phase.
 - `apply_push` (every control step) writes the trunk push: a force N(0, s_f) per horizontal axis and
@@ -11,7 +12,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import warp as wp
@@ -29,7 +30,6 @@ from warpkick.kernels.types import NUM_JOINTS, Actuation, Clock, Pushes, RobotMo
 
 if TYPE_CHECKING:
     import mujoco
-    import mujoco_warp as mjw
 
     from warpkick.config import StageConfig
 
@@ -119,6 +119,17 @@ def randomize_model(
     ball_friction[w] = ball_scale * pair_friction0[ball_pairs[0]][0]
 
 
+class ModelFields(Protocol):
+    """The per-world model fields `randomize_model` writes: an MJWarp `Model` batched over these, or
+    arrays of the same names and shapes (nworld, ...) that a backend copies into its worlds' models."""
+
+    body_mass: wp.array
+    body_ipos: wp.array
+    body_inertia: wp.array
+    dof_frictionloss: wp.array
+    pair_friction: wp.array
+
+
 @wp.struct
 class ActuationRanges:
     kp_scale: wp.vec2
@@ -170,8 +181,6 @@ def sample_actuation(
 
 @wp.kernel
 def apply_push(
-    # Model:
-    trunk_body: int,
     # In:
     seed: int,
     counter: wp.array(dtype=int),
@@ -184,8 +193,6 @@ def apply_push(
     # In/Out:
     push_force: wp.array(dtype=wp.vec3),
     push_torque: wp.array(dtype=wp.vec3),
-    # Out:
-    xfrc_applied: wp.array2d(dtype=wp.spatial_vector),
 ):
     w = wp.tid()
     if interval_steps <= 0:
@@ -198,9 +205,6 @@ def apply_push(
     if t >= duration_steps:
         push_force[w] = wp.vec3(0.0)
         push_torque[w] = wp.vec3(0.0)
-    f = push_force[w]
-    tau = push_torque[w]
-    xfrc_applied[w, trunk_body] = wp.spatial_vector(f[0], f[1], f[2], tau[0], tau[1], tau[2])
 
 
 # --- launchers --------------------------------------------------------------------------------------
@@ -209,9 +213,9 @@ _vec5 = wp.types.vector(length=5, dtype=float)
 
 
 def randomize_worlds(mjm: mujoco.MjModel, m: RobotModel, foot_pairs: np.ndarray, ball_pairs: np.ndarray,
-                     model: mjw.Model, cfg: StageConfig, seed: int, world: WorldParams) -> None:
-    """Writes every world's randomized model fields from the nominal `mjm` (the caller then runs
-    `mujoco_warp.set_const`)."""
+                     model: ModelFields, cfg: StageConfig, seed: int, world: WorldParams) -> None:
+    """Writes every world's randomized model fields from the nominal `mjm` into `model`'s (nworld, ...)
+    arrays (the caller then recomputes the derived constants)."""
     r = cfg.randomization
     ranges = ModelRanges()
     ranges.trunk_mass_scale = wp.vec2(*r.trunk_mass_scale)
@@ -247,11 +251,11 @@ def sample_episode_actuation(m: RobotModel, mask: wp.array, cfg: StageConfig, se
     ], outputs=[a.kp, a.kd, a.delay_substeps, pushes.push_phase])
 
 
-def push_trunk(m: RobotModel, d: mjw.Data, cfg: StageConfig, seed: int, clock: Clock, pushes: Pushes) -> None:
-    """This step's trunk push, into `d.xfrc_applied`."""
+def push_trunk(cfg: StageConfig, seed: int, clock: Clock, pushes: Pushes) -> None:
+    """This step's trunk push, into `pushes` (the physics backend applies it)."""
     r = cfg.randomization
     interval = cfg.sim.steps(r.push_interval_s) if r.enabled else 0
     wp.launch(apply_push, dim=pushes.push_phase.shape[0], device=pushes.push_phase.device, inputs=[
-        m.trunk_body, seed, clock.counter, clock.episode_step, pushes.push_phase, interval,
+        seed, clock.counter, clock.episode_step, pushes.push_phase, interval,
         cfg.sim.steps(r.push_duration_s), r.push_force_std, r.push_torque_std,
-    ], outputs=[pushes.push_force, pushes.push_torque, d.xfrc_applied])
+    ], outputs=[pushes.push_force, pushes.push_torque])

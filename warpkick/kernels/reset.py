@@ -9,11 +9,9 @@ import warp as wp
 from warpkick.kernels.ball import place_ball_at_rest
 from warpkick.kernels.geometry import quat_from_yaw
 from warpkick.kernels.random import STREAM_INIT_STATE, normal, rng_key
-from warpkick.kernels.types import NUM_JOINTS, Clock, Placement, RobotModel, vecj
+from warpkick.kernels.types import NUM_JOINTS, Clock, PhysicsView, Placement, RobotModel, vecj
 
 if TYPE_CHECKING:
-    import mujoco_warp as mjw
-
     from warpkick.config import StageConfig
 
 
@@ -76,7 +74,7 @@ def copy_masked_rows(mask: wp.array(dtype=bool), src: wp.array2d(dtype=float), d
 # --- launchers --------------------------------------------------------------------------------------
 
 
-def write_start_state(m: RobotModel, d: mjw.Data, mask: wp.array, cfg: StageConfig, seed: int, clock: Clock,
+def write_start_state(m: RobotModel, view: PhysicsView, mask: wp.array, cfg: StageConfig, seed: int, clock: Clock,
                       placement: Placement, ball_origin: wp.array) -> None:
     """qpos / qvel of the masked worlds at their placement (`write_reset_state`)."""
     r = cfg.randomization
@@ -85,10 +83,10 @@ def write_start_state(m: RobotModel, d: mjw.Data, mask: wp.array, cfg: StageConf
         m.joint_upper, m.standing_height, cfg.scene.ball_radius, seed, clock.counter, mask, placement.robot_xy,
         placement.robot_yaw, ball_origin, r.init_joint_pos_std if r.enabled else 0.0,
         r.init_base_lin_vel_std if r.enabled else 0.0,
-    ], outputs=[d.qpos, d.qvel])
+    ], outputs=[view.qpos, view.qvel])
 
 
-def write_rows(mask: wp.array, qpos: wp.array, qvel: wp.array, d: mjw.Data) -> None:
+def write_rows(mask: wp.array, qpos: wp.array, qvel: wp.array, view: PhysicsView) -> None:
     """Copy (nworld, nq) / (nworld, nv) states into the masked worlds (for tests and tools)."""
-    wp.launch(copy_masked_rows, dim=d.qpos.shape, device=mask.device, inputs=[mask, qpos], outputs=[d.qpos])
-    wp.launch(copy_masked_rows, dim=d.qvel.shape, device=mask.device, inputs=[mask, qvel], outputs=[d.qvel])
+    wp.launch(copy_masked_rows, dim=view.qpos.shape, device=mask.device, inputs=[mask, qpos], outputs=[view.qpos])
+    wp.launch(copy_masked_rows, dim=view.qvel.shape, device=mask.device, inputs=[mask, qvel], outputs=[view.qvel])

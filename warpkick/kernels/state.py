@@ -1,28 +1,16 @@
 """The task's view of the simulator: per-world robot, ball and camera state in named frames.
 
-`extract_state` reads MJWarp's Data arrays after a control step's physics and writes everything that
-rewards, commands, perception and observations read, so those kernels never touch MuJoCo's layout.
+`extract_state` reads the physics view (`types.PhysicsView`, whichever backend filled it) after a
+control step's physics and writes everything that rewards, commands, perception and observations
+read, so those kernels never touch the simulator's layout.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import warp as wp
 
 from warpkick.kernels.geometry import quat_rotate, quat_rotate_inv, roll_of, yaw_of
-from warpkick.kernels.types import NUM_JOINTS, Ball, Camera, Robot, RobotModel, vecj
-
-if TYPE_CHECKING:
-    import mujoco_warp as mjw
-
-
-@wp.func
-def point_velocity(cvel: wp.spatial_vector, subtree_com_root: wp.vec3, point: wp.vec3) -> wp.vec3:
-    """World velocity of a point fixed to a body, from MuJoCo's com-based body velocity (rot:lin)."""
-    ang = wp.spatial_top(cvel)
-    lin = wp.spatial_bottom(cvel)
-    return lin + wp.cross(ang, point - subtree_com_root)
+from warpkick.kernels.types import NUM_JOINTS, Ball, Camera, PhysicsView, Robot, RobotModel, vecj
 
 
 @wp.kernel
@@ -30,21 +18,18 @@ def extract_state(
     # Model:
     joint_qposadr: wp.array(dtype=int),
     joint_dofadr: wp.array(dtype=int),
-    trunk_body: int,
-    foot_bodies: wp.vec2i,
-    head_body: int,
-    camera_site: int,
     ball_qposadr: int,
     ball_dofadr: int,
-    # Data in:
+    # Physics view in:
     qpos: wp.array2d(dtype=float),
     qvel: wp.array2d(dtype=float),
-    xpos: wp.array2d(dtype=wp.vec3),
-    xquat: wp.array2d(dtype=wp.quat),
-    cvel: wp.array2d(dtype=wp.spatial_vector),
-    subtree_com: wp.array2d(dtype=wp.vec3),
-    site_xpos: wp.array2d(dtype=wp.vec3),
-    site_xmat: wp.array2d(dtype=wp.mat33),
+    view_feet_pos: wp.array2d(dtype=wp.vec3),
+    view_feet_quat: wp.array2d(dtype=wp.quat),
+    view_feet_vel: wp.array2d(dtype=wp.vec3),
+    view_camera_pos: wp.array(dtype=wp.vec3),
+    view_camera_rot: wp.array(dtype=wp.mat33),
+    view_camera_lin_vel: wp.array(dtype=wp.vec3),
+    view_camera_ang_vel: wp.array(dtype=wp.vec3),
     # Out:
     base_pos: wp.array(dtype=wp.vec3),
     base_quat: wp.array(dtype=wp.quat),
@@ -88,32 +73,29 @@ def extract_state(
     joint_pos[w] = jp
     joint_vel[w] = jv
 
-    com_root = subtree_com[w, trunk_body]
     feet_yaw_w = wp.vec2()
     feet_roll_w = wp.vec2()
     for i in range(2):
-        b = foot_bodies[i]
-        feet_pos[w, i] = xpos[w, b]
-        feet_vel[w, i] = point_velocity(cvel[w, b], com_root, xpos[w, b])
-        feet_yaw_w[i] = yaw_of(xquat[w, b])
-        feet_roll_w[i] = roll_of(xquat[w, b])
+        feet_pos[w, i] = view_feet_pos[w, i]
+        feet_vel[w, i] = view_feet_vel[w, i]
+        feet_yaw_w[i] = yaw_of(view_feet_quat[w, i])
+        feet_roll_w[i] = roll_of(view_feet_quat[w, i])
     feet_yaw[w] = feet_yaw_w
     feet_roll[w] = feet_roll_w
 
     ball_pos[w] = wp.vec3(qpos[w, ball_qposadr], qpos[w, ball_qposadr + 1], qpos[w, ball_qposadr + 2])
     ball_vel[w] = wp.vec3(qvel[w, ball_dofadr], qvel[w, ball_dofadr + 1], qvel[w, ball_dofadr + 2])
 
-    cam = site_xpos[w, camera_site]
-    camera_pos[w] = cam
-    camera_rot[w] = site_xmat[w, camera_site]
-    camera_lin_vel[w] = point_velocity(cvel[w, head_body], com_root, cam)
-    camera_ang_vel[w] = wp.spatial_top(cvel[w, head_body])
+    camera_pos[w] = view_camera_pos[w]
+    camera_rot[w] = view_camera_rot[w]
+    camera_lin_vel[w] = view_camera_lin_vel[w]
+    camera_ang_vel[w] = view_camera_ang_vel[w]
 
 
-def extract(m: RobotModel, d: mjw.Data, robot: Robot, ball: Ball, camera: Camera) -> None:
-    wp.launch(extract_state, dim=d.qpos.shape[0], device=d.qpos.device, inputs=[
-        m.joint_qposadr, m.joint_dofadr, m.trunk_body, m.foot_bodies, m.head_body, m.camera_site, m.ball_qposadr,
-        m.ball_dofadr, d.qpos, d.qvel, d.xpos, d.xquat, d.cvel, d.subtree_com, d.site_xpos, d.site_xmat,
+def extract(m: RobotModel, view: PhysicsView, robot: Robot, ball: Ball, camera: Camera) -> None:
+    wp.launch(extract_state, dim=view.qpos.shape[0], device=view.qpos.device, inputs=[
+        m.joint_qposadr, m.joint_dofadr, m.ball_qposadr, m.ball_dofadr, view.qpos, view.qvel, view.feet_pos,
+        view.feet_quat, view.feet_vel, view.camera_pos, view.camera_rot, view.camera_lin_vel, view.camera_ang_vel,
     ], outputs=[
         robot.base_pos, robot.base_quat, robot.base_lin_vel_world, robot.base_ang_vel_world, robot.base_lin_vel_base,
         robot.base_ang_vel_base, robot.gravity_base, robot.joint_pos, robot.joint_vel, robot.feet_pos,

@@ -23,6 +23,14 @@ NUM_JOINTS = 23
 vecj = wp.types.vector(length=NUM_JOINTS, dtype=wp.float32)
 """One value per actuated joint, in the SDK's serial joint order."""
 
+NQ = 7 + NUM_JOINTS + 7
+"""Generalized positions of the soccer scene: the trunk's free joint (position, quaternion), the 23
+hinges in `RobotModel.joint_qposadr` order of the model, the ball's free joint."""
+
+NV = 6 + NUM_JOINTS + 6
+"""Generalized velocities: the trunk's free joint (linear velocity in the world frame, angular in the
+trunk frame), the 23 hinges, the ball's free joint (the same convention)."""
+
 NOT_TOUCHED = wp.constant(1 << 30)
 """`Ball.steps_since_touch` of a ball the robot has not touched since the episode start or a re-placement."""
 
@@ -99,6 +107,34 @@ class RobotModel:
     """Nominal PD gains [N m / rad], [N m s / rad]."""
     standing_height: float
     """Trunk height of the standing robot at a reset [m]."""
+
+
+# --- the physics view: what the simulator holds, whichever backend steps it (sim/physics/) ------------
+
+
+@state_group
+class PhysicsView:
+    """The simulator's state as the kernels read and write it, the same for every physics backend
+    (`sim/physics`): `mujoco_warp` fills it from its Data on the device (qpos / qvel are Data's own
+    arrays), `mujoco` (C MuJoCo on the CPU cores) from its worlds' state and sensors. Kernels write
+    qpos / qvel between control steps (resets, ball re-placements), and the next step starts from
+    what they wrote. The body and site frames are the kinematics of the current qpos / qvel (after a
+    step, and after a reset for the worlds it restarted)."""
+
+    qpos = per_world(float, "generalized positions (`NQ`): trunk free joint (world position [m], quaternion "
+                            "w x y z), joints [rad], ball free joint", NQ)
+    qvel = per_world(float, "generalized velocities (`NV`): trunk linear velocity (world) [m/s] and angular "
+                            "velocity (trunk frame) [rad/s], joints [rad/s], ball (same convention)", NV)
+    feet_pos = per_world(wp.vec3, "(left, right) foot body origins, world frame [m]", 2)
+    feet_quat = per_world(wp.quat, "(left, right) foot body orientations, body -> world (w, x, y, z)", 2)
+    feet_vel = per_world(wp.vec3, "(left, right) foot body origin velocities, world frame [m/s]", 2)
+    camera_pos = per_world(wp.vec3, "head camera site, world frame [m]")
+    camera_rot = per_world(wp.mat33, "head camera site orientation: columns are its axes in the world frame")
+    camera_lin_vel = per_world(wp.vec3, "head camera site velocity, world frame [m/s]")
+    camera_ang_vel = per_world(wp.vec3, "head angular velocity, world frame [rad/s]")
+    overflow = per_world(int, "the backend's bits of what it could not simulate right in the last step "
+                              "(dropped contacts or constraints, an unstable state it restarted): "
+                              "`sim.physics.Physics.health_bits` says which bit means what")
 
 
 # --- the core's state (sim/core.py): actuation, physics bookkeeping, model randomization ---------------

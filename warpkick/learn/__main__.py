@@ -68,6 +68,7 @@ def parse_config(argv: list[str]) -> StageConfig:
     for field, dest in (("sim.device", "device"), ("dagger.teacher", "teacher"), ("runner.resume", "resume"),
                         ("runner.init", "init")):
         pre.add_argument(f"--{field}", *(k for k, v in short_forms().items() if v == field), dest=dest, default="")
+    pre.add_argument("--runner.smoke", "--smoke", dest="smoke", action="store_true")
     known, _ = pre.parse_known_args(argv)
     try:
         stage = stages.trainable(known.stage)
@@ -75,7 +76,7 @@ def parse_config(argv: list[str]) -> StageConfig:
         raise SystemExit(str(e)) from None
     from warpkick.sim.core import checked_device
 
-    defaults = stage_config(known.stage, checked_device(known.device or "auto"))
+    defaults = stage_config(known.stage, checked_device(known.device or "auto"), known.smoke)
     if stage.teachers and not known.resume:  # a resumed run's config already holds what its teacher set
         from warpkick.learn import teacher
 

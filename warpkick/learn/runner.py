@@ -30,7 +30,7 @@ from pathlib import Path
 import torch
 
 from warpkick import stages
-from warpkick.config import StageConfig, stage_config, validate
+from warpkick.config import CPU_MINUTES, CPU_WORLDS, StageConfig, stage_config, validate
 from warpkick.kernels.rewards import TERM_NAMES
 from warpkick.learn import algorithms, distributed, loggers, run_folder, teacher
 from warpkick.learn.algorithms import EnvStep
@@ -102,19 +102,30 @@ def format_duration(seconds: float) -> str:
     return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
 
 
+def episodes_note(last: dict) -> str:
+    return (f"episodes of {last['episode/length_s']:.1f} s, {100 * last['episode/fell']:.0f} % falls"
+            if "episode/count" in last else "no episode ended")
+
+
 def smoke_run_note(stage: str, iterations: int, nworld: int, steps_per_env: int, last: dict) -> list[str]:
-    """What a run on the CPU showed, and what to run next: it is a check that everything runs, not training."""
-    episodes = (f"episodes of {last['episode/length_s']:.1f} s, {100 * last['episode/fell']:.0f} % falls"
-                if "episode/count" in last else "no episode ended")
+    """What a smoke run showed, and what to run next: it is a check that everything runs, not training."""
     gpu_worlds = stage_config(stage, "cuda").sim.nworld
     plural = "s" * (iterations != 1)
-    return [(f"[{stage}] this was a CPU smoke run ({iterations} iteration{plural} x {nworld} worlds x {steps_per_env} "
+    return [(f"[{stage}] this was a smoke run ({iterations} iteration{plural} x {nworld} worlds x {steps_per_env} "
              f"steps = {iterations * nworld * steps_per_env:,} env steps): it shows that simulation, PPO, logs and "
-             f"checkpoints work end to end, not a trained policy (last iteration: {episodes}; a teacher needs tens "
-             "of millions of steps)"),
-            (f"[{stage}] next: train on a GPU (the same command on a CUDA machine trains {gpu_worlds} worlds), or "
-             "evaluate the shipped teacher here: python -m warpkick.eval --checkpoint checkpoints/chase/checkpoint.pt "
-             "--protocol chase --episode-s 10 --trials 64 --device cpu")]
+             f"checkpoints work end to end, not a trained policy (last iteration: {episodes_note(last)}; a teacher "
+             "needs tens of millions of steps)"),
+            (f"[{stage}] next: train without --smoke (on a CPU a {CPU_MINUTES:g}-minute run of {CPU_WORLDS} worlds on C "
+             f"MuJoCo that --resume continues; on a CUDA machine {gpu_worlds} worlds)")]
+
+
+def cpu_run_note(stage: str, env_steps: int, wall_s: float, run_dir: Path, last: dict) -> list[str]:
+    """What a CPU training run did, and how to continue it (a teacher needs tens of millions of env steps)."""
+    rate = env_steps / max(wall_s, 1e-9)
+    return [(f"[{stage}] trained {env_steps:,} env steps on the CPU in {format_duration(wall_s)} ({rate:,.0f} env "
+             f"steps/s; last iteration: {episodes_note(last)}); a teacher needs tens of millions of steps: hours here, "
+             "minutes on a GPU"),
+            f"[{stage}] continue: python -m warpkick.learn --resume {run_dir} --max-minutes 60"]
 
 
 def student_note(cfg: StageConfig, path: Path) -> str:
@@ -149,10 +160,10 @@ def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int)
 
 def print_config(cfg: StageConfig, device: str) -> None:
     """The fields of `cfg` that differ from its stage's defaults on `device` (config.json has all of them)."""
-    changes = {k: v for k, v in config_changes(stage_config(cfg.stage, device).to_dict(), cfg.to_dict()).items()
-               if k != "runner.dry_run"}
+    defaults = stage_config(cfg.stage, device, cfg.runner.smoke)
+    changes = {k: v for k, v in config_changes(defaults.to_dict(), cfg.to_dict()).items() if k != "runner.dry_run"}
     lines = [f"  {k}: {old!r} -> {new!r}" for k, (old, new) in changes.items()] or ["  (none)"]
-    kind = "cuda" if device.startswith("cuda") else "cpu"
+    kind = "smoke" if cfg.runner.smoke else "cuda" if device.startswith("cuda") else "cpu"
     print(f"[{cfg.stage}] config, changed from the {cfg.stage} defaults for {kind}:", *lines, sep="\n", flush=True)
 
 
@@ -381,10 +392,13 @@ class Runner:
             say(student_note(cfg, path), flush=True)
         elif self.stage.algorithm == "np3o":
             say(adapted_note(cfg, path), flush=True)
-        elif self.device.type == "cpu":
+        elif cfg.runner.smoke:
             for line in smoke_run_note(cfg.stage, self.iteration - start_iteration,
                                        self.env.nworld * distributed.world_size(),
                                        cfg.runner.steps_per_env, last):
+                say(line, flush=True)
+        elif self.device.type == "cpu":
+            for line in cpu_run_note(cfg.stage, self.env_steps, self.wall_time_s, self.run_dir, last):
                 say(line, flush=True)
         return path
 

@@ -1,16 +1,17 @@
-"""The batched T1 + ball simulation on mujoco-warp: the environment core the tasks plug into.
+"""The batched T1 + ball simulation: the environment core the tasks plug into.
 
-`SimCore` owns the MuJoCo model, the MJWarp `Model`/`Data` for `nworld` worlds and the core's state
-(`sim.state.CoreState`: actuation, pushes, clock, contacts, health, the randomized model). One control
-step (`control_step`) is: trunk pushes, actions -> joint targets, then `substeps` x (Warp PD kernel ->
-`mujoco_warp.step`), then contacts, a health check and the clock. `reset_worlds` is the one reset
-sequence: it restarts only the worlds in the mask, in place, never by rebuilding Data, with the new
-state written by whoever asks (the task's placements, or given states). Every launch here is
-graph-capturable: the env records a whole step once as a CUDA graph (`GraphedCall`) and replays it.
+`SimCore` owns the MuJoCo model, the physics backend of `nworld` worlds (`sim.physics`: mujoco-warp,
+or C MuJoCo on a CPU) with its physics view, and the core's state (`sim.state.CoreState`: actuation,
+pushes, clock, contacts, health, the randomized model). One control step (`control_step`) is: trunk
+pushes, actions -> joint targets, the backend's `substeps` physics steps under the PD law (contacts
+and ball touches included), a health check and the clock. `reset_worlds` is the one reset sequence:
+it restarts only the worlds in the mask, in place, with the new state written by whoever asks (the
+task's placements, or given states). With mujoco-warp every launch is graph-capturable: the env
+records a whole step once as a CUDA graph (`GraphedCall`) and replays it.
 
 Model-level domain randomization (masses, CoMs, joint friction, foot and ball friction, ball mass) is
-written once into batched model fields and followed by `mujoco_warp.set_const`, so the derived
-constants (subtree masses, inverse weights) match each world's parameters.
+drawn once per world by a Warp kernel into the backend's model fields, which then recomputes the
+derived constants (subtree masses, inverse weights) for each world's parameters.
 """
 
 from __future__ import annotations
@@ -20,22 +21,16 @@ import os
 from collections.abc import Callable
 
 import mujoco
-import mujoco_warp as mjw
 import numpy as np
 import torch
 import warp as wp
 
 from warpkick.config import StageConfig
 from warpkick.kernels import contacts, control, health, randomization, reset
-from warpkick.kernels.types import NUM_JOINTS, RobotModel, vecj
-from warpkick.sim import scene, t1
+from warpkick.kernels.types import NQ, NUM_JOINTS, NV, RobotModel, vecj
+from warpkick.sim import physics, scene, t1
 from warpkick.sim.state import CoreState, allocate
 
-BATCHED_MODEL_FIELDS = ("body_mass", "body_ipos", "body_inertia", "body_subtreemass", "body_invweight0",
-                        "dof_invweight0", "dof_frictionloss", "pair_friction", "actuator_acc0")
-# per-world overflows that corrupt only that world, and the shared-buffer ones that corrupt all
-CONSTRAINT_OVERFLOW = int(mjw.OverflowType.NEFC | mjw.OverflowType.NJMAX_NNZ)
-CONTACT_OVERFLOW = int(mjw.OverflowType.BROADPHASE | mjw.OverflowType.NARROWPHASE)
 MAX_ABS_QVEL = 200.0
 assert t1.NUM_JOINTS == NUM_JOINTS
 
@@ -159,7 +154,11 @@ class SimCore:
         self.device = resolve_device(cfg.sim.device)
         self.nworld = cfg.sim.nworld
         self.seed = cfg.runner.seed if seed is None else seed
-        self.mjm = scene.soccer_model(cfg.scene, cfg.sim)
+        self.backend = physics.resolve_backend(cfg.sim.backend, self.device)
+        spec = scene.soccer_spec(cfg.scene, cfg.sim)
+        self.mjm = spec.copy().compile()
+        if (self.mjm.nq, self.mjm.nv) != (NQ, NV):
+            raise ValueError(f"the scene has nq {self.mjm.nq}, nv {self.mjm.nv}; the kernels expect {NQ}, {NV}")
         self.index = ModelIndex.of(self.mjm)
         self.standing_qpos = t1.standing_qpos(self.mjm, clearance=0.005)
         mjd = mujoco.MjData(self.mjm)
@@ -167,9 +166,6 @@ class SimCore:
         mujoco.mj_forward(self.mjm, mjd)
         n, ix = self.nworld, self.index
         with wp.ScopedDevice(self.device):
-            self.model = mjw.put_model(self.mjm, batch_sizes={f: n for f in BATCHED_MODEL_FIELDS})
-            self.model.opt.warn_overflow = 0  # overflows are checked and reported by check_worlds
-            self.data = mjw.put_data(self.mjm, mjd, nworld=n, nconmax=cfg.sim.nconmax, njmax=cfg.sim.njmax)
             self.m = RobotModel(
                 joint_qposadr=wp.array(ix.joint_qposadr, dtype=int), joint_dofadr=wp.array(ix.joint_dofadr, dtype=int),
                 geom_class=wp.array(ix.geom_class, dtype=int), trunk_body=ix.trunk_body, head_body=ix.head_body,
@@ -179,6 +175,8 @@ class SimCore:
                 effort_limit=_vecj(t1.EFFORT_LIMIT), kp=_vecj(t1.KP), kd=_vecj(t1.KD),
                 standing_height=float(self.standing_qpos[2]))
             self.state = allocate(CoreState, n, self.device)
+            self.physics = physics.make(self.backend, spec, self.mjm, mjd, self.m, cfg.sim, n, self.device)
+        self.view = self.physics.view
         a, world = self.state.actuation, self.state.world
         a.q_target.assign(np.tile(t1.DEFAULT_JOINT_POS, (n, 1)))
         a.q_target_prev.assign(np.tile(t1.DEFAULT_JOINT_POS, (n, 1)))
@@ -187,41 +185,34 @@ class SimCore:
         world.ball_mass.fill_(float(self.mjm.body_mass[ix.ball_body]))
         world.ball_friction.fill_(float(self.mjm.pair_friction[ix.ball_pairs[0], 0]))
         if cfg.randomization.enabled:
-            randomization.randomize_worlds(self.mjm, self.m, ix.foot_pairs, ix.ball_pairs, self.model, cfg, self.seed,
-                                           world)
+            randomization.randomize_worlds(self.mjm, self.m, ix.foot_pairs, ix.ball_pairs, self.physics.model_fields,
+                                           cfg, self.seed, world)
             with wp.ScopedDevice(self.device):
-                mjw.set_const(self.model, self.data)
+                self.physics.set_const()
 
     # --- the control step ------------------------------------------------------------------------
 
     def control_step(self) -> None:
-        """Pushes, targets from the actions, `substeps` x (PD + physics), contacts, health, the clock."""
-        cfg, m, d, s = self.cfg, self.m, self.data, self.state
-        randomization.push_trunk(m, d, cfg, self.seed, s.clock, s.pushes)
+        """Pushes, targets from the actions, `substeps` x (PD + physics) with contacts, health, the clock."""
+        cfg, m, s = self.cfg, self.m, self.state
+        randomization.push_trunk(cfg, self.seed, s.clock, s.pushes)
         control.targets_from_actions(m, s.actuation, cfg.control.action_scale, cfg.control.action_clip)
-        s.contacts.ball_robot_count.zero_()
-        for k in range(cfg.sim.substeps):
-            control.pd_substep(m, d, s.actuation, k, cfg.sim.substeps)
-            mjw.step(self.model, d)
-            contacts.add_ball_touches(m, d, s.contacts)
-        contacts.classify(m, d, s.contacts)
-        health.check(d, s.health, CONSTRAINT_OVERFLOW, CONTACT_OVERFLOW, MAX_ABS_QVEL)
+        self.physics.step(s.actuation, s.pushes, s.contacts)
+        health.check(self.view, self.physics.overflow_bits, s.health, MAX_ABS_QVEL)
         control.advance_clock(s.clock)
 
     # --- masked reset ----------------------------------------------------------------------------
 
     def reset_worlds(self, mask: wp.array, write_state: Callable[[wp.array], None]) -> None:
-        """Restart the masked worlds: clear their Data (time, forces, warm starts, overflow flags) and
-        actuation, draw their episode's gains and delay, let `write_state(mask)` write their new
-        qpos / qvel, then compute the positions of bodies, sites and cameras (the next step does the rest)."""
+        """Restart the masked worlds: clear their simulator state (time, forces, warm starts, overflow
+        flags) and actuation, draw their episode's gains and delay, let `write_state(mask)` write their
+        new qpos / qvel into the view, then the frames of the new state (the next step does the rest)."""
         s = self.state
-        mjw.reset_data(self.model, self.data, mask)
+        self.physics.restart(mask)
         control.hold_default_pose(self.m, mask, s.actuation, s.clock, s.pushes)
         randomization.sample_episode_actuation(self.m, mask, self.cfg, self.seed, s.clock, s.actuation, s.pushes)
         write_state(mask)
-        mjw.kinematics(self.model, self.data)
-        mjw.com_pos(self.model, self.data)
-        mjw.com_vel(self.model, self.data)
+        self.physics.settle(mask, s.actuation)
 
     def reset(self, mask: np.ndarray | None = None, qpos: np.ndarray | None = None,
               qvel: np.ndarray | None = None) -> None:
@@ -236,7 +227,7 @@ class SimCore:
             reset_mask.assign(mask)
             qpos_wp = wp.array(np.asarray(qpos, np.float32), dtype=float)
             qvel_wp = wp.array(np.asarray(qvel, np.float32), dtype=float)
-            self.reset_worlds(reset_mask, lambda m: reset.write_rows(m, qpos_wp, qvel_wp, self.data))
+            self.reset_worlds(reset_mask, lambda m: reset.write_rows(m, qpos_wp, qvel_wp, self.view))
 
     def read_health(self) -> tuple[int, int]:
         """(bad world-steps, contact-overflow steps) since the last read; clears the counters.

@@ -62,9 +62,9 @@ class StrikerEnv:
         self.regularization_reward = torch_view(scores.regularization_reward)
         self.done = torch_view(ep.done)
         self.time_out = torch_view(ep.time_out)
-        d = self.core.data
+        view = self.core.view
         # the simulator state; write into these between steps if you must, never rebind the arrays
-        self.physics = {"qpos": torch_view(d.qpos), "qvel": torch_view(d.qvel), "ctrl": torch_view(d.ctrl)}
+        self.physics = {"qpos": torch_view(view.qpos), "qvel": torch_view(view.qvel)}
         self._graphed_step = GraphedCall(self._step, self.device, cfg.sim.graph, watched=self._graph_arrays)
 
     # --- what a step is ----------------------------------------------------------------------------
@@ -84,8 +84,8 @@ class StrikerEnv:
         self.core.reset_worlds(mask, self.task.start_episodes)
 
     def _graph_arrays(self) -> dict[str, wp.array]:
-        d, obs = self.core.data, self.task.state.observations
-        return {"qpos": d.qpos, "qvel": d.qvel, "ctrl": d.ctrl, "action": self.core.state.actuation.action,
+        view, obs = self.core.view, self.task.state.observations
+        return {"qpos": view.qpos, "qvel": view.qvel, "action": self.core.state.actuation.action,
                 "teacher_obs": obs.teacher, "history": obs.history, "reward": self.task.scorer.scores.reward,
                 "done": self.task.state.episode.done, "step_weight": self.task.scorer.step_weight}
 

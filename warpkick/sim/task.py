@@ -3,7 +3,7 @@
 The task owns its state (`sim.state.TaskState`) and these phases of a control step, each a few
 launches (no host copies, graph-capturable); the env calls them in order (`StrikerEnv._step`):
 
-- `read_state`: robot, camera and ball from MJWarp Data, in named frames
+- `read_state`: robot, camera and ball from the physics view, in named frames
 - `ball_events`: goals, out-of-field ball re-placement, the periodic ball push, touches
 - `score`: gait clock, ball visibility, then every reward design's commands and reward terms
 - `record_episodes`: terminations (a fall below `terminate_height`, a bad world reported by the core,
@@ -65,11 +65,11 @@ class StrikerTask:
 
     def read_state(self) -> None:
         s = self.state
-        state.extract(self.core.m, self.core.data, s.robot, s.ball, s.camera)
+        state.extract(self.core.m, self.core.view, s.robot, s.ball, s.camera)
 
     def ball_events(self) -> None:
         core, s = self.core, self.state
-        ball.events(core.m, core.data, self.cfg, core.seed, core.state.clock, core.state.contacts, s.robot, s.ball)
+        ball.events(core.m, core.view, self.cfg, core.seed, core.state.clock, core.state.contacts, s.robot, s.ball)
 
     def score(self) -> None:
         s = self.state
@@ -89,7 +89,7 @@ class StrikerTask:
         core, cfg, s = self.core, self.cfg, self.state
         clock = core.state.clock
         ball.place(mask, cfg, core.seed, clock, s.placement, s.ball)
-        reset_kernels.write_start_state(core.m, core.data, mask, cfg, core.seed, clock, s.placement,
+        reset_kernels.write_start_state(core.m, core.view, mask, cfg, core.seed, clock, s.placement,
                                         s.ball.ball_origin)
         commands.sample(mask, cfg, core.seed, clock, s.commands)
         perception.reset_detections(mask, cfg, core.seed, clock, s.perception)

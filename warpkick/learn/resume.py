@@ -17,7 +17,7 @@ from pathlib import Path
 from warpkick.config import StageConfig, stage_config
 
 SESSION = ("runner.resume", "runner.init", "runner.run_name", "runner.log_dir", "runner.overwrite", "runner.dry_run",
-           "sim.device")
+           "sim.device", "sim.threads")
 RESUMED = "-resume-"
 
 

@@ -237,6 +237,8 @@ class Runner:
     def __init__(self, cfg: StageConfig, run_dir: str | Path | None = None, clock: Callable[[], float] = time.time):
         checked = plan(cfg, run_dir)
         self.cfg, self.clock = cfg, clock
+        self.stop_reason = ""
+        """Why `learn` stopped: 'iterations' (all done), 'budget' (max_minutes) or 'signal' (Ctrl-C, SIGTERM)."""
         self.stage, self.networks, self.shapes = checked.stage, checked.networks, checked.shapes
         self.run_dir, self.lineage, parent = checked.run_dir, checked.lineage, checked.parent
         r = cfg.runner
@@ -415,6 +417,7 @@ class Runner:
               f"iterations {self.iteration}->{cfg.runner.iterations}, run dir {self.run_dir}", flush=True)
         self.env.reset()
         row: dict = {}
+        self.stop_reason = "iterations"
         requests: list[str] | None = [] if distributed.active() else None
         with stop_on_sigterm(requests):
             try:
@@ -461,12 +464,15 @@ class Runner:
                     if requests is not None and distributed.any_rank(over_budget or bool(requests), self.device):
                         why = ", ".join(requests) or "the wall-clock budget, on a rank"
                         say(f"[{cfg.stage}] every rank stops at iteration {self.iteration} ({why}); saving", flush=True)
+                        self.stop_reason = "signal" if requests else "budget"
                         break
                     if over_budget:
+                        self.stop_reason = "budget"
                         say(f"[{cfg.stage}] wall-clock budget of {cfg.runner.max_minutes} min reached at iteration "
                               f"{self.iteration}", flush=True)
                         break
             except (KeyboardInterrupt, Stopped) as stop:
+                self.stop_reason = "signal"
                 why = "stopped (SIGTERM)" if isinstance(stop, Stopped) else "interrupted"
                 say(f"[{cfg.stage}] {why} at iteration {self.iteration}; saving", flush=True)
         return row

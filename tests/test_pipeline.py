@@ -1,0 +1,179 @@
+"""The pipeline: steps from the registry, gates and budgets, legs that resume, interruptions that lose
+nothing, pack / unpack, status and cards (the `tiny` preset, on the CPU)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import signal
+from pathlib import Path
+
+import pytest
+
+from warpkick import stages
+from warpkick.learn.runner import Runner
+from warpkick.pipeline import pack, run
+from warpkick.pipeline.__main__ import main as pipeline_main
+from warpkick.pipeline.state import GateResult, Leg, PipelineError, State
+from warpkick.pipeline.steps import training_steps
+
+
+def test_the_steps_follow_the_stage_registry(monkeypatch):
+    steps = {s.name: s for s in training_steps()}
+    assert list(steps) == ["kick-teacher", "kick-student", "chase-student", "adapt-np3o", "adapt-ppo-1.0",
+                           "adapt-ppo-1.5"]
+    assert steps["kick-teacher"].source == "shipped:chase" and steps["kick-student"].source == "kick-teacher"
+    assert steps["chase-student"].side_branch and steps["chase-student"].source == "shipped:chase"
+    assert {steps[n].source for n in ("adapt-np3o", "adapt-ppo-1.0", "adapt-ppo-1.5")} == {"kick-student"}
+    assert steps["adapt-ppo-1.5"].overrides == ("--np3o.cost-coefficient", "1.5")
+    assert steps["kick-teacher"].gate.at_least == 0.811 and steps["adapt-ppo-1.0"].gate is None
+    # a stage added to the registry is a step, trained from the step of the stage it reads
+    extra = dataclasses.replace(stages.STAGES["kick"], name="dribble", init_from="kick")
+    monkeypatch.setitem(stages.STAGES, "dribble", extra)
+    dribble = {s.name: s for s in training_steps()}["dribble-teacher"]
+    assert dribble.stage == "dribble" and dribble.source == "kick-teacher"
+
+
+def fake_state(tmp_path: Path) -> State:
+    return State.create(tmp_path / "p", "tiny", {"gates": {}, "budgets": {"kick-teacher": 64}}, run.step_names())
+
+
+def test_a_gate_ends_a_step_when_it_holds_or_the_budget_is_spent(tmp_path, monkeypatch):
+    state = fake_state(tmp_path)
+    step = {s.name: s for s in training_steps()}["kick-teacher"]
+    values = iter([0.5, 0.9])
+    monkeypatch.setattr(run, "evaluate", lambda argv: {"overall": {"success_rate": next(values)}})
+    s = state.steps[step.name]
+    s.legs.append(Leg(run="kick-teacher/leg-001", argv=[], iteration=1, env_steps=32, stop="iterations"))
+    run.check_gate(state, step, lambda: 0.0)
+    assert s.status == "waiting" and s.best.endswith("leg-001/checkpoint.pt")  # below the gate, budget left
+    s.legs.append(Leg(run="kick-teacher/leg-002", argv=[], iteration=2, env_steps=64, stop="iterations"))
+    run.check_gate(state, step, lambda: 0.0)
+    assert (s.status, s.outcome) == ("done", "gate met") and s.best.endswith("leg-002/checkpoint.pt")
+    again = State.load(state.root)  # every change is in the file
+    assert again.steps[step.name].gates == [GateResult(1, "success_rate", 0.5, 0.811, "kick-teacher/gate-001"),
+                                           GateResult(2, "success_rate", 0.9, 0.811, "kick-teacher/gate-002")]
+
+
+def test_a_spent_budget_ends_a_step_with_its_best_leg(tmp_path, monkeypatch):
+    state = fake_state(tmp_path)
+    step = {s.name: s for s in training_steps()}["kick-teacher"]
+    values = iter([0.3, 0.2])
+    monkeypatch.setattr(run, "evaluate", lambda argv: {"overall": {"success_rate": next(values)}})
+    s = state.steps[step.name]
+    for k, steps_done in ((1, 32), (2, 64)):
+        s.legs.append(Leg(run=f"kick-teacher/leg-{k:03d}", argv=[], iteration=k, env_steps=steps_done))
+        run.check_gate(state, step, lambda: 0.0)
+    assert (s.status, s.outcome) == ("done", "budget spent (gate not met)")
+    assert s.best.endswith("leg-001/checkpoint.pt")  # the better gate
+
+
+def test_bad_input_is_refused_in_one_line(tmp_path, capsys):
+    assert pipeline_main(["status", "--state", str(tmp_path / "none")]) == 2
+    assert "holds no pipeline" in capsys.readouterr().err
+    assert pipeline_main(["run", "--state", str(tmp_path / "a"), "--preset", "tiny", "--gate", "kick-techer", "0.9"]) == 2
+    assert "unknown steps ['kick-techer']" in capsys.readouterr().err
+    fake_state(tmp_path)
+    assert pipeline_main(["run", "--state", str(tmp_path / "p"), "--preset", "gpu"]) == 2
+    assert "is a 'tiny' pipeline" in capsys.readouterr().err
+    assert pipeline_main(["run", "--state", str(tmp_path / "p"), "--only", "kick"]) == 2
+    assert pipeline_main(["unpack", "--parts", str(tmp_path / "nothing.000"), "--state", str(tmp_path / "u")]) == 2
+    assert "missing parts" in capsys.readouterr().err
+
+
+def summary(root: Path) -> dict:
+    """What a pipeline ended with: per step its status, outcome, trained iterations and env steps, gates."""
+    state = State.load(root)
+    return {name: (s.status, s.outcome, s.legs[-1].iteration if s.legs else None,
+                   s.legs[-1].env_steps if s.legs else None, len(s.gates), bool(s.best) or bool(s.outputs))
+            for name, s in state.steps.items()}
+
+
+ONLY = ("--only", "kick-student")  # the kick teacher's legs and gates, then the student's
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pipeline") / "state"
+    assert pipeline_main(["run", "--state", str(root), "--preset", "tiny", "--device", "cpu", *ONLY]) == 0
+    return root
+
+
+def test_a_pipeline_trains_in_legs_behind_gates(uninterrupted):
+    s = summary(uninterrupted)
+    assert s["kick-teacher"] == ("done", "budget spent (gate not met)", 2, 64, 2, True)  # two legs of one iteration
+    assert s["kick-student"][:2] == ("done", "budget spent (gate not met)") and s["kick-student"][2] == 2
+    assert s["adapt-np3o"][0] == "waiting" and s["ablation"][0] == "waiting"  # not asked for
+    state = State.load(uninterrupted)
+    first, second = state.steps["kick-teacher"].legs
+    assert "--init" in first.argv and second.argv[second.argv.index("--resume") + 1].endswith("leg-001/checkpoint.pt")
+    student = state.steps["kick-student"].legs[0]
+    assert student.argv[student.argv.index("--teacher") + 1] == str(state.path(state.steps["kick-teacher"].best))
+    table = pack.status_table(state)
+    assert "| kick-teacher | done | 2 | 64 |" in table and "| adapt-np3o | waiting | - |" in table
+
+
+def test_an_interrupted_pipeline_ends_where_an_uninterrupted_one_does(uninterrupted, tmp_path, monkeypatch):
+    root = tmp_path / "state"
+    rollout, evaluate = Runner.rollout, run.evaluate
+    calls = {"rollout": 0, "evaluate": 0}
+
+    def interrupt_rollout(self):  # Ctrl-C in the middle of the first leg's first rollout, and of a later leg's
+        calls["rollout"] += 1
+        if calls["rollout"] in (1, 4):
+            raise KeyboardInterrupt
+        return rollout(self)
+
+    def interrupt_evaluate(argv):  # ... and SIGTERM during the second gate evaluation
+        calls["evaluate"] += 1
+        if calls["evaluate"] == 2:
+            signal.raise_signal(signal.SIGTERM)
+        return evaluate(argv)
+
+    monkeypatch.setattr(Runner, "rollout", interrupt_rollout)
+    monkeypatch.setattr(run, "evaluate", interrupt_evaluate)
+    runs = 0
+    while True:
+        runs += 1
+        code = pipeline_main(["run", "--state", str(root), "--preset", "tiny", "--device", "cpu", *ONLY])
+        if code == 0:
+            break
+        assert code == 130 and runs < 6
+    assert runs == 4  # three interruptions
+    assert summary(root) == summary(uninterrupted)
+
+
+def test_pack_and_unpack_carry_what_continuing_needs(uninterrupted, tmp_path):
+    parts = pack.pack(uninterrupted, tmp_path / "moved.tgz", part_mb=1.0)
+    assert len(parts) > 1 and all(p.stat().st_size <= 1024 * 1024 for p in parts)
+    with pytest.raises(PipelineError, match="already holds a pipeline"):
+        pack.unpack(parts, uninterrupted)
+    copy = tmp_path / "copy"
+    state = pack.unpack(parts, copy)
+    assert summary(copy) == summary(uninterrupted)
+    teacher = state.steps["kick-teacher"]
+    assert state.path(teacher.best).is_file() and state.path(teacher.legs[-1].run, ) .joinpath("metrics.jsonl").is_file()
+    assert not list(copy.rglob("model_*.pt"))  # no checkpoint history
+    # the copy continues: its next step (the rest of the pipeline) starts from the packed checkpoints
+    assert run.next_step(state, ()).name == "chase-student"
+
+
+def test_ship_writes_cards_and_never_over_a_card(uninterrupted, tmp_path):
+    cards = pack.ship(uninterrupted, tmp_path / "checkpoints")
+    assert {c.parent.name for c in cards} == {"kick", "kick-student"}
+    text = (tmp_path / "checkpoints" / "kick" / "README.md").read_text()
+    assert "python -m warpkick.pipeline" in text and "budget spent" in text
+    with pytest.raises(ValueError, match="card"):
+        pack.ship(uninterrupted, tmp_path / "checkpoints")
+
+
+@pytest.mark.slow
+def test_the_whole_tiny_pipeline_runs_to_the_end(tmp_path):
+    root = tmp_path / "state"
+    assert pipeline_main(["run", "--state", str(root), "--preset", "tiny", "--device", "cpu"]) == 0
+    state = State.load(root)
+    assert all(s.status == "done" for s in state.steps.values())
+    ablation = (root / "ablation" / "ablation.md").read_text()
+    assert "N-P3O" in ablation and "PPO-1.5" in ablation
+    deploy = json.loads((root / "deploy" / "sim2sim-real" / "metrics.json").read_text())
+    assert deploy["overall"]["trials"] == 15

@@ -1,0 +1,131 @@
+"""The paper's whole pipeline as one resumable command.
+
+    python -m warpkick.pipeline run --state runs/pipeline --preset cpu --budget-minutes 60
+    python -m warpkick.pipeline status --state runs/pipeline
+    python -m warpkick.pipeline pack --state runs/pipeline --out /tmp/pipeline.tgz --part-mb 15
+    python -m warpkick.pipeline unpack --parts /tmp/pipeline.tgz.* --state runs/pipeline-copy
+    python -m warpkick.pipeline ship --state runs/pipeline
+
+`run` does the next work within the budget and stops cleanly (Ctrl-C, SIGTERM too); run it again to
+continue, on this machine or another (`pack` / `unpack`). The first `run` of a state folder starts it
+with `--preset` (gpu, cpu or tiny) and the gates and budgets given; later runs keep them. The steps:
+the kick teacher from the shipped chase teacher, the kick student (DAgger), the student adapted by
+N-P3O, PPO-1.0 and PPO-1.5, the ablation tables on the 9 x 9 grid, the real-world protocol, the final
+student through the deploy runtime; the chase student is a side branch (`--only chase-student-deploy`
+runs it alone). A training step trains in legs until its gate holds or its budget is spent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from warpkick import quiet_warp
+from warpkick.pipeline import pack, run
+from warpkick.pipeline.state import FILE, PipelineError, State
+from warpkick.pipeline.steps import PRESETS
+
+
+@dataclasses.dataclass
+class Run:
+    state: str
+    """The pipeline's folder (created by its first run)."""
+    budget_minutes: float = 60.0
+    """Wall-clock minutes of work; the run stops cleanly before it would go over."""
+    preset: Literal["gpu", "cpu", "tiny"] | None = None
+    """A new pipeline's size (gpu: 4096 worlds and the paper's evaluations; cpu: 512 worlds on C MuJoCo;
+    tiny: minutes, for tests). Default: gpu on CUDA, else cpu. A started pipeline keeps its own."""
+    gate: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Gate thresholds by step, e.g. --gate kick-teacher 0.85 (a new pipeline, or to change a started one)."""
+    budget: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Budgets of env steps by step, e.g. --budget kick-teacher 8e8 (likewise)."""
+    only: tuple[str, ...] = ()
+    """Work on these steps (and what they need) alone, e.g. --only chase-student-deploy."""
+    device: str = "auto"
+    """The device of a new pipeline's runs and evaluations."""
+
+
+@dataclasses.dataclass
+class Status:
+    state: str
+
+
+@dataclasses.dataclass
+class Pack:
+    state: str
+    out: str
+    """Parts are written as <out>.000, <out>.001, ..."""
+    part_mb: float = 15.0
+
+
+@dataclasses.dataclass
+class Unpack:
+    parts: tuple[str, ...]
+    state: str
+    overwrite: bool = False
+
+
+@dataclasses.dataclass
+class Ship:
+    state: str
+    out: str = str(run.REPO / "checkpoints")
+    """Cards go to <out>/<name>/ (kick, kick-student, adapt-np3o, ...)."""
+    overwrite: bool = False
+
+
+def start_or_update(cmd: Run) -> State:
+    root = Path(cmd.state)
+    if not (root / FILE).exists():
+        from warpkick.sim.core import checked_device
+
+        preset = cmd.preset or ("gpu" if checked_device(cmd.device).startswith("cuda") else "cpu")
+        options = {"gates": cmd.gate, "budgets": cmd.budget, "device": cmd.device}
+        unknown = sorted((set(cmd.gate) | set(cmd.budget)) - set(run.step_names()))
+        if unknown:
+            raise PipelineError(f"--gate / --budget name unknown steps {unknown}; steps: {', '.join(run.step_names())}")
+        print(f"[pipeline] a new pipeline in {root}: preset {preset} ({PRESETS[preset].summary})")
+        return State.create(root, preset, options, run.step_names())
+    state = State.load(root)
+    if cmd.preset and cmd.preset != state.preset:
+        raise PipelineError(f"{root} is a {state.preset!r} pipeline; leave --preset out to continue it, or start "
+                            f"a {cmd.preset!r} one in another folder")
+    if cmd.gate or cmd.budget:
+        state.options["gates"] = {**state.options.get("gates", {}), **cmd.gate}
+        state.options["budgets"] = {**state.options.get("budgets", {}), **cmd.budget}
+        state.save()
+    return state
+
+
+def main(argv: list[str] | None = None) -> int:
+    quiet_warp()
+    cmd = tyro.extras.subcommand_cli_from_dict({"run": Run, "status": Status, "pack": Pack, "unpack": Unpack,
+                                                "ship": Ship}, args=argv, description=__doc__)
+    try:
+        if isinstance(cmd, Run):
+            state = start_or_update(cmd)
+            why = run.run(state.root, cmd.budget_minutes, cmd.only)
+            print(pack.status_table(State.load(state.root)))
+            return 130 if why == "signal" else 0
+        if isinstance(cmd, Status):
+            print(pack.status_table(State.load(Path(cmd.state))))
+        elif isinstance(cmd, Pack):
+            parts = pack.pack(Path(cmd.state), Path(cmd.out), cmd.part_mb)
+            print(f"packed {cmd.state} into {len(parts)} parts: {', '.join(map(str, parts))}")
+        elif isinstance(cmd, Unpack):
+            state = pack.unpack([Path(p) for p in cmd.parts], Path(cmd.state), cmd.overwrite)
+            print(pack.status_table(state))
+        else:
+            for card in pack.ship(Path(cmd.state), Path(cmd.out), cmd.overwrite):
+                print(f"wrote {card}")
+    except ValueError as e:  # PipelineError, a refused checkpoint, card or option
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

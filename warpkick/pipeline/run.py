@@ -1,0 +1,345 @@
+"""Doing the pipeline's next work within a time budget: training legs, gates, evaluations, deploy.
+
+Every piece of work is a command a user could type (`python -m warpkick.learn / eval / eval.ablation /
+learn.policy export / deploy sim`), run in this process and recorded in the state with its options.
+A training step's leg trains from its source's best checkpoint (the first) or resumes the step's last
+leg (the others) for what is left of the run's budget (less the gate's reserve), or for the preset's
+fixed iterations; then its gate evaluates it. Ctrl-C and SIGTERM stop the leg as they stop any run
+(the checkpoint is saved) and then the pipeline; an evaluation they interrupt is done again next time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from warpkick import stages
+from warpkick.learn.checkpoint import hardware_name, load_checkpoint
+from warpkick.pipeline.state import GateResult, Leg, PipelineError, State
+from warpkick.pipeline.steps import PRESETS, SHIPPED, EvalStep, Preset, TrainStep, eval_steps, training_steps
+
+REPO = Path(__file__).resolve().parents[2]
+ODOMETRY = REPO / SHIPPED / "odometry" / "odometry.onnx"
+
+
+class Interrupted(Exception):
+    """Ctrl-C or SIGTERM outside a training leg: the state is saved and the run stops."""
+
+
+def plan() -> tuple[list[TrainStep], list[EvalStep]]:
+    train = list(training_steps())
+    return train, list(eval_steps(tuple(train)))
+
+
+def step_names() -> list[str]:
+    train, evals = plan()
+    return [s.name for s in train] + [s.name for s in evals]
+
+
+def needs(step: TrainStep | EvalStep) -> tuple[str, ...]:
+    if isinstance(step, EvalStep):
+        return step.needs
+    return () if step.source.startswith("shipped:") else (step.source,)
+
+
+def source_checkpoint(state: State, step: TrainStep) -> Path:
+    if step.source.startswith("shipped:"):
+        return REPO / SHIPPED / step.source.split(":", 1)[1] / "checkpoint.pt"
+    return state.path(state.steps[step.source].best)
+
+
+def next_step(state: State, only: tuple[str, ...]) -> TrainStep | EvalStep | None:
+    """The first step (in the declared order) that is not done and whose inputs are, among `only` and
+    what they need (everything when `only` is empty)."""
+    train, evals = plan()
+    steps = {s.name: s for s in [*train, *evals]}
+    wanted = set(only or steps)
+    frontier = list(wanted)
+    while frontier:
+        for name in needs(steps[frontier.pop()]):
+            if name not in wanted:
+                wanted.add(name)
+                frontier.append(name)
+    for step in steps.values():
+        if step.name in wanted and state.steps[step.name].status != "done" and all(
+                state.steps[n].status == "done" for n in needs(step)):
+            return step
+    return None
+
+
+def budget_of(state: State, step: TrainStep) -> float:
+    preset = PRESETS[state.preset]
+    return float(state.options.get("budgets", {}).get(step.name, preset.budgets.get(step.name,
+                                                                                    preset.default_budget)))
+
+
+def gate_of(state: State, step: TrainStep):
+    if step.gate is None:
+        return None
+    threshold = state.options.get("gates", {}).get(step.name)
+    return step.gate if threshold is None else type(step.gate)(step.gate.metric, float(threshold), step.gate.protocol,
+                                                                   "set by --gate")
+
+
+# --- training legs --------------------------------------------------------------------------------
+
+
+def leg_argv(state: State, step: TrainStep, preset: Preset, number: int) -> list[str]:
+    """The options of a leg, before its iterations and budget: the first starts the step from its
+    source, the others resume its last leg."""
+    legs = state.steps[step.name].legs
+    where = ["--runner.log-dir", str(state.path(step.name)), "--runner.run-name", f"leg-{number:03d}",
+             "--runner.keep", "1", "--device", state.options.get("device", "auto")]
+    if legs:
+        return ["--stage", step.stage, "--resume", str(state.path(legs[-1].run) / "checkpoint.pt"), *where]
+    flag = "--teacher" if step.taught else "--init"
+    return [*preset.learn, "--stage", step.stage, flag, str(source_checkpoint(state, step)), *step.overrides, *where]
+
+
+def forget_lost_legs(state: State, step: TrainStep) -> None:
+    """A leg the last run did not finish recording (killed): keep it if it saved a checkpoint."""
+    legs = state.steps[step.name].legs
+    if legs and legs[-1].stop == "started":
+        checkpoint = state.path(legs[-1].run) / "checkpoint.pt"
+        if checkpoint.is_file():
+            ckpt = load_checkpoint(checkpoint)
+            legs[-1].iteration, legs[-1].env_steps, legs[-1].stop = ckpt["iteration"], ckpt["env_steps"], "killed"
+        else:
+            legs.pop()
+        state.save()
+
+
+def train_leg(state: State, step: TrainStep, minutes_left: float, clock: Callable[[], float]) -> str:
+    """One leg of `step`; returns its runner's stop reason."""
+    from warpkick.learn.__main__ import parse_config
+    from warpkick.learn.runner import Runner
+
+    preset = PRESETS[state.preset]
+    forget_lost_legs(state, step)
+    s = state.steps[step.name]
+    number = len(s.legs) + 1
+    while state.path(f"{step.name}/leg-{number:03d}").exists():  # a folder a killed leg left without a checkpoint
+        number += 1
+    argv = leg_argv(state, step, preset, number)
+    cfg = parse_config(argv)
+    per_iteration = cfg.sim.nworld * cfg.runner.steps_per_env
+    start = load_checkpoint(argv[argv.index("--resume") + 1])["iteration"] if "--resume" in argv else 0
+    target = max(start + 1, math.ceil(budget_of(state, step) / per_iteration))
+    if preset.leg_iterations:
+        argv += ["--iterations", str(min(target, start + preset.leg_iterations))]
+    else:
+        argv += ["--iterations", str(target), "--max-minutes", f"{max(minutes_left - preset.reserve_minutes, 0.1):.2f}"]
+    cfg = parse_config(argv)
+    leg = Leg(run=f"{step.name}/leg-{number:03d}", argv=argv, start_iteration=start)
+    s.legs.append(leg)
+    s.status = "running"
+    state.save()
+    t0 = clock()
+    runner = Runner(cfg)
+    runner.learn()
+    leg.iteration, leg.env_steps, leg.stop = runner.iteration, runner.env_steps, runner.stop_reason
+    leg.minutes, leg.device = (clock() - t0) / 60.0, hardware_name(str(runner.device))
+    s.minutes += leg.minutes
+    s.device = leg.device
+    state.save()
+    return runner.stop_reason
+
+
+def evaluate(argv: list[str]) -> dict:
+    """`python -m warpkick.eval ARGV`; its metrics.json (the first checkpoint's)."""
+    from warpkick.eval.__main__ import main as eval_main
+
+    if eval_main(argv) != 0:
+        raise PipelineError(f"the evaluation failed: python -m warpkick.eval {' '.join(argv)}")
+    out = Path(argv[argv.index("--out") + 1])
+    return json.loads((out / "metrics.json").read_text())
+
+
+def eval_size(protocol: str, size) -> list[str]:
+    if protocol == "grid":
+        return ["--protocol", "grid", "--grid-step", f"{size.grid_step:g}", "--trials", str(size.trials),
+                "--episode-s", f"{size.episode_s:g}"]
+    return ["--protocol", protocol, "--trials", str(size.trials), "--episode-s", f"{size.episode_s:g}"]
+
+
+def gate_due(state: State, step: TrainStep) -> bool:
+    """The last leg ended (its iterations, the time budget, or the step's budget reached) unchecked."""
+    legs = state.steps[step.name].legs
+    return bool(legs) and not legs[-1].checked and (legs[-1].stop in ("iterations", "budget")
+                                                    or legs[-1].env_steps >= budget_of(state, step))
+
+
+def check_gate(state: State, step: TrainStep, clock: Callable[[], float]) -> None:
+    """After a leg: the gate on its checkpoint; the step is done when it holds or its budget is spent."""
+    s, preset, gate = state.steps[step.name], PRESETS[state.preset], gate_of(state, step)
+    t0 = clock()
+    leg = s.legs[-1]
+    checkpoint = state.path(leg.run) / "checkpoint.pt"
+    spent = leg.env_steps >= budget_of(state, step)
+    if gate is not None:
+        out = state.path(f"{step.name}/gate-{len(s.legs):03d}")
+        noisy = ["--noisy-perception"] if stages.stage(step.stage).noisy_perception else []
+        size = preset.chase_eval if gate.protocol == "chase" else preset.gate_eval
+        metrics = evaluate(["--checkpoint", str(checkpoint), *eval_size(gate.protocol, size), *noisy, "--seed", "0",
+                            "--device", state.options.get("device", "auto"), "--out", str(out)])
+        s.gates.append(GateResult(len(s.legs), gate.metric, float(metrics["overall"][gate.metric]), gate.at_least,
+                                  state.relative(out)))
+        best = max(s.gates, key=lambda g: g.value)
+        s.best = state.relative(state.path(s.legs[best.leg - 1].run) / "checkpoint.pt")
+        if s.gates[-1].passed:
+            s.status, s.outcome = "done", "gate met"
+        s.minutes += (clock() - t0) / 60.0
+    else:
+        s.best = state.relative(checkpoint)
+    if s.status != "done" and spent:
+        s.status, s.outcome = "done", "budget spent" + (" (gate not met)" if gate is not None else "")
+    leg.checked = True
+    state.save()
+
+
+# --- evaluations after training -------------------------------------------------------------------
+
+
+def best(state: State, name: str) -> str:
+    return str(state.path(state.steps[name].best))
+
+
+def run_ablation(state: State, step: EvalStep) -> list[str]:
+    from warpkick.eval.ablation import ROWS
+    from warpkick.eval.ablation import main as ablation_main
+
+    train = {s.name: s for s in training_steps()}
+    argv = []
+    for row in ROWS:
+        name = next(n for n in step.needs if train[n].stage == row.stage and train[n].cost_coefficient == row.cost_coefficient)
+        argv += [f"--{row.option.replace('_', '-')}", best(state, name)]
+    size = PRESETS[state.preset].final_eval
+    out = state.path(step.name)
+    argv += ["--trials", str(size.trials), "--grid-step", f"{size.grid_step:g}", "--episode-s", f"{size.episode_s:g}",
+             "--device", state.options.get("device", "auto"), "--out", str(out), "--overwrite"]
+    if ablation_main(argv) != 0:
+        raise PipelineError(f"the ablation failed: python -m warpkick.eval.ablation {' '.join(argv)}")
+    return [state.relative(out / "ablation.md")]
+
+
+def run_compare(state: State, step: EvalStep, protocol: str, compare: str) -> list[str]:
+    """The step's policy beside `compare` on one protocol (students from noisy perception)."""
+    preset = PRESETS[state.preset]
+    size = preset.chase_eval if protocol == "chase" else preset.final_eval
+    out = state.path(step.name)
+    argv = ["--checkpoint", best(state, step.needs[0]), "--compare", compare,
+            *(eval_size(protocol, size) if protocol != "real" else ["--protocol", "real", "--episode-s",
+                                                                   f"{size.episode_s:g}"]),
+            "--noisy-perception", "--seed", "0", "--device", state.options.get("device", "auto"), "--out", str(out)]
+    evaluate(argv)
+    return [state.relative(out / "summary.md")]
+
+
+def run_deploy(state: State, step: EvalStep, protocols: tuple[str, ...]) -> list[str]:
+    """The step's policy exported and run by the deploy runtime in C MuJoCo, with the perception
+    transform and the learned odometry in the loop."""
+    from warpkick.deploy.__main__ import main as deploy_main
+    from warpkick.learn.policy import main as export_main
+
+    export = state.path(f"{step.name}/export")
+    if export_main(["export", "--checkpoint", best(state, step.needs[0]), "--out", str(export), "--overwrite"]) != 0:
+        raise PipelineError(f"exporting {best(state, step.needs[0])} failed")
+    outputs = []
+    for protocol in protocols:
+        out = state.path(f"{step.name}/sim2sim-{protocol}")
+        preset = PRESETS[state.preset]
+        argv = ["sim", "--policy", str(export / "policy.onnx"), "--protocol", protocol, "--odometry", str(ODOMETRY),
+                "--trials", str(preset.deploy_trials), "--episode-s", f"{preset.deploy_episode_s:g}", "--out", str(out),
+                "--overwrite"]
+        if deploy_main(argv) != 0:
+            raise PipelineError(f"the deploy run failed: python -m warpkick.deploy {' '.join(argv)}")
+        outputs.append(state.relative(out / "summary.md"))
+    return outputs
+
+
+def run_eval_step(state: State, step: EvalStep, clock: Callable[[], float]) -> None:
+    s = state.steps[step.name]
+    s.status = "running"
+    state.save()
+    t0 = clock()
+    train = {t.name: t for t in training_steps()}
+    if step.kind == "ablation":
+        s.outputs = run_ablation(state, step)
+    elif step.kind == "real":
+        s.outputs = run_compare(state, step, "real", best(state, step.needs[1]))
+    elif step.kind == "chase":
+        s.outputs = run_compare(state, step, "chase", str(source_checkpoint(state, train[step.needs[0]])))
+    elif step.kind == "deploy-real":
+        s.outputs = run_deploy(state, step, ("real",))
+    else:
+        s.outputs = run_deploy(state, step, ("chase", "real"))
+    s.minutes, s.status, s.outcome = (clock() - t0) / 60.0, "done", "evaluated"
+    state.save()
+
+
+# --- the run --------------------------------------------------------------------------------------
+
+
+def run_gate_first(state: State, step: TrainStep) -> bool:
+    """A leg the last run trained but stopped before gating (an interrupted evaluation)."""
+    forget_lost_legs(state, step)
+    return gate_due(state, step)
+
+
+@contextlib.contextmanager
+def stop_on_signals():
+    """SIGTERM outside a training leg raises `Interrupted` (a leg's runner has its own handler)."""
+    def stop(signum, frame):
+        raise Interrupted(signal.Signals(signum).name)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run(root: Path, budget_minutes: float, only: tuple[str, ...] = (), clock: Callable[[], float] = time.time,
+        say: Callable[[str], None] = print) -> str:
+    """Do the next work within `budget_minutes`; returns why it stopped: 'complete', 'budget', 'signal'."""
+    state = State.load(root)
+    unknown = sorted(set(only) - set(state.steps))
+    if unknown:
+        raise PipelineError(f"unknown steps {unknown}; the pipeline's steps: {', '.join(state.steps)}")
+    deadline = clock() + budget_minutes * 60.0
+    train = {s.name: s for s in training_steps()}
+    with stop_on_signals():
+        try:
+            while True:
+                step = next_step(state, only)
+                if step is None:
+                    say(f"[pipeline] {'the chosen steps are' if only else 'every step is'} done")
+                    return "complete"
+                minutes_left = (deadline - clock()) / 60.0
+                if minutes_left <= PRESETS[state.preset].reserve_minutes and not PRESETS[state.preset].leg_iterations:
+                    say(f"[pipeline] {minutes_left:.1f} min of the budget left: stopping before {step.name}")
+                    return "budget"
+                if minutes_left <= 0:
+                    return "budget"
+                if step.name in train and run_gate_first(state, train[step.name]):
+                    say(f"[pipeline] {step.name}: the gate of leg {len(state.steps[step.name].legs)}")
+                    check_gate(state, train[step.name], clock)
+                elif step.name in train:
+                    say(f"[pipeline] {step.name}: leg {len(state.steps[step.name].legs) + 1}, {minutes_left:.1f} min left")
+                    if train_leg(state, train[step.name], minutes_left, clock) == "signal":
+                        say(f"[pipeline] stopped during {step.name}; continue with: python -m warpkick.pipeline run "
+                            f"--state {root}")
+                        return "signal"
+                    check_gate(state, train[step.name], clock)
+                else:
+                    say(f"[pipeline] {step.name}")
+                    run_eval_step(state, step, clock)
+        except (KeyboardInterrupt, Interrupted) as e:
+            state.save()
+            say(f"[pipeline] stopped ({e or 'Ctrl-C'}); continue with: python -m warpkick.pipeline run --state {root}")
+            return "signal"

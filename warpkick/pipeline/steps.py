@@ -1,0 +1,181 @@
+"""The paper's pipeline as data: its training steps read from the stage registry, its gates, budgets and
+the evaluations after them, and the presets that size it for a GPU, a CPU or a test.
+
+Training steps (`training_steps`) follow the registry (`warpkick.stages`): the stage without a warm
+start or teacher is the shipped root (`checkpoints/<stage>/`); every other stage trains from the step
+of the stage it reads, its `init_from` or, for a taught stage, each of its teachers (the kick teacher's
+student is the main line, the shipped root's a side branch); a stage with ablation methods
+(`eval.ablation.ROWS`: N-P3O, PPO-1.0, PPO-1.5 for adapt) trains one step per method. A step trains in
+legs until its gate holds or its budget of env steps is spent. After them: the ablation tables (the
+9 x 9 grid, every policy on the same trials), the real-world protocol, and the final student through
+the deploy runtime; the side branch's student gets its chase evaluation and the deploy runtime too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+from warpkick import stages
+from warpkick.eval.ablation import ROWS
+
+SHIPPED = "checkpoints"
+"""Where the shipped root's checkpoint lives: `checkpoints/<stage>/checkpoint.pt`."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Gate:
+    """A step is done when a quick evaluation of its checkpoint reaches `at_least` in `metric`."""
+
+    metric: str
+    """An overall metric of `warpkick.eval` (success_rate, reach_10s, ...)."""
+    at_least: float
+    protocol: Literal["grid", "chase"]
+    source: str
+    """Where the threshold comes from."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainStep:
+    name: str
+    stage: str
+    source: str
+    """The step whose best checkpoint this one starts from (`--init`) or learns from (`--teacher`), or
+    `shipped:<stage>` for the shipped root."""
+    cost_coefficient: float | None = None
+    """The method of an ablation row (`np3o.cost_coefficient`; None: N-P3O, or a stage without methods)."""
+    gate: Gate | None = None
+    side_branch: bool = False
+
+    @property
+    def taught(self) -> bool:
+        return bool(stages.stage(self.stage).teachers)
+
+    @property
+    def overrides(self) -> tuple[str, ...]:
+        """This step's options beside the preset's."""
+        return () if self.cost_coefficient is None else ("--np3o.cost-coefficient", f"{self.cost_coefficient:g}")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalStep:
+    name: str
+    kind: Literal["ablation", "real", "chase", "deploy-real", "deploy-chase"]
+    needs: tuple[str, ...]
+    """The training steps whose best checkpoints it evaluates (the first is the policy of a deploy step)."""
+    side_branch: bool = False
+
+
+GATES = {
+    "kick": Gate("success_rate", 0.811, "grid", "the paper's kick teacher, 81.1 %"),
+    "distill@kick": Gate("success_rate", 0.523, "grid", "the paper's student before adaptation, 52.3 %"),
+    "distill@chase": Gate("reach_10s", 0.90, "chase", "the chase student's issue: reach within 10 s >= 90 %"),
+    "adapt@np3o": Gate("success_rate", 0.795, "grid", "the paper's student after adaptation, 79.5 %"),
+}
+"""Default gates by stage (a taught stage by its teacher's stage, adapt by method); a step without one
+trains its whole budget (PPO-1.0 / PPO-1.5: measured beside N-P3O, whatever they reach)."""
+
+
+def _method_name(cost_coefficient: float | None) -> str:
+    return "np3o" if cost_coefficient is None else f"ppo-{cost_coefficient:.1f}"
+
+
+def training_steps() -> tuple[TrainStep, ...]:
+    """Every training step, in the order its inputs allow (see the module docstring)."""
+    root = next(name for name, s in stages.STAGES.items() if s.init_from is None and not s.teachers)
+    step_of = {root: f"shipped:{root}"}  # stage -> the main line's step that trains it
+    steps: list[TrainStep] = []
+    for name, stage in stages.STAGES.items():
+        if name == root:
+            continue
+        if stage.teachers:
+            for teacher in reversed(stage.teachers):  # the last teacher (trained here) is the main line
+                main = teacher != root or len(stage.teachers) == 1
+                step = TrainStep(f"{teacher}-student", name, step_of[teacher], gate=GATES.get(f"{name}@{teacher}"),
+                                 side_branch=not main)
+                steps.append(step)
+                if main:
+                    step_of[name] = step.name
+            continue
+        methods = [r.cost_coefficient for r in ROWS if r.stage == name] or [None]
+        for coefficient in methods:
+            method = _method_name(coefficient) if len(methods) > 1 else ""
+            step = TrainStep(f"{name}-{method}" if method else f"{name}-teacher", name, step_of[stage.init_from],
+                             coefficient, GATES.get(f"{name}@{method}" if method else name))
+            steps.append(step)
+            if coefficient is None:
+                step_of[name] = step.name
+    return tuple(steps)
+
+
+def eval_steps(train: tuple[TrainStep, ...]) -> tuple[EvalStep, ...]:
+    """The evaluations after training: the ablation tables and the real-world protocol of the main line,
+    the final student through the deploy runtime, the side branch's chase evaluation and deploy."""
+    by_stage = {}
+    for step in train:
+        if not step.side_branch:
+            by_stage.setdefault(step.stage, []).append(step.name)
+    rows = [step for r in ROWS for step in by_stage.get(r.stage, [])]
+    final = next(s.name for s in train if s.stage == ROWS[0].stage and s.cost_coefficient is None)
+    teacher = next(s.name for s in train if not s.taught and not stages.stage(s.stage).noisy_perception)
+    out = [EvalStep("ablation", "ablation", tuple(dict.fromkeys(rows))),
+           EvalStep("real-world", "real", (final, teacher)),
+           EvalStep("deploy", "deploy-real", (final,))]
+    for step in train:
+        if step.side_branch:
+            out += [EvalStep(f"{step.name}-eval", "chase", (step.name,), side_branch=True),
+                    EvalStep(f"{step.name}-deploy", "deploy-chase", (step.name,), side_branch=True)]
+    return tuple(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalSize:
+    grid_step: float
+    trials: int
+    """Per grid position (grid), or in all (chase)."""
+    episode_s: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    name: str
+    summary: str
+    learn: tuple[str, ...]
+    """Options of every training leg (`python -m warpkick.learn`), before the step's own."""
+    budgets: dict[str, float]
+    """Step -> its budget of env steps (a step not named: `default_budget`)."""
+    default_budget: float
+    gate_eval: EvalSize
+    final_eval: EvalSize
+    chase_eval: EvalSize
+    deploy_trials: int
+    """Chase trials of a deploy step (the real-world protocol's are always 5 x 3)."""
+    deploy_episode_s: float = 0.0
+    """A deploy trial's length [s]; 0: the protocol's (chase 10 s, real 20 s)."""
+    leg_iterations: int = 0
+    """0: a leg trains until the run's time budget (or the step's); > 0: exactly this many iterations (tests)."""
+    reserve_minutes: float = 1.0
+    """Time kept back from a leg for its gate's evaluation."""
+
+
+TEACHER_CONTROL = ("--sim.dt", "0.005", "--sim.substeps", "4", "--control.delay-substeps", "0", "3")
+"""The shipped chase teacher's physics and control (students and adapted students inherit theirs)."""
+
+PRESETS = {
+    "gpu": Preset("gpu", "one GPU: 4096 worlds, the paper's 9 x 9 x 50 grid for the tables", TEACHER_CONTROL,
+                  {"kick-teacher": 600e6, "kick-student": 150e6, "chase-student": 60e6}, 150e6,
+                  gate_eval=EvalSize(1.0, 10, 20.0), final_eval=EvalSize(1.0, 50, 20.0),
+                  chase_eval=EvalSize(1.0, 1024, 10.0), deploy_trials=200, reserve_minutes=0.7),
+    "cpu": Preset("cpu", "a CPU (C MuJoCo): 512 worlds; smaller evaluations, for hours in the background",
+                  ("--nworld", "512", *TEACHER_CONTROL), {"kick-teacher": 300e6, "kick-student": 60e6,
+                                                          "chase-student": 30e6}, 60e6,
+                  gate_eval=EvalSize(2.0, 2, 20.0), final_eval=EvalSize(1.0, 5, 20.0),
+                  chase_eval=EvalSize(1.0, 1024, 10.0), deploy_trials=100, reserve_minutes=2.0),
+    "tiny": Preset("tiny", "the whole pipeline in minutes on a CPU: smoke-sized legs of one iteration, tiny "
+                   "evaluations (a test of the machinery, not of learning)",
+                   ("--smoke", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
+                    "--dagger.buffer-size", "64", "--dagger.mini-batch-size", "16", "--dagger.num-mini-batches", "2",
+                    *TEACHER_CONTROL), {}, 64.0,
+                   gate_eval=EvalSize(8.0, 1, 0.4), final_eval=EvalSize(8.0, 1, 0.4), chase_eval=EvalSize(1.0, 2, 0.4),
+                   deploy_trials=1, deploy_episode_s=0.4, leg_iterations=1, reserve_minutes=0.0),
+}

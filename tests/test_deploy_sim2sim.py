@@ -102,3 +102,13 @@ def test_a_student_runs_with_perception_and_odometry_in_the_loop():
     first_trial = frames[:51, slices["noisy_ball_position"]]
     # ball at x = 2.5, robot at x = 0.5: 2 m ahead, seen through the training noise model
     np.testing.assert_allclose(first_trial[np.any(first_trial != 0, axis=1)].mean(0), [2.0, 0.0], atol=0.15)
+
+
+def test_a_file_that_is_not_an_exported_policy_is_refused_in_one_line(tmp_path, one_thread, capsys):
+    from warpkick.deploy.__main__ import main as deploy_main
+
+    for name, content in (("garbage.onnx", b"not an onnx file"), ("checkpoint.onnx", CHASE.read_bytes())):
+        (tmp_path / name).write_bytes(content)
+        assert deploy_main(["sim", "--policy", str(tmp_path / name), "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"error: {tmp_path / name} is not an exported network") and "\n" not in err

@@ -294,9 +294,15 @@ def save_onnx(module: nn.Module, example: torch.Tensor, input_name: str, output_
 
 
 def onnx_metadata(path: str | Path) -> dict[str, str]:
+    """An ONNX file's metadata properties; an ExportError where the file is not an ONNX model."""
     import onnx
+    from google.protobuf.message import DecodeError
 
-    model = onnx.load(str(path), load_external_data=False)
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except DecodeError as e:
+        raise ExportError(f"{path} is not an exported network: it does not parse as ONNX ({e}); export a policy "
+                          "with `python -m warpkick.learn.policy export --checkpoint CKPT --out DIR`") from e
     return {p.key: p.value for p in model.metadata_props}
 
 

@@ -295,6 +295,23 @@ def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):
         cli_main(["--stage", "dribble"])
 
 
+@pytest.mark.parametrize("stage", ["chase", "kick", "distill", "adapt"])
+def test_help_lists_the_options_of_every_stage_without_a_checkpoint(stage, capsys):
+    with pytest.raises(SystemExit) as exited:
+        cli_main(["--stage", stage, "--device", "cpu", "--help"])
+    out = capsys.readouterr().out
+    assert exited.value.code == 0 and f"(default: {stage})" in out
+    assert all(option in out for option in ("--dagger.teacher", "--runner.init", "--np3o.cost-limit", "--sim.dt"))
+
+
+def test_help_shows_a_given_checkpoints_values_as_defaults(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    save_checkpoint(Path("t.pt"), load_checkpoint(CHECKPOINTS / "chase" / "checkpoint.pt"))
+    with pytest.raises(SystemExit) as exited:
+        cli_main(["--stage", "distill", "--device", "cpu", "--teacher", "t.pt", "--help"])
+    assert exited.value.code == 0 and "(default: t.pt)" in capsys.readouterr().out
+
+
 @pytest.mark.slow
 def test_the_readme_main_job_runs_to_completion(tmp_path, capsys):
     assert cli_main(["--stage", "chase", "--sim.device", "cpu", "--runner.log-dir", str(tmp_path)]) == 0

@@ -2,7 +2,8 @@
 student: `--stage distill --teacher CKPT`, from a chase or kick teacher, and `--stage adapt --init
 STUDENT`).
 
-Every field of `warpkick.config.StageConfig` is an option (`--help` lists them with their docs), e.g.
+Every field of `warpkick.config.StageConfig` is an option (`--help` lists them with their docs, for
+every stage with or without a checkpoint; given `--teacher` or `--init`, with its values as defaults), e.g.
 `--sim.nworld 8192 --runner.max-minutes 20 --task.reward-weights ball_velocity 5.0`; `--init`,
 `--resume`, `--max-minutes`, `--iterations`, `--nworld`, `--device` and `--overwrite` are short for
 `--runner.init`, `--runner.resume`, `--runner.max-minutes`, `--runner.iterations`, `--sim.nworld`,
@@ -76,20 +77,25 @@ def parse_config(argv: list[str]) -> StageConfig:
     from warpkick.sim.core import checked_device
 
     defaults = stage_config(known.stage, checked_device(known.device or "auto"))
+    # --help lists the options with or without the checkpoint that sets their defaults (a new user's first
+    # command has none; given one, the help shows its values)
+    wants_help = bool({"-h", "--help"} & set(argv))
     if stage.teachers and not known.resume:  # a resumed run's config already holds what its teacher set
         from warpkick.learn import teacher
 
-        if not known.teacher:
+        if known.teacher:
+            defaults = teacher.inherit(defaults, known.teacher, load_checkpoint(known.teacher))
+        elif not wants_help:
             raise ValueError(f"--stage {known.stage} learns from a teacher: give --teacher CKPT (a "
                              f"{' or '.join(stage.teachers)} checkpoint)")
-        defaults = teacher.inherit(defaults, known.teacher, load_checkpoint(known.teacher))
     elif stage.algorithm == "np3o" and not known.resume:  # adapt refines a student, with its settings
         from warpkick.learn import student
 
-        if not known.init:
+        if known.init:
+            defaults = student.inherit(defaults, known.init, load_checkpoint(known.init))
+        elif not wants_help:
             raise ValueError(f"--stage {known.stage} refines a distilled student: give --init CKPT (a "
                              f"{' or '.join(stage.warm_starts)} checkpoint)")
-        defaults = student.inherit(defaults, known.init, load_checkpoint(known.init))
     cfg = tyro.cli(StageConfig, default=defaults, args=argv, description=__doc__)
     if cfg.runner.resume:
         cfg.runner.resume = str(resolve(cfg.runner.resume))

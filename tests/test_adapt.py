@@ -20,6 +20,7 @@ from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.learn.checkpoint import load_checkpoint, save_checkpoint
 from warpkick.learn.policy import example_input, load_policy
+from warpkick.learn.student import inherit as inherit_student
 
 
 def run_cost_limit(args: list[str]) -> dict:
@@ -75,6 +76,22 @@ def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings(
     assert NP3O.config_problems(cfg) == []
     cfg.np3o.cost_limit = None
     assert "np3o.cost_limit must be a per-step cost > 0" in NP3O.config_problems(cfg)[0]
+
+
+def test_adapt_takes_the_students_reward_shaping_and_keeps_its_own_layout_and_pushes():
+    taught = stage_config("distill", "cpu")  # a student of a teacher trained with the paper's kick design
+    taught.dagger.teacher_stage = "kick"
+    taught.task.approach, taught.task.ball_velocity_min, taught.task.ball_velocity_window_s = "ball", None, 0.0
+    taught.task.only_positive_rewards, taught.task.approach_gain = True, 1.0
+    taught.task.reward_weights = {"ball_velocity": 5.0}
+    taught.task.ball_push_speed, taught.task.robot_annulus = 0.1, (0.5, 4.0)
+    adapt = stage_config("adapt", "cpu")
+    cfg = inherit_student(adapt, "student.pt", {"stage": "distill", "config": taught.to_dict()})
+    assert (cfg.task.approach, cfg.task.ball_velocity_min, cfg.task.ball_velocity_window_s) == ("ball", None, 0.0)
+    assert cfg.task.only_positive_rewards and cfg.task.approach_gain == 1.0
+    assert cfg.task.reward_weights == {"ball_velocity": 5.0}
+    assert (cfg.task.ball_push_speed, cfg.task.robot_annulus) == (adapt.task.ball_push_speed, adapt.task.robot_annulus)
+    assert cfg.randomization == adapt.randomization
 
 
 def test_discounted_future_returns_stop_at_dones_and_normalize_to_the_unit_interval():

@@ -12,9 +12,10 @@ every stage with or without a checkpoint; given `--teacher` or `--init`, with it
 else the CPU with a small configuration that checks in minutes that everything runs (a smoke run; it
 trains no teacher). `--teacher CKPT` makes the teacher's task, scene, randomization, control and physics
 the run's defaults (`learn.teacher.inherit`); `--stage adapt --init CKPT` refines a distilled student
-with N-P3O under noisy perception and takes its scene, control, physics, perception and network
-(`learn.student.inherit`); `--np3o.cost-coefficient 1.0` (or 1.5) adapts it by PPO with the
-regularization in the reward instead (the paper's PPO-1.0 / PPO-1.5).
+with N-P3O under noisy perception and takes its scene, control, physics, perception and network and its
+teacher's task but for the adapt stage's layout and ball pushes (`learn.student.inherit`);
+`--np3o.cost-coefficient 1.0` (or 1.5) adapts it by PPO with the regularization in the reward instead
+(the paper's PPO-1.0 / PPO-1.5).
 
 `torchrun --nproc-per-node N -m warpkick.learn ...` trains on N GPUs of a host, `sim.nworld` worlds
 each (`warpkick.learn.distributed`); rank 0 prints and writes.

@@ -3,10 +3,14 @@
 `inherit(cfg, path, ckpt)` is what `--stage adapt --init CKPT` does to a run's defaults. The student's
 weights mean something only with the robot, perception and network it was distilled with, so those
 come from its checkpoint: the scene, control (action scale and clip, actuation delay), physics (dt,
-substeps, solver), the perception model, the student network and its frame normalizer, and the reward
-overrides of the task it was taught. The task layout and domain randomization stay the adapt stage's
-(the kick task with smaller perturbations, `config.stage_config`), as the paper adapts under them.
-Options given on the command line still override all of it.
+substeps, solver), the perception model, the student network and its frame normalizer. So does the
+reward it imitated a policy for: the task section its teacher was trained with (the distill run took
+it from the teacher's checkpoint), i.e. the commands, the reward's shaping (approach target,
+ball-velocity floor and credit window, the per-step clip, the terms' parameters) and the weight
+overrides; refining a student under another reward than its teacher's would first unteach it. Where
+the episodes start and how the ball is disturbed (`ADAPT_TASK_FIELDS`) and the domain randomization
+stay the adapt stage's (the kick task with smaller perturbations, `config.stage_config`), as the paper
+adapts under them. Options given on the command line still override all of it.
 """
 
 from __future__ import annotations
@@ -21,12 +25,16 @@ from warpkick.learn.checkpoint import CheckpointError
 from warpkick.learn.resume import saved_config
 from warpkick.learn.teacher import RUN_SIM_FIELDS
 
-INHERITED_SECTIONS = ("scene", "control", "perception", "student")
+INHERITED_SECTIONS = ("scene", "control", "perception", "student", "task")
+ADAPT_TASK_FIELDS = ("episode_length_s", "ball_region_x", "ball_region_y", "robot_annulus", "replace_annulus",
+                     "ball_push_interval_s", "ball_push_speed")
+"""The task fields that stay the adapt stage's: the layout of its episodes and its (smaller) ball pushes."""
 
 
 def inherit(cfg: StageConfig, path: str | Path, ckpt: dict) -> StageConfig:
     """`cfg` with the student's scene, control, physics, perception and network, its frame normalizer's
-    setting, its task's reward overrides and the stage of the teacher it imitated."""
+    setting, its teacher's task but for the adapt stage's layout and ball pushes, and the stage of the
+    teacher it imitated."""
     refined = stages.stage(cfg.stage)
     if ckpt["stage"] not in refined.warm_starts:
         raise CheckpointError(f"{path} is a {ckpt['stage']!r} checkpoint; --stage {cfg.stage} refines a student: give "
@@ -41,6 +49,6 @@ def inherit(cfg: StageConfig, path: str | Path, ckpt: dict) -> StageConfig:
     out.sim = dataclasses.replace(student.sim, **{k: getattr(cfg.sim, k) for k in RUN_SIM_FIELDS})
     out.dagger = dataclasses.replace(cfg.dagger, normalize_observations=student.dagger.normalize_observations,
                                      teacher_stage=student.dagger.teacher_stage)
-    out.task.reward_weights = dict(student.task.reward_weights)
+    out.task = dataclasses.replace(out.task, **{k: copy.deepcopy(getattr(cfg.task, k)) for k in ADAPT_TASK_FIELDS})
     out.runner.init = str(path)
     return out

@@ -7,15 +7,17 @@ import pytest
 import torch
 from torch import nn
 
-from warpkick.config import NP3OConfig, PPOConfig
+from warpkick.config import NP3OConfig, PPOConfig, stage_config
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.np3o import (
     NP3O,
     constraint_penalty,
+    cost_settings,
     cost_surrogate,
     kappa_at,
     normalized_costs,
     objective_and_cost,
+    survival_per_step,
 )
 from warpkick.learn.algorithms.ppo import PPO
 from warpkick.learn.modules import ActorCritic
@@ -81,11 +83,20 @@ def test_the_warm_up_rises_linearly_to_kappa():
     assert kappa_at(0, NP3OConfig(kappa=0.7, kappa_warmup_iterations=0)) == 0.7
 
 
-def test_the_objective_is_the_task_reward_and_the_cost_the_negated_regularization_reward():
+def test_the_objective_takes_survival_and_the_cost_is_the_regularization_penalties():
     task, regularization = torch.tensor([0.3, 0.0]), torch.tensor([0.02 - 0.05, 0.02])  # survival 0.02 included
-    objective, cost = objective_and_cost(task, regularization)
-    torch.testing.assert_close(objective, task)
-    torch.testing.assert_close(cost, torch.tensor([0.03, -0.02]))
+    objective, cost = objective_and_cost(task, regularization, 0.02)
+    torch.testing.assert_close(objective, task + 0.02)
+    torch.testing.assert_close(cost, torch.tensor([0.05, 0.0]))  # a step with no penalty costs nothing
+
+
+def test_survival_is_out_of_the_cost_and_its_weights():
+    cfg = stage_config("adapt", "cpu")
+    assert survival_per_step(cfg) == pytest.approx(1.0 * cfg.sim.control_dt)  # the table's weight, per step
+    weights = cost_settings(cfg)["cost_step_weights"]
+    assert "survival" not in weights and weights and all(w <= 0 for w in weights.values())
+    cfg.task.reward_weights = {"survival": 2.0}
+    assert survival_per_step(cfg) == pytest.approx(2.0 * cfg.sim.control_dt)
 
 
 class ConstantCritic(nn.Module):
@@ -142,6 +153,7 @@ def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalt
         no = torch.zeros(4, dtype=torch.bool)
         algo.process_env_step(EnvStep({}, task + regularization, no, no, task, regularization))
         # r = task - beta * cost = task + beta * regularization: beta = 1 is the kick stage's reward
+        # (without survival here; it would count once, in the objective, whatever beta)
         torch.testing.assert_close(algo.storage["rewards"][0], task + beta * regularization)
         algo.compute_returns({"teacher": torch.randn(4, 4)})
         stats = algo.update()

@@ -293,10 +293,10 @@ class NP3OConfig:
     rate and its KL rule, gamma, lambda, entropy, networks) are `ppo`'s."""
 
     cost_limit: float | None = None
-    """h: the per-step regularization cost (the negated aggregated regularization reward) the constraint
-    allows. The adapt stage's default is 1.5 x the chase gait's per-step cost in its env,
-    measured by `python -m warpkick.eval.cost_limit` into `adapt_cost_limit.json` (paper: 1.5 x the
-    per-step average regularization cost of a walking gait)."""
+    """h: the per-step regularization cost (the regularization penalties; survival, a bonus, counts in
+    the objective: `np3o.objective_and_cost`) the constraint allows. The adapt stage's default is 1.5 x
+    the chase gait's per-step cost in its env, measured by `python -m warpkick.eval.cost_limit` into
+    `adapt_cost_limit.json` (paper: 1.5 x the per-step average regularization cost of a walking gait)."""
     cost_limit_source: str = ""
     """Where `cost_limit` comes from: the measurement's policy and settings (give one with a limit of
     your own)."""

@@ -8,7 +8,7 @@ is a shipped teacher (the chase teacher by default) walking the adapt stage's en
 ("adapt")`: the kick task, its smaller pushes, domain randomization, episodes that end and restart as
 in training) with its own control settings (dt, substeps, action scale and clip, actuation delay),
 for `seconds` from the episode starts of each seed. The cost is N-P3O's (`np3o.objective_and_cost`):
-the negated aggregated regularization reward of the reward table (survival included).
+the regularization penalties of the reward table, survival excluded (it is in N-P3O's objective).
 
 Its actions are sampled from its Gaussian (`--stochastic`, the default), because the constraint is
 met or not by the adapted student's training rollouts, which sample theirs: exploration adds to the
@@ -35,7 +35,7 @@ import tyro
 from warpkick import quiet_warp
 from warpkick.config import COST_LIMIT_RECORD, StageConfig, stage_config
 from warpkick.eval.landscape import driver_policy
-from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost
+from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost, survival_per_step
 from warpkick.learn.checkpoint import current_commit, file_digest
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
@@ -72,13 +72,14 @@ def rollout_costs(cfg: CostLimitConfig, act, env_cfg: StageConfig, seed: int) ->
     torch.manual_seed(seed)
     env = StrikerEnv(env_cfg)
     total = torch.zeros(env.nworld, device=env.torch_device)
+    survival = survival_per_step(env_cfg)
     falls = 0
     obs = env.reset()
     steps = env.steps(cfg.seconds)
     with torch.no_grad():
         for t in range(1, steps + 1):
             obs, _, done, time_out = env.step(act(obs))
-            total += objective_and_cost(env.task_reward, env.regularization_reward)[1]
+            total += objective_and_cost(env.task_reward, env.regularization_reward, survival)[1]
             falls += int((done & ~time_out).sum())
             if t % 250 == 0:
                 print(f"[cost-limit] seed {seed}: step {t}/{steps}", flush=True)
@@ -107,7 +108,7 @@ def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
     settings = {**cost_settings(env_cfg), "control.delay_substeps": list(env_cfg.control.delay_substeps),
                 "worlds": cfg.worlds, "seconds": cfg.seconds, "seeds": list(cfg.seeds), "actions": actions}
     command = "python -m warpkick.eval.cost_limit " + shlex.join(sys.argv[1:] if argv is None else argv)
-    source = (f"{cfg.factor:g} x {gait_cost:.5f}, the per-step cost of {cfg.checkpoint} ({ckpt['stage']}, "
+    source = (f"{cfg.factor:g} x {gait_cost:.5f}, the per-step penalty cost of {cfg.checkpoint} ({ckpt['stage']}, "
               f"{actions} actions) in the adapt env at dt {env_cfg.sim.dt:g} x {env_cfg.sim.substeps}, "
               f"{cfg.worlds} worlds x {cfg.seconds:g} s x seeds {list(cfg.seeds)}: {command}")
     return {"limit": limit, "factor": cfg.factor, "gait_cost_per_step": gait_cost, "source": source,

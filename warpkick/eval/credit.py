@@ -8,8 +8,8 @@ that the cycles go on) from 1.5 m behind the ball facing the goal. With `kick_sp
 scripted kick that sends the ball goalward at that speed (`landscape.scripted_kick`), so that a gait
 without a kick of its own (the chase teacher) still plays kick cycles; 0 leaves the kicks to the
 policy. Per step the kick stage's weighted rewards are recorded: `regularization` (the table's
-regularization group, the negative of N-P3O's cost), and the `head_tracking_ball` and `ball_velocity`
-task terms. Each one's discounted future return
+regularization group: the survival bonus minus N-P3O's cost, the penalties), and the
+`head_tracking_ball` and `ball_velocity` task terms. Each one's discounted future return
 G_t = r_t + gamma (1 - done_t) G_{t+1} (the stage's gamma) is normalized to [0, 1] over the window
 shown; a kick is the first touch after `kick_gap_s` without one. The world with the most kicks is
 kept; the window ends just before its (`cycles` + 1)-th kick.

@@ -27,12 +27,18 @@ compounds 1.0004**iteration); the cost critic's gradient norm is clipped apart f
 that with kappa = 0 the policy takes PPO's step exactly. OmniSafe's and SafePO's P3O are the
 unnormalized original (episode cost against a return limit).
 
-The objective is the task reward alone and the cost the negated aggregated regularization reward, as
-the paper writes them (Table "Reward functions": `survival` is a regularization term, so the cost is
-the other terms' penalty minus the survival bonus). With `cost_coefficient` beta the cost is folded
-into the reward instead, r = task - beta * cost = task + beta * regularization (with beta = 1 the kick
-stage's reward), and kappa is 0: PPO with a fixed regularization coefficient, the paper's PPO-1.0 /
-PPO-1.5 ablations.
+The objective is the task reward plus the survival bonus, the cost the regularization penalties (the
+negated regularization reward without survival). The paper's reward table lists survival (+1) among
+the regularization rewards, but sets h to "1.5 x the per-step average regularization *cost* of a
+walking gait": a margin on what the gait pays in penalties. With survival in the cost, the 1.5 would
+scale penalties minus the bonus (with the shipped gait the penalty budget is then only 1.2 x its
+penalties, and with penalties below the bonus the margin would tighten the limit instead), and
+staying alive would count against the constraint rather than for the objective. So survival, a
+reward for not falling, is moved to the objective; since its r is 1 at every step, its share of the
+env's regularization sum is its step weight (`survival_per_step`). With `cost_coefficient` beta the
+cost is folded into the reward instead, r = objective - beta * cost = task + survival + beta *
+penalties (with beta = 1 the kick stage's reward), and kappa is 0: PPO with a fixed regularization
+coefficient on the penalties, the paper's PPO-1.0 / PPO-1.5 ablations.
 
 In `adapt` the actor is the distilled student (`modules.Student` on its history of noisy frames) and
 the value and cost critics read the privileged state (`StudentActorCritic`). A warm start from a
@@ -76,21 +82,32 @@ if TYPE_CHECKING:
 
 NUM_COSTS = 1
 """Cost channels of the `adapt` stage: the aggregated regularization penalty."""
+SURVIVAL = "survival"
+"""The regularization group's one bonus (r = 1 every step): N-P3O counts it in the objective."""
 
 
-def objective_and_cost(task_reward: torch.Tensor, regularization_reward: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """What N-P3O maximizes (the task reward) and what it constrains (the negated regularization reward),
-    from the env's weighted sums."""
-    return task_reward, -regularization_reward
+def objective_and_cost(task_reward: torch.Tensor, regularization_reward: torch.Tensor,
+                       survival_reward: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """What N-P3O maximizes (the task reward and the survival bonus) and what it constrains (the
+    regularization penalties), from the env's weighted sums and survival's per-step reward."""
+    return task_reward + survival_reward, survival_reward - regularization_reward
+
+
+def _step_weights(cfg: StageConfig) -> dict[str, float]:
+    column = stages.stage(cfg.stage).reward_column
+    weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
+    return {t.name: float(w) for t, w in zip(rewards.REWARD_TABLE, weights) if t.group == "regularization"}
+
+
+def survival_per_step(cfg: StageConfig) -> float:
+    """Survival's share of the env's per-step regularization reward: its step weight w dt (r = 1)."""
+    return _step_weights(cfg)[SURVIVAL]
 
 
 def cost_settings(cfg: StageConfig) -> dict:
-    """What a per-step cost depends on beyond the policy: the control period and the cost's weights."""
-    column = stages.stage(cfg.stage).reward_column
-    weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
+    """What a per-step cost depends on beyond the policy: the control period and the penalties' weights."""
     return {"sim.dt": cfg.sim.dt, "sim.substeps": cfg.sim.substeps,
-            "cost_step_weights": {t.name: float(w) for t, w in zip(rewards.REWARD_TABLE, weights)
-                                  if t.group == "regularization"}}
+            "cost_step_weights": {k: w for k, w in _step_weights(cfg).items() if k != SURVIVAL}}
 
 
 def _describe(settings: dict, keys: list[str]) -> str:
@@ -158,15 +175,17 @@ class UpdateStats:
 class NP3O:
     def __init__(self, policy: nn.Module, cost_critic: nn.Module, cfg: NP3OConfig, ppo: PPOConfig,
                  storage: RolloutStorage, groups: tuple[str, str] = ("teacher", "teacher"),
-                 normalizers: tuple[nn.Module, nn.Module] | None = None):
+                 normalizers: tuple[nn.Module, nn.Module] | None = None, survival_reward: float = 0.0):
         """`policy`: distribution(actor observation), evaluate(critic observation) -> (B,), action_std;
         `cost_critic`: critic observation -> (B, K); `groups`: the actor's and the critics' observation
         groups; `normalizers`: theirs, the actor's frozen, the critics' learning during rollouts (where
-        the groups are the same, the actor's normalizes both)."""
+        the groups are the same, the actor's normalizes both); `survival_reward`: survival's per-step
+        reward, moved from the env's regularization sum to the objective (`objective_and_cost`)."""
         if cfg.cost_coefficient is None and cfg.cost_limit is None:
             raise ValueError("N-P3O needs a cost limit (np3o.cost_limit) or a fixed cost coefficient")
         self.policy, self.cost_critic = policy, cost_critic
         self.cfg, self.ppo, self.storage = cfg, ppo, storage
+        self.survival_reward = survival_reward
         self.actor_group, self.critic_group = groups
         self.normalizers = (nn.Identity(), nn.Identity()) if normalizers is None else normalizers
         self.normalizers[0].eval()
@@ -261,7 +280,8 @@ class NP3O:
             module.to(device)
         shapes = {g: tuple(dims[g]) for g in groups}
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(groups, shapes, num_actions), device)
-        return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer))
+        return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer),
+                   survival_per_step(cfg))
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
@@ -296,7 +316,7 @@ class NP3O:
     @torch.no_grad()
     def process_env_step(self, step: EnvStep) -> None:
         actor_obs, critic_obs, actions, log_prob, mean, std, values, cost_values = self._pending
-        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward)
+        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward, self.survival_reward)
         reward = objective if self.constrained else objective - self.cfg.cost_coefficient * cost
         time_out = step.time_out.float()
         self._cost_sum += cost.sum()

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from warpkick.config import COST_LIMIT_RECORD, measured_cost_limit, stage_config
+from warpkick.config import COST_LIMIT_RECORD, StudentConfig, measured_cost_limit, stage_config
 from warpkick.eval import ablation, credit
 from warpkick.eval.cost_limit import main as cost_limit_main
 from warpkick.eval.metrics import PAPER_TABLES
@@ -42,6 +42,12 @@ def test_the_limit_command_reproduces_its_number_from_its_record(tmp_path):
     second = run_cost_limit(again)
     assert second["limit"] == first["limit"] and second["source"].split(": python")[0] == first["source"].split(
         ": python")[0]
+    # measured at the std a distilled student samples with; the same gait's mean actions cost less
+    assert first["settings"]["action_std"] == StudentConfig().init_noise_std and "survival" not in first["settings"][
+        "cost_step_weights"]
+    mean_actions = run_cost_limit([*args[:-1], str(tmp_path / "c.json"), "--action-std", "0"])
+    assert mean_actions["settings"]["action_std"] == 0 and mean_actions["gait_cost_per_step"] < first[
+        "gait_cost_per_step"]
 
 
 @pytest.mark.slow
@@ -76,6 +82,27 @@ def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings(
     assert NP3O.config_problems(cfg) == []
     cfg.np3o.cost_limit = None
     assert "np3o.cost_limit must be a per-step cost > 0" in NP3O.config_problems(cfg)[0]
+
+
+def test_a_student_sampling_at_another_std_than_the_limit_was_measured_at_is_refused():
+    cfg, measured = stage_config("adapt", "cpu"), measured_cost_limit()["settings"]["action_std"]
+    cfg.runner.init = "student.pt"
+
+    def checkpoint_of(std: torch.Tensor, stage: str = "distill") -> dict:
+        return {"stage": stage, "policy": {"log_std": std.log()}}
+
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(torch.full((23,), measured))) == []
+    (problem,) = NP3O.warm_start_problems(cfg, checkpoint_of(torch.full((23,), 0.096)))
+    assert f"measured with the gait's actions sampled at std {measured:g}" in problem
+    assert "student.pt samples its actions at std 0.096" in problem and "--action-std 0.096" in problem
+    learned = torch.linspace(0.05, 0.2, 23)  # a Gaussian-NLL student's std, one per joint
+    assert "at std 0.05-0.2 over its joints" in NP3O.warm_start_problems(cfg, checkpoint_of(learned))[0]
+    # an adapted student keeps the std it learned; a limit of one's own or no limit checks nothing
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(learned, "adapt")) == []
+    cfg.np3o.cost_limit_source = "mine"
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(learned)) == []
+    cfg.np3o.cost_limit_source, cfg.np3o.cost_coefficient = measured_cost_limit()["source"], 1.0
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(learned)) == []
 
 
 def test_adapt_takes_the_students_reward_shaping_and_keeps_its_own_layout_and_pushes():

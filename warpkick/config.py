@@ -295,8 +295,9 @@ class NP3OConfig:
     cost_limit: float | None = None
     """h: the per-step regularization cost (the regularization penalties; survival, a bonus, counts in
     the objective: `np3o.objective_and_cost`) the constraint allows. The adapt stage's default is 1.5 x
-    the chase gait's per-step cost in its env, measured by `python -m warpkick.eval.cost_limit` into
-    `adapt_cost_limit.json` (paper: 1.5 x the per-step average regularization cost of a walking gait)."""
+    the chase gait's per-step cost in its env at the student's action std, measured by `python -m
+    warpkick.eval.cost_limit` into `adapt_cost_limit.json` (paper: 1.5 x the per-step average
+    regularization cost of a walking gait); a distilled student that samples at another std is refused."""
     cost_limit_source: str = ""
     """Where `cost_limit` comes from: the measurement's policy and settings (give one with a limit of
     your own)."""

@@ -197,6 +197,8 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
     parent = load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
     warm = load(r.init, stage.warm_starts, f"warm-starting {cfg.stage!r}",
                 fresh=algorithms.resolve(stage).fresh_on_warm_start) if r.init else None
+    if warm:
+        algorithms.check_warm_start(cfg, stage, warm)
     if stage.teachers:  # refused here if it does not fit; its algorithm loads it
         teacher.load(cfg, stage, resumed=parent)
     if parent and parent["iteration"] >= r.iterations:

@@ -13,7 +13,8 @@ shapes, which checkpoints record and loads check. A stage names its algorithm (`
 `ppo` trains the teachers, `dagger` the student (distill), `np3o` adapts it (the regularization
 constrained, or folded into the reward at a fixed coefficient for the ablations). A class's
 `fresh_on_warm_start` names the networks a warm start from an earlier stage may lack (they start untrained),
-an optional `config_problems(cfg)` what it cannot train with (`check`: refused before the env is built).
+an optional `config_problems(cfg)` what it cannot train with (`check`: refused before the env is built),
+an optional `warm_start_problems(cfg, ckpt)` what warm-start checkpoint it cannot start from (`check_warm_start`).
 """
 
 from __future__ import annotations
@@ -80,6 +81,14 @@ def resolve(stage: Stage) -> type:
 def check(cfg: StageConfig, stage: Stage) -> None:
     """Refuse, in one ValueError, what the stage's algorithm cannot train with (before the env is built)."""
     problems = getattr(resolve(stage), "config_problems", lambda cfg: [])(cfg)
+    if problems:
+        raise ValueError("; ".join(problems))
+
+
+def check_warm_start(cfg: StageConfig, stage: Stage, ckpt: dict) -> None:
+    """Refuse, in one ValueError, a warm-start checkpoint the stage's algorithm cannot start from (its
+    optional `warm_start_problems(cfg, ckpt)`; the checkpoint's stage and shapes are checked before)."""
+    problems = getattr(resolve(stage), "warm_start_problems", lambda cfg, ckpt: [])(cfg, ckpt)
     if problems:
         raise ValueError("; ".join(problems))
 

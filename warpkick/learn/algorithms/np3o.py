@@ -114,6 +114,15 @@ def _describe(settings: dict, keys: list[str]) -> str:
     return ", ".join(f"{k} {settings[k]}" for k in keys)
 
 
+def _measured_record(cfg: StageConfig) -> dict | None:
+    """The measured limit's record where this run constrains its cost by it, else None."""
+    n = cfg.np3o
+    if n.cost_coefficient is not None or not COST_LIMIT_RECORD.is_file():
+        return None
+    record = measured_cost_limit()
+    return record if n.cost_limit_source == record["source"] else None
+
+
 def kappa_at(update: int, cfg: NP3OConfig) -> float:
     """The penalty coefficient of the `update`-th update (from 0): the linear warm-up, then `kappa`."""
     if cfg.kappa_warmup_iterations == 0:
@@ -251,8 +260,9 @@ class NP3O:
         if not 0 <= n.kappa_initial <= n.kappa or n.kappa_warmup_iterations < 0:
             problems.append(f"np3o needs 0 <= kappa_initial <= kappa and kappa_warmup_iterations >= 0, got "
                             f"{n.kappa_initial}, {n.kappa}, {n.kappa_warmup_iterations}")
-        if COST_LIMIT_RECORD.is_file() and n.cost_limit_source == measured_cost_limit()["source"]:
-            measured, here = measured_cost_limit()["settings"], cost_settings(cfg)
+        record = _measured_record(cfg)
+        if record is not None:
+            measured, here = record["settings"], cost_settings(cfg)
             differ = [k for k in here if here[k] != measured[k]]
             if differ:
                 problems.append(f"np3o.cost_limit {n.cost_limit:.4g} was measured with {_describe(measured, differ)}, "
@@ -260,6 +270,24 @@ class NP3O:
                                 "settings, measure under these (`python -m warpkick.eval.cost_limit`), or give "
                                 "--np3o.cost-limit and --np3o.cost-limit-source")
         return problems
+
+    @staticmethod
+    def warm_start_problems(cfg: StageConfig, ckpt: dict) -> list[str]:
+        """What a warm start cannot be adapted with: a distilled student whose actions are sampled at
+        another std than the measured limit's gait was (exploration noise alone changes the per-step
+        cost). A warm start from `adapt` keeps the std it learned under the limit."""
+        record = _measured_record(cfg)
+        if record is None or ckpt["stage"] != "distill":
+            return []
+        std, measured = ckpt["policy"]["log_std"].exp(), record["settings"]["action_std"]
+        if torch.allclose(std, torch.full_like(std, measured), rtol=1e-3, atol=0.0):
+            return []
+        low, high = std.min().item(), std.max().item()
+        here = f"{low:.4g}" if high - low <= 1e-3 * high else f"{low:.4g}-{high:.4g} over its joints"
+        return [f"np3o.cost_limit {cfg.np3o.cost_limit:.4g} was measured with the gait's actions sampled at std "
+                f"{measured:g} ({COST_LIMIT_RECORD.name}), but {cfg.runner.init} samples its actions at std {here}: "
+                f"measure the limit at its std (`python -m warpkick.eval.cost_limit --action-std "
+                f"{std.mean().item():.4g}`), or give --np3o.cost-limit and --np3o.cost-limit-source"]
 
     fresh_on_warm_start = ("critic", "cost_critic", "critic_normalizer")
     """Networks a warm start may lack (a distilled student has no critics): they start untrained."""

@@ -195,7 +195,7 @@ def test_the_ablation_refuses_a_row_of_the_wrong_stage_or_method(checkpoints, tm
 
 KICK_TEACHER = Path(__file__).resolve().parents[1] / "checkpoints" / "kick-paper" / "checkpoint.pt"
 SMALL = ["--sim.device", "cpu", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
-         "--ppo.num-learning-epochs", "1"]
+         "--ppo.num-learning-epochs", "1", "--np3o.critic-warmup-iterations", "1"]
 
 
 @pytest.fixture(scope="module")
@@ -226,13 +226,19 @@ def test_a_short_adapt_run_of_each_method_writes_and_resumes(student, method, tm
     assert set(first["networks"]) == {"actor", "normalizer", "critic", "cost_critic", "critic_normalizer"}
     row = json.loads((tmp_path / "a" / "metrics.jsonl").read_text().splitlines()[-1])
     assert row["cost/per_step"] == row["cost/per_step"] and ("cost/limit" in row) == (not method)
-    # the student came over unchanged but for one update: the frame normalizer is the distilled one
-    torch.testing.assert_close(first["normalizer"]["mean"], load_checkpoint(student)["normalizer"]["mean"])
+    # the first iteration warmed the critics up: the student is the distilled one, weights and frame normalizer
+    distilled = load_checkpoint(student)
+    assert row["train/critic_warmup"] == 1.0 and "cost/estimate" in row
+    assert (first["np3o_updates"], first["np3o_critic_warmup_left"]) == (0, 0)
+    for name, weights in distilled["policy"].items():
+        torch.testing.assert_close(first["policy"][f"student.{name}"], weights, rtol=0, atol=0)
+    torch.testing.assert_close(first["normalizer"]["mean"], distilled["normalizer"]["mean"])
     assert "python -m warpkick.eval.ablation --" in capsys.readouterr().out
     assert cli_main(["--stage", "adapt", "--resume", str(tmp_path / "a" / "checkpoint.pt"), "--iterations", "2",
                      "--runner.run-name", "b", *common]) == 0
     second = load_checkpoint(tmp_path / "b" / "checkpoint.pt")
-    assert second["iteration"] == 2 and second["np3o_updates"] == 2 and second["config"]["np3o"] == cfg["np3o"]
+    assert second["iteration"] == 2 and second["np3o_updates"] == 1 and second["config"]["np3o"] == cfg["np3o"]
+    assert not torch.equal(second["policy"]["student.mlp.0.weight"], distilled["policy"]["mlp.0.weight"])
     # the adapted student is a policy the evaluation and export read
     policy = load_policy(tmp_path / "b" / "checkpoint.pt")
     assert policy.metadata.stage == "adapt" and policy.metadata.input_shape == (50, policy.metadata.observation_dim)

@@ -20,7 +20,7 @@ from warpkick.learn.algorithms.np3o import (
     survival_per_step,
 )
 from warpkick.learn.algorithms.ppo import PPO
-from warpkick.learn.modules import ActorCritic
+from warpkick.learn.modules import ActorCritic, mlp
 from warpkick.learn.storage import RolloutStorage, gae
 
 CLIP = 0.2
@@ -146,7 +146,7 @@ def test_cost_returns_bootstrap_time_outs_through_the_cost_critic_and_stop_at_fa
 
 def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalty_off():
     for beta in (1.0, 1.5):
-        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta), PPOConfig(num_mini_batches=2))
+        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta, critic_warmup_iterations=0), PPOConfig(num_mini_batches=2))
         assert not algo.constrained
         algo.act({"teacher": torch.randn(4, 4)})
         task, regularization = torch.tensor([0.3, 0.1, 0.0, 0.2]), torch.tensor([-0.03, 0.01, 0.02, -0.1])
@@ -164,7 +164,7 @@ def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalt
 def test_a_satisfied_constraint_leaves_the_policy_step_of_ppo():
     """With the constraint far from active the penalty is zero, and the policy moves exactly as PPO's."""
     ppo_cfg = PPOConfig(num_learning_epochs=2, num_mini_batches=2, schedule="fixed")
-    algo = make_np3o(4, 8, NP3OConfig(cost_limit=1e6), ppo_cfg)
+    algo = make_np3o(4, 8, NP3OConfig(cost_limit=1e6, critic_warmup_iterations=0), ppo_cfg)
     torch.manual_seed(1)
     obs, rewards = torch.randn(5, 8, 4), torch.randn(4, 8)
     ppo = PPO(ActorCritic(4, 4, 2, (8,), (8,), 0.5), ppo_cfg, RolloutStorage(4, 8, PPO.fields("teacher", (4,), 2),
@@ -183,3 +183,40 @@ def test_a_satisfied_constraint_leaves_the_policy_step_of_ppo():
     assert stats.finite
     for (name, a), b in zip(algo.policy.state_dict().items(), ppo.policy.state_dict().values()):
         torch.testing.assert_close(a, b, msg=name)
+
+
+def test_the_critic_warm_up_fits_the_critics_alone_until_the_cost_estimate_meets_the_cost():
+    """An untrained cost critic bootstraps each rollout's cost return with about zero, so the estimate
+    (1 - gamma) J_C starts near half the true per-step cost of 0.05 (the rollout is 16 of a discounted
+    horizon of 10 steps); ten critic-only updates, at the warm-up's rate (1e-3; at the student's 1e-4
+    they would not), bring it to the cost, the actor untouched."""
+    steps, envs, cost = 16, 32, 0.05
+    torch.manual_seed(0)
+    storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2), torch.device("cpu"))
+    algo = NP3O(ActorCritic(4, 4, 2, (16,), (16,), 0.5), mlp(4, (16,), 1),
+                NP3OConfig(cost_limit=1.0, critic_warmup_iterations=10), PPOConfig(gamma=0.9, learning_rate=1e-4),
+                storage)
+    actor = {k: v.clone() for k, v in algo.policy.actor.state_dict().items()}
+    critics = [p.clone() for p in (*algo.policy.critic.parameters(), *algo.cost_critic.parameters())]
+    observations, no, task = torch.Generator().manual_seed(1), torch.zeros(envs, dtype=torch.bool), torch.full((envs,), 0.1)
+
+    def iteration():
+        for _ in range(steps):
+            algo.act({"teacher": torch.randn(envs, 4, generator=observations)})
+            algo.process_env_step(EnvStep({}, task, no, no, task, torch.full((envs,), -cost)))
+        algo.compute_returns({"teacher": torch.randn(envs, 4, generator=observations)})
+        return algo.update()
+
+    warmup = [iteration() for _ in range(10)]
+    assert all(s.critic_warmup and s.kappa == 0.0 and s.kl == 0.0 and s.cost_per_step == pytest.approx(cost)
+               for s in warmup)
+    print("cost estimate over the warm-up:", [round(s.cost_estimate, 4) for s in warmup])
+    assert warmup[0].cost_estimate < 0.6 * cost and warmup[-1].cost_estimate == pytest.approx(cost, rel=0.05)
+    for name, weights in algo.policy.actor.state_dict().items():
+        torch.testing.assert_close(weights, actor[name], rtol=0, atol=0)
+    assert all(not torch.equal(p, q) for p, q in zip(critics, (*algo.policy.critic.parameters(),
+                                                               *algo.cost_critic.parameters())))
+    assert algo.updates == 0 and algo.learning_rate == pytest.approx(1e-4)  # the student's rate, kept for it
+    after = iteration()  # then the student learns, and kappa's warm-up starts
+    assert not after.critic_warmup and after.kappa == NP3OConfig().kappa_initial and algo.updates == 1
+    assert not torch.equal(algo.policy.actor[0].weight, actor["0.weight"])

@@ -314,6 +314,16 @@ class NP3OConfig:
     compounding schedule reaches its cap after about 107)."""
     cost_value_loss_coef: float = 1.0
     cost_critic_hidden: tuple[int, ...] = (512, 256, 128)
+    critic_warmup_iterations: int = 50
+    """Updates at the start of a run from `distill` (whose critics are new) that train the value and cost
+    critics alone on the student's rollouts, the student unchanged and kappa's warm-up not started
+    (counted in runner.iterations): an untrained cost critic bootstraps each 24-step rollout with about
+    zero, so the constraint's cost estimate (1 - gamma) J_C starts far from the cost. Each update moves
+    a critic's output by a few tenths at the warm-up's rate, and the values are tens (1 / (1 - gamma) =
+    100 steps of reward): 50 updates, about 15 s of a GPU. CPU: 5."""
+    critic_warmup_learning_rate: float = 1e-3
+    """Adam's rate during the critic warm-up (the teachers' rate: new critics are fitted as a teacher's
+    are; the student's lower `ppo.learning_rate` and its KL rule take over once the student learns)."""
 
 
 COST_LIMIT_RECORD = Path(__file__).with_name("adapt_cost_limit.json")
@@ -458,6 +468,7 @@ def stage_config(stage: str, device: str = "cuda") -> StageConfig:
         cfg.dagger.mini_batch_size = 512
         cfg.dagger.num_mini_batches = 8
         cfg.dagger.beta_anneal_iterations = 5
+        cfg.np3o.critic_warmup_iterations = 5
     return cfg
 
 

@@ -140,6 +140,15 @@ def adapted_note(cfg: StageConfig, path: Path) -> str:
             "<the kick teacher>)")
 
 
+def cost_summary(row: dict) -> str:
+    """An N-P3O update's cost: measured per step, the constraint's estimate of it, the limit and whether
+    the constraint pushes; and whether the update trained the critics alone."""
+    line = f" | cost {row['cost/per_step']:.4f} est {row['cost/estimate']:.4f}"
+    if "cost/limit" in row:
+        line += f" h {row['cost/limit']:.4f} {'active' if row['cost/active'] else 'inactive'}"
+    return line + (" | critic warm-up" if row["train/critic_warmup"] else "")
+
+
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
     """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
     there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
@@ -487,5 +496,6 @@ class Runner:
                 f"| r/step {row['train/mean_step_reward']:.3f} | {ep} | std {row['policy/action_std']:.2f} "
                 f"lr {row['policy/learning_rate']:.1e}"
                 + (f" | imitation {row['loss/imitation']:.4f} beta {row['dagger/beta']:.2f}" if "dagger/beta" in row
-                   else "") + (f" | {bad} bad world-steps" if bad else "")
+                   else "") + (cost_summary(row) if "cost/per_step" in row else "")
+                + (f" | {bad} bad world-steps" if bad else "")
                 + f" | ETA {format_duration(eta_s)}")

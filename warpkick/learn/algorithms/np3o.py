@@ -42,9 +42,20 @@ coefficient on the penalties, the paper's PPO-1.0 / PPO-1.5 ablations.
 
 In `adapt` the actor is the distilled student (`modules.Student` on its history of noisy frames) and
 the value and cost critics read the privileged state (`StudentActorCritic`). A warm start from a
-`distill` checkpoint takes its student and frame normalizer; the critics start untrained. The frame
-normalizer stays as distillation left it (the student's weights were fitted to those statistics, and
-the perception that feeds it is the same); the critics' normalizer learns during rollouts.
+`distill` checkpoint takes its student and frame normalizer; the critics start untrained, so the
+first `critic_warmup_iterations` updates train them alone on the student's rollouts (the student
+unchanged, kappa's warm-up not started): with 24-step rollouts an untrained cost critic bootstraps
+each rollout's cost return with about zero, so (1 - gamma) J_C counts some 24 of the ~100 steps of the
+discounted horizon (the cost looks a fraction of what it is), while the cost advantages, returns
+minus values of about zero, are all positive (their mean mu in the violation makes the constraint
+look violated by whatever the policy does). (The
+teacher's critic could seed the value critic, but it valued another reward, the cost critic has no
+counterpart, and a distill checkpoint only names its teacher's file.) The logs show the estimate,
+(1 - gamma) J_C, beside the rollout's measured cost per step: they agree where episodes outlast the
+discounted horizon (time-outs bootstrap), while a policy that falls within it is credited with only
+the cost it lived to pay, so its estimate stays below its per-step cost. The frame normalizer stays as
+distillation left it (the student's weights were fitted to those statistics, and the perception that
+feeds it is the same); the critics' normalizer learns during rollouts.
 
 As in `ppo.py`: actions are sampled in rollouts, the learning rate follows the KL rule on the device,
 and an update reads the host once, with a flag that every loss and gradient norm stayed finite.
@@ -164,20 +175,29 @@ class UpdateStats:
     action_std: float
     kappa: float
     cost_per_step: float
-    """The rollout's mean cost per step (channel 0)."""
-    violation: float
-    """(1 - gamma) J_C - h of the rollout (channel 0): > 0 where the constraint is violated."""
+    """The rollout's measured mean cost per step (channel 0)."""
+    cost_estimate: float
+    """(1 - gamma) J_C, the per-step cost the constraint compares with h: J_C the mean cost lambda-return,
+    which bootstraps through the cost critic (channel 0)."""
+    cost_critic: float
+    """(1 - gamma) x the cost critic's mean prediction over the rollout (channel 0)."""
+    active: bool
+    """The constraint pushes: its normalized violation is > 0, so the penalty is not zero at r = 1."""
     limit: float | None
     """h (channel 0); None where the cost is folded into the reward."""
+    critic_warmup: bool
+    """This update trained the critics alone (`np3o.critic_warmup_iterations`)."""
     finite: bool
 
     def logged(self) -> dict[str, float]:
         out = {"loss/surrogate": self.surrogate, "loss/value": self.value, "loss/cost_value": self.cost_value,
                "loss/cost_penalty": self.penalty, "loss/entropy": self.entropy, "policy/kl": self.kl,
                "policy/learning_rate": self.learning_rate, "policy/action_std": self.action_std,
-               "cost/kappa": self.kappa, "cost/per_step": self.cost_per_step}
+               "cost/kappa": self.kappa, "cost/per_step": self.cost_per_step, "cost/estimate": self.cost_estimate,
+               "cost/critic": self.cost_critic, "train/critic_warmup": float(self.critic_warmup)}
         if self.limit is not None:
-            out.update({"cost/limit": self.limit, "cost/violation": self.violation})
+            out.update({"cost/limit": self.limit, "cost/violation": self.cost_estimate - self.limit,
+                        "cost/active": float(self.active)})
         return out
 
 
@@ -201,6 +221,8 @@ class NP3O:
         device = storage.device
         self.limits = torch.full((NUM_COSTS,), 0.0 if cfg.cost_limit is None else cfg.cost_limit, device=device)
         self.updates = 0
+        """Policy updates so far (the kappa warm-up's position); the critic warm-up's are not counted."""
+        self.critic_warmup_left = cfg.critic_warmup_iterations
         self._lr = torch.tensor(ppo.learning_rate, device=device)
         self.optimizer = torch.optim.Adam([*policy.parameters(), *cost_critic.parameters()], lr=self._lr, fused=True)
         self._violation = torch.zeros(NUM_COSTS, device=device)
@@ -250,6 +272,9 @@ class NP3O:
         if not (cfg.runner.init or cfg.runner.resume):
             problems.append(f"stage {cfg.stage!r} refines a distilled student: give --init CKPT (a distill checkpoint) "
                             "or --resume an adapt run")
+        if n.critic_warmup_iterations < 0 or not n.critic_warmup_learning_rate > 0:
+            problems.append(f"np3o.critic_warmup_iterations must be >= 0 and np3o.critic_warmup_learning_rate > 0, "
+                            f"got {n.critic_warmup_iterations} and {n.critic_warmup_learning_rate}")
         if n.cost_coefficient is not None:
             if n.cost_coefficient < 0:
                 problems.append(f"np3o.cost_coefficient must be >= 0, got {n.cost_coefficient}")
@@ -368,60 +393,87 @@ class NP3O:
             storage["cost_advantages"], storage["cost_returns"], self.limits, gamma)
         self._violation = distributed.mean(violation)  # one constraint for every rank, as for the KL
 
+    def _policy_loss(self, batch: dict[str, torch.Tensor], kappa: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """A minibatch's policy loss (clipped surrogate + constraint penalty - entropy) and its logged
+        parts (surrogate, penalty, entropy, KL); the KL rule sets the learning rate."""
+        ppo = self.ppo
+        dist = self.policy.distribution(batch[self.actor_group])
+        log_prob = dist.log_prob(batch["actions"]).sum(-1)
+        entropy = dist.entropy().sum(-1).mean()
+        kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
+        if ppo.schedule == "adaptive":
+            self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), ppo.desired_kl))
+        surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], ppo.clip_param)
+        penalty = constraint_penalty(
+            cost_surrogate(batch["cost_advantages"], log_prob, batch["log_prob"], ppo.clip_param),
+            self._violation, kappa)
+        loss = surrogate + penalty - ppo.entropy_coef * entropy
+        return loss, torch.stack([surrogate, penalty, entropy, kl]).detach()
+
     def update(self) -> UpdateStats:
+        """One N-P3O update; during the critic warm-up one of the critics alone, at their own learning
+        rate and with unclipped value losses (the clip holds a fitted critic near its old values, and new
+        ones are far from the returns); the logged rate is the student's."""
         cfg, ppo = self.cfg, self.ppo
-        kappa = kappa_at(self.updates, cfg) if self.constrained else 0.0
+        warmup = self.critic_warmup_left > 0
+        kappa = kappa_at(self.updates, cfg) if self.constrained and not warmup else 0.0
+        clipped = ppo.use_clipped_value_loss and not warmup
         totals = torch.zeros(6, device=self.storage.device)
         finite = torch.ones((), dtype=torch.bool, device=totals.device)
         n = 0
+        student_rate = self._lr.clone()
+        if warmup:  # the optimizer reads this tensor: the critics' rate now, the student's again after
+            self._lr.fill_(cfg.critic_warmup_learning_rate)
         observed = tuple(dict.fromkeys((self.actor_group, self.critic_group)))
         names = (*observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages", "cost_values",
                  "cost_returns", "cost_advantages")
         for batch in self.storage.minibatches(names, ppo.num_mini_batches, ppo.num_learning_epochs):
-            actor_obs, critic_obs = batch[self.actor_group], batch[self.critic_group]
-            dist = self.policy.distribution(actor_obs)
-            log_prob = dist.log_prob(batch["actions"]).sum(-1)
-            entropy = dist.entropy().sum(-1).mean()
-            kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
-            if ppo.schedule == "adaptive":
-                self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), ppo.desired_kl))
-            surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], ppo.clip_param)
-            penalty = constraint_penalty(
-                cost_surrogate(batch["cost_advantages"], log_prob, batch["log_prob"], ppo.clip_param),
-                self._violation, kappa)
+            critic_obs = batch[self.critic_group]
             v_loss = value_loss(self.policy.evaluate(critic_obs), batch["values"], batch["returns"], ppo.clip_param,
-                                ppo.use_clipped_value_loss)
+                                clipped)
             c_loss = value_loss(self.cost_critic(critic_obs), batch["cost_values"], batch["cost_returns"],
-                                ppo.clip_param, ppo.use_clipped_value_loss)
-            loss = (surrogate + penalty + ppo.value_loss_coef * v_loss + cfg.cost_value_loss_coef * c_loss
-                    - ppo.entropy_coef * entropy)
+                                ppo.clip_param, clipped)
+            loss = ppo.value_loss_coef * v_loss + cfg.cost_value_loss_coef * c_loss
+            policy_parts = torch.zeros(4, device=totals.device)
+            if not warmup:
+                policy_loss, policy_parts = self._policy_loss(batch, kappa)
+                loss = loss + policy_loss
             finite &= gradient_step(self.optimizer, loss, (self.policy, self.cost_critic), ppo.max_grad_norm)
-            totals += torch.stack([surrogate.detach(), v_loss.detach(), c_loss.detach(), penalty.detach(),
-                                   entropy.detach(), kl.detach()])
+            surrogate, penalty, entropy, kl = policy_parts
+            totals += torch.stack([surrogate, v_loss.detach(), c_loss.detach(), penalty, entropy, kl])
             n += 1
-        cost_per_step = self._cost_sum / (self.storage.num_steps * self.storage.num_envs)
+        storage = self.storage
+        per_step = torch.stack([self._cost_sum / (storage.num_steps * storage.num_envs),
+                                (1.0 - ppo.gamma) * storage["cost_returns"].flatten(0, 1).mean(0),
+                                (1.0 - ppo.gamma) * storage["cost_values"].flatten(0, 1).mean(0)])[:, 0]
         self._cost_sum.zero_()
-        discounted_per_step = (1.0 - ppo.gamma) * self.storage["cost_returns"].flatten(0, 1).mean(0)
-        self.storage.clear()
-        self.updates += 1
+        storage.clear()
+        if warmup:
+            self._lr.copy_(student_rate)
+            self.critic_warmup_left -= 1
+        else:
+            self.updates += 1
         logged = distributed.mean(torch.cat([totals / n, self._lr.reshape(1),
-                                             self.policy.action_std.detach().mean().reshape(1), cost_per_step[:1],
-                                             (discounted_per_step - self.limits)[:1], finite.reshape(1).float()]))
-        s, v, c, p, e, k, lr, std, cost, violation, ok = logged.tolist()  # the update's one host read
+                                             self.policy.action_std.detach().mean().reshape(1), per_step,
+                                             (self._violation[:1] > 0).float(), finite.reshape(1).float()]))
+        s, v, c, p, e, k, lr, std, cost, estimate, critic, active, ok = logged.tolist()  # the update's one host read
         limit = self.cfg.cost_limit if self.constrained else None
-        return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, violation, limit, finite=ok == 1.0)
+        return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, estimate, critic, active == 1.0, limit, warmup,
+                           finite=ok == 1.0)
 
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "cost_critic": self.cost_critic.state_dict(),
                 "normalizer": self.normalizers[0].state_dict(), "critic_normalizer": self.normalizers[1].state_dict(),
                 "optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate,
-                "np3o_updates": self.updates}
+                "np3o_updates": self.updates, "np3o_critic_warmup_left": self.critic_warmup_left}
 
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
         """A checkpoint's networks; with `warm_start` False (a resumed run) also the optimizer and the
-        warm-up's position. A warm start from `distill` takes its student and frame normalizer, at the
-        configured learning rate (the critics are new); one from `adapt` everything but the optimizer,
-        and keeps the learning rate it reached (as PPO's)."""
+        kappa warm-up's position. A warm start from `distill` takes its student and frame normalizer, at
+        the configured learning rate (the critics are new: the critic warm-up trains them first); one
+        from `adapt` everything but the optimizer (with its critics, the rest of their warm-up, none
+        once done; a checkpoint from before the warm-up has trained critics), and keeps the learning
+        rate it reached (as PPO's)."""
         self.normalizers[0].load_state_dict(state["normalizer"])
         if state["stage"] == "distill":
             self.policy.student.load_state_dict(state["policy"])
@@ -429,6 +481,7 @@ class NP3O:
         self.policy.load_state_dict(state["policy"])
         self.cost_critic.load_state_dict(state["cost_critic"])
         self.normalizers[1].load_state_dict(state["critic_normalizer"])
+        self.critic_warmup_left = state.get("np3o_critic_warmup_left", 0)
         if not warm_start:
             self.optimizer.load_state_dict(state["optimizer"])
             self.updates = state["np3o_updates"]

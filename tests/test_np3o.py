@@ -185,6 +185,45 @@ def test_a_satisfied_constraint_leaves_the_policy_step_of_ppo():
         torch.testing.assert_close(a, b, msg=name)
 
 
+def toy_learners(limit: float | None, steps: int, envs: int) -> NP3O | PPO:
+    """N-P3O with the constraint at `limit`, its penalty at full strength from the first update, or
+    (None) unconstrained PPO; the same actor in each."""
+    ppo_cfg = PPOConfig(schedule="fixed", gamma=0.9, lam=0.9)
+    torch.manual_seed(0)
+    policy = ActorCritic(4, 4, 2, (16,), (16,), 0.5)
+    if limit is None:
+        return PPO(policy, ppo_cfg, RolloutStorage(steps, envs, PPO.fields("teacher", (4,), 2), torch.device("cpu")))
+    storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2), torch.device("cpu"))
+    cfg = NP3OConfig(cost_limit=limit, kappa=1.0, kappa_initial=1.0, kappa_warmup_iterations=0, critic_warmup_iterations=0)
+    return NP3O(policy, mlp(4, (16,), 1), cfg, ppo_cfg, storage)
+
+
+def first_action_drop(learner: NP3O | PPO, updates: int, steps: int, envs: int) -> float:
+    """How far `updates` updates lower the mean of action 0, whose every step costs 1 + a_0; the task
+    reward is zero."""
+    probe = torch.randn(256, 4, generator=torch.Generator().manual_seed(5))
+    before = learner.policy.act_inference(probe)[:, 0].mean().item()
+    observations, no, zero = torch.Generator().manual_seed(7), torch.zeros(envs, dtype=torch.bool), torch.zeros(envs)
+    torch.manual_seed(11)
+    for _ in range(updates):
+        for _ in range(steps):
+            actions = learner.act({"teacher": torch.randn(envs, 4, generator=observations)})
+            learner.process_env_step(EnvStep({}, zero, no, no, zero, -(1.0 + actions[:, 0])))
+        learner.compute_returns({"teacher": torch.randn(envs, 4, generator=observations)})
+        assert learner.update().finite
+    return before - learner.policy.act_inference(probe)[:, 0].mean().item()
+
+
+def test_an_active_constraint_lowers_the_costly_action_and_ppo_does_not():
+    """The cost ~1 a step is far over h = 0.1: three N-P3O updates move the costly action's mean down by
+    several times what PPO's updates move it (PPO sees zero reward; only its critic's noise moves it)."""
+    steps, envs = 16, 64
+    constrained = first_action_drop(toy_learners(0.1, steps, envs), 3, steps, envs)
+    unconstrained = first_action_drop(toy_learners(None, steps, envs), 3, steps, envs)
+    print(f"action 0's mean fell by {constrained:.3f} under N-P3O, by {unconstrained:.3f} under PPO")
+    assert constrained > 0.15 and constrained > unconstrained + 0.15
+
+
 def test_the_critic_warm_up_fits_the_critics_alone_until_the_cost_estimate_meets_the_cost():
     """An untrained cost critic bootstraps each rollout's cost return with about zero, so the estimate
     (1 - gamma) J_C starts near half the true per-step cost of 0.05 (the rollout is 16 of a discounted

@@ -12,15 +12,18 @@ import numpy as np
 import pytest
 import torch
 
-from warpkick.config import COST_LIMIT_RECORD, StudentConfig, measured_cost_limit, stage_config
+from warpkick.config import COST_LIMIT_RECORD, measured_cost_limit, stage_config
 from warpkick.eval import ablation, credit
 from warpkick.eval.cost_limit import main as cost_limit_main
 from warpkick.eval.metrics import PAPER_TABLES
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.learn.checkpoint import load_checkpoint, save_checkpoint
-from warpkick.learn.policy import example_input, load_policy
+from warpkick.learn.policy import action_std, example_input, load_policy
 from warpkick.learn.student import inherit as inherit_student
+
+CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
+CHASE, KICK_TEACHER = CHECKPOINTS / "chase" / "checkpoint.pt", CHECKPOINTS / "kick-paper" / "checkpoint.pt"
 
 
 def run_cost_limit(args: list[str]) -> dict:
@@ -42,11 +45,15 @@ def test_the_limit_command_reproduces_its_number_from_its_record(tmp_path):
     second = run_cost_limit(again)
     assert second["limit"] == first["limit"] and second["source"].split(": python")[0] == first["source"].split(
         ": python")[0]
-    # measured at the std a distilled student samples with; the same gait's mean actions cost less
-    assert first["settings"]["action_std"] == StudentConfig().init_noise_std and "survival" not in first["settings"][
-        "cost_step_weights"]
-    mean_actions = run_cost_limit([*args[:-1], str(tmp_path / "c.json"), "--action-std", "0"])
-    assert mean_actions["settings"]["action_std"] == 0 and mean_actions["gait_cost_per_step"] < first[
+    # the gait's actions are noisy as a student's: at the std of a given policy (a student starts with
+    # its teacher's), by default the gait's own; its mean actions cost less
+    assert first["settings"]["action_std"] == pytest.approx(action_std(load_checkpoint(CHASE)).tolist())
+    assert "survival" not in first["settings"]["cost_step_weights"]
+    kick_std = run_cost_limit([*args[:-1], str(tmp_path / "c.json"), "--action-std-of", str(KICK_TEACHER)])
+    assert kick_std["settings"]["action_std"] == pytest.approx(action_std(load_checkpoint(KICK_TEACHER)).tolist())
+    assert kick_std["settings"]["action_std_of"] == str(KICK_TEACHER)
+    mean_actions = run_cost_limit([*args[:-1], str(tmp_path / "d.json"), "--no-stochastic"])
+    assert not any(mean_actions["settings"]["action_std"]) and mean_actions["gait_cost_per_step"] < first[
         "gait_cost_per_step"]
 
 
@@ -85,24 +92,24 @@ def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings(
 
 
 def test_a_student_sampling_at_another_std_than_the_limit_was_measured_at_is_refused():
-    cfg, measured = stage_config("adapt", "cpu"), measured_cost_limit()["settings"]["action_std"]
+    cfg, record = stage_config("adapt", "cpu"), measured_cost_limit()["settings"]
+    measured = torch.tensor(record["action_std"])
     cfg.runner.init = "student.pt"
 
     def checkpoint_of(std: torch.Tensor, stage: str = "distill") -> dict:
-        return {"stage": stage, "policy": {"log_std": std.log()}}
+        return {"stage": stage, "policy": {"log_std": std.log(), "student.log_std": std.log()}}
 
-    assert NP3O.warm_start_problems(cfg, checkpoint_of(torch.full((23,), measured))) == []
-    (problem,) = NP3O.warm_start_problems(cfg, checkpoint_of(torch.full((23,), 0.096)))
-    assert f"measured with the gait's actions sampled at std {measured:g}" in problem
-    assert "student.pt samples its actions at std 0.096" in problem and "--action-std 0.096" in problem
-    learned = torch.linspace(0.05, 0.2, 23)  # a Gaussian-NLL student's std, one per joint
-    assert "at std 0.05-0.2 over its joints" in NP3O.warm_start_problems(cfg, checkpoint_of(learned))[0]
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(measured)) == []
+    (problem,) = NP3O.warm_start_problems(cfg, checkpoint_of(torch.full((23,), 0.135)))
+    assert f"measured with the gait's actions sampled at std {measured.mean():.4g} (per joint" in problem
+    assert f"that of {record['action_std_of']}" in problem
+    assert "student.pt samples its actions at std 0.135:" in problem and "--action-std-of student.pt" in problem
     # an adapted student keeps the std it learned; a limit of one's own or no limit checks nothing
-    assert NP3O.warm_start_problems(cfg, checkpoint_of(learned, "adapt")) == []
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured, "adapt")) == []
     cfg.np3o.cost_limit_source = "mine"
-    assert NP3O.warm_start_problems(cfg, checkpoint_of(learned)) == []
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured)) == []
     cfg.np3o.cost_limit_source, cfg.np3o.cost_coefficient = measured_cost_limit()["source"], 1.0
-    assert NP3O.warm_start_problems(cfg, checkpoint_of(learned)) == []
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured)) == []
 
 
 def test_adapt_takes_the_students_reward_shaping_and_keeps_its_own_layout_and_pushes():
@@ -193,7 +200,6 @@ def test_the_ablation_refuses_a_row_of_the_wrong_stage_or_method(checkpoints, tm
     assert (tmp_path / "out" / "ablation.md").read_text() == "mine"
 
 
-KICK_TEACHER = Path(__file__).resolve().parents[1] / "checkpoints" / "kick-paper" / "checkpoint.pt"
 SMALL = ["--sim.device", "cpu", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
          "--ppo.num-learning-epochs", "1", "--np3o.critic-warmup-iterations", "1"]
 

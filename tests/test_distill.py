@@ -199,6 +199,18 @@ def test_a_teacher_of_the_wrong_stage_shape_or_control_is_refused(tmp_path):
         Runner(parse_config(["--stage", "chase", "--device", "cpu", "--teacher", str(CHASE)]))
 
 
+def test_the_student_starts_with_its_teachers_std_the_one_adapt_samples_at():
+    cfg = parse_config(["--stage", "distill", "--device", "cpu", "--teacher", str(CHASE), "--nworld", "4"])
+    chase_std = load_checkpoint(CHASE)["policy"]["log_std"].exp()
+    dims, cpu = StrikerEnv.observation_shapes, torch.device("cpu")
+    dagger = algorithms.build(cfg, stage("distill"), dims, 23, 4, cpu)
+    torch.testing.assert_close(dagger.student.action_std, chase_std)
+    assert not torch.allclose(chase_std, torch.full((23,), cfg.student.init_noise_std))  # per joint, the teacher's
+    cfg.dagger.copy_teacher_std = False
+    dagger = algorithms.build(cfg, stage("distill"), dims, 23, 4, cpu)
+    torch.testing.assert_close(dagger.student.action_std, torch.full((23,), cfg.student.init_noise_std))
+
+
 def test_teacher_sets_the_runs_task_and_control_and_the_command_line_still_overrides():
     cfg = parse_config(["--stage", "distill", "--device", "cpu", "--teacher", str(CHASE), "--nworld", "8",
                         "--task.episode-length-s", "7"])

@@ -246,8 +246,9 @@ class StudentConfig:
     hidden: tuple[int, ...] = (256, 256, 128)
     """The MLP on [latent, newest normalized frame] (paper: 256-256-128)."""
     init_noise_std: float = 0.135
-    """Std of the student's Gaussian around its mean (as the teachers'): DAgger's student acts with the
-    mean and, with the MSE loss, never changes it; N-P3O samples from it, the Gaussian NLL learns it."""
+    """Std of the student's Gaussian around its mean where distillation does not start it at its teacher's
+    (`dagger.copy_teacher_std`): DAgger's student acts with the mean and, with the MSE loss, never changes
+    it; N-P3O samples from it, the Gaussian NLL learns it."""
 
 
 @dataclasses.dataclass
@@ -279,6 +280,11 @@ class DAggerConfig:
     learning_rate: float = 5e-4
     """Adam's rate, fixed."""
     max_grad_norm: float = 1.0
+    copy_teacher_std: bool = True
+    """Start the student's Gaussian std at its teacher's, per joint, instead of `student.init_noise_std`:
+    the std N-P3O's rollouts sample at in `adapt` (the MSE loss never changes it), so the student explores
+    as its teacher did at the end of its training. At 0.135 on every joint even the chase teacher (its own
+    std 0.05-0.13) falls every 20 s or so and pays 2.4 x its penalties (`adapt_cost_limit.json`'s notes)."""
     loss: Literal["mse", "gaussian_nll"] = "mse"
     """The imitation loss on the teacher's mean action: the mean squared error of the student's mean, or
     the negative log-likelihood of the teacher's action under the student's Gaussian (learns its std too)."""

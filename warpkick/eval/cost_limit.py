@@ -1,7 +1,7 @@
 """The adapt stage's cost limit: h = 1.5 x the per-step regularization cost of the chase gait in its env.
 
     python -m warpkick.eval.cost_limit --checkpoint checkpoints/chase/checkpoint.pt --worlds 64 --seconds 20 \\
-        --seeds 0 1 2
+        --seeds 0 1 2 --action-std-of runs/<student>/checkpoint.pt
 
 The paper sets h to 1.5 x the per-step average regularization cost of a walking gait. Here the gait
 is a shipped teacher (the chase teacher by default) walking the adapt stage's env (`stage_config
@@ -10,13 +10,13 @@ in training) with its own control settings (dt, substeps, action scale and clip,
 for `seconds` from the episode starts of each seed. The cost is N-P3O's (`np3o.objective_and_cost`):
 the regularization penalties of the reward table, survival excluded (it is in N-P3O's objective).
 
-Its mean actions get Gaussian noise of the std the adapted student samples its own with
-(`--action-std`, by default a distilled student's: `student.init_noise_std`, which the MSE loss
-never changes), because the constraint is met or not by the student's training rollouts: exploration
-adds to the action-rate, torque and acceleration terms, and a limit measured at another noise (the
-mean action, or the teacher's own std, about 0.096 for the chase teacher) would be spent on, or
-leave room for, exploration noise alone. The adapt stage refuses a student whose std is not the
-recorded one. `--action-std 0` measures the mean action's cost, for comparison.
+Its mean actions get Gaussian noise (`--stochastic`, the default) of the std, per joint, that the
+adapted student samples its own with (`--action-std-of`: the student's checkpoint, or its teacher's,
+whose std a distilled student starts with and, under the MSE loss, keeps; default: the gait's own),
+because the constraint is met or not by the student's training rollouts: exploration adds to the
+action-rate, torque and acceleration terms, and a limit measured at another noise would be spent on,
+or leave room for, exploration noise alone. The adapt stage refuses a student whose std is not the
+recorded one. `--no-stochastic` measures the mean actions' cost, for comparison.
 
 The record (default: warpkick/adapt_cost_limit.json, which the adapt stage's config reads) holds the
 limit, the gait's cost, its spread over worlds and seeds, the checkpoint and its hash, the settings
@@ -37,10 +37,11 @@ import torch
 import tyro
 
 from warpkick import quiet_warp
-from warpkick.config import COST_LIMIT_RECORD, StageConfig, StudentConfig, stage_config
+from warpkick.config import COST_LIMIT_RECORD, StageConfig, stage_config
 from warpkick.eval.landscape import driver_policy
 from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost, survival_per_step
-from warpkick.learn.checkpoint import current_commit, file_digest, hardware_name
+from warpkick.learn.checkpoint import current_commit, file_digest, hardware_name, load_checkpoint
+from warpkick.learn.policy import action_std
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
@@ -54,9 +55,11 @@ class CostLimitConfig:
     """Rollout per seed [s]; episodes that end (falls, the 20 s time limit) restart as in training."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Env seeds (starts, randomization, pushes, perception) and action-noise seeds, one rollout each."""
-    action_std: float = StudentConfig.init_noise_std
-    """Std of the Gaussian noise on the gait's mean actions: the std the adapted student samples at
-    (a distilled student's, `student.init_noise_std`); 0: the mean actions."""
+    stochastic: bool = True
+    """Add Gaussian noise to the gait's mean actions, as the adapted student's training rollouts sample theirs."""
+    action_std_of: str = ""
+    """The checkpoint whose Gaussian std (per joint) the noise has: the student to adapt, or its teacher
+    (a distilled student starts with its teacher's std); '': the gait's own."""
     factor: float = 1.5
     """h = factor x the gait's per-step cost (paper: 1.5)."""
     device: str = "auto"
@@ -72,8 +75,10 @@ def env_config(cfg: CostLimitConfig, gait: StageConfig, seed: int) -> StageConfi
     return env_cfg
 
 
-def rollout_costs(cfg: CostLimitConfig, mean_action, env_cfg: StageConfig, seed: int) -> tuple[np.ndarray, int]:
-    """Each world's mean cost per step over the rollout, and the number of falls."""
+def rollout_costs(cfg: CostLimitConfig, mean_action, std: torch.Tensor, env_cfg: StageConfig,
+                  seed: int) -> tuple[np.ndarray, int]:
+    """Each world's mean cost per step over the rollout at action noise `std` (per joint), and the number
+    of falls."""
     torch.manual_seed(seed)
     env = StrikerEnv(env_cfg)
     total = torch.zeros(env.nworld, device=env.torch_device)
@@ -84,7 +89,7 @@ def rollout_costs(cfg: CostLimitConfig, mean_action, env_cfg: StageConfig, seed:
     with torch.no_grad():
         for t in range(1, steps + 1):
             mean = mean_action(obs)
-            obs, _, done, time_out = env.step(mean + cfg.action_std * torch.randn_like(mean))
+            obs, _, done, time_out = env.step(mean + std * torch.randn_like(mean))
             total += objective_and_cost(env.task_reward, env.regularization_reward, survival)[1]
             falls += int((done & ~time_out).sum())
             if t % 250 == 0:
@@ -93,30 +98,33 @@ def rollout_costs(cfg: CostLimitConfig, mean_action, env_cfg: StageConfig, seed:
 
 
 def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
-    if cfg.worlds < 1 or not cfg.seconds > 0 or not cfg.seeds or not cfg.factor > 0 or cfg.action_std < 0:
-        raise ValueError("give --worlds >= 1, --seconds > 0, at least one seed, --factor > 0 and --action-std >= 0")
+    if cfg.worlds < 1 or not cfg.seconds > 0 or not cfg.seeds or not cfg.factor > 0:
+        raise ValueError("give --worlds >= 1, --seconds > 0, at least one seed and --factor > 0")
     device = torch.device(resolve_device(cfg.device))
     ckpt, mean_action = driver_policy(cfg.checkpoint, False, device)
+    std_of = (cfg.action_std_of or cfg.checkpoint) if cfg.stochastic else ""
+    std = action_std(load_checkpoint(std_of)) if std_of else torch.zeros_like(ckpt["policy"]["log_std"])
     gait = StageConfig.from_dict(ckpt["config"])
     per_seed, per_world, falls = [], [], 0
     for seed in cfg.seeds:
         env_cfg = env_config(cfg, gait, seed)
         print(f"[cost-limit] seed {seed}: {cfg.worlds} worlds x {cfg.seconds:g} s of {cfg.checkpoint} in the adapt env",
               flush=True)
-        costs, fell = rollout_costs(cfg, mean_action, env_cfg, seed)
+        costs, fell = rollout_costs(cfg, mean_action, std.to(device), env_cfg, seed)
         per_seed.append(float(costs.mean()))
         per_world.append(costs)
         falls += fell
     per_world = np.concatenate(per_world)
     gait_cost = float(per_world.mean())
     limit = cfg.factor * gait_cost
-    settings = {**cost_settings(env_cfg), "action_std": cfg.action_std,
+    settings = {**cost_settings(env_cfg), "action_std": std.tolist(), "action_std_of": std_of,
                 "control.delay_substeps": list(env_cfg.control.delay_substeps), "worlds": cfg.worlds,
                 "seconds": cfg.seconds, "steps_per_seed": env_cfg.sim.steps(cfg.seconds), "seeds": list(cfg.seeds)}
     command = "python -m warpkick.eval.cost_limit " + shlex.join(sys.argv[1:] if argv is None else argv)
+    noise = f"noise at the std of {std_of}, mean {std.mean():.4f}" if std_of else "no noise"
     source = (f"{cfg.factor:g} x {gait_cost:.5f}, the per-step penalty cost of {cfg.checkpoint} ({ckpt['stage']}, mean "
-              f"actions + N(0, {cfg.action_std:g}^2) noise) in the adapt env at dt {env_cfg.sim.dt:g} x "
-              f"{env_cfg.sim.substeps}, {cfg.worlds} worlds x {cfg.seconds:g} s x seeds {list(cfg.seeds)}: {command}")
+              f"actions + {noise}) in the adapt env at dt {env_cfg.sim.dt:g} x {env_cfg.sim.substeps}, {cfg.worlds} "
+              f"worlds x {cfg.seconds:g} s x seeds {list(cfg.seeds)}: {command}")
     return {"limit": limit, "factor": cfg.factor, "gait_cost_per_step": gait_cost, "source": source,
             "spread": {"worlds_std": float(per_world.std()), "worlds_min": float(per_world.min()),
                        "worlds_max": float(per_world.max()), "seeds": per_seed, "seeds_std": float(np.std(per_seed)),
@@ -135,8 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     s = record["spread"]
+    std = np.array(record["settings"]["action_std"])
     print(f"gait cost {record['gait_cost_per_step']:.5f} +- {s['standard_error']:.5f} per step at action std "
-          f"{cfg.action_std:g} (worlds: std {s['worlds_std']:.5f}, {s['worlds_min']:.5f}-{s['worlds_max']:.5f}; seeds: "
+          f"{std.mean():.4f} ({std.min():.4f}-{std.max():.4f}) (worlds: std {s['worlds_std']:.5f}, {s['worlds_min']:.5f}-{s['worlds_max']:.5f}; seeds: "
           f"{', '.join(f'{c:.5f}' for c in s['seeds'])}), {record['falls']} falls -> limit h = {record['limit']:.5f}")
     if cfg.out:
         Path(cfg.out).write_text(json.dumps(record, indent=1) + "\n")

@@ -204,6 +204,12 @@ BUILDERS: dict[str, PolicyKind] = {
 }
 
 
+def action_std(ckpt: dict) -> torch.Tensor:
+    """A checkpoint's Gaussian std per action, from its learned log-std (an adapted student's under
+    `student.`): what its rollouts sample at."""
+    return ckpt["policy"]["student.log_std" if ckpt["stage"] == "adapt" else "log_std"].exp()
+
+
 @dataclasses.dataclass
 class Policy:
     module: nn.Module

@@ -6,8 +6,10 @@ action with probability beta and the student's otherwise (the mixture policy), a
 action labels the state whoever acted. The labelled histories go into an aggregation buffer on the
 device (`storage.AggregationBuffer`: the newest `buffer_size` of them), and each update regresses the
 student's mean onto the labels of minibatches drawn from the whole buffer (MSE, or the Gaussian NLL
-that also learns the student's std). beta anneals linearly from `beta_start` to `beta_end`: at 1 the
-rollout is the teacher's own, at 0 the student drives and the episode statistics are its own.
+that also learns the student's std). The student's std starts at the teacher's, per joint
+(`copy_teacher_std`): it is what `adapt` samples at. beta anneals linearly from `beta_start` to
+`beta_end`: at 1 the rollout is the teacher's own, at 0 the student drives and the episode statistics
+are its own.
 
 The normalizer of student frames learns from each step's newest frame (every frame of a history was
 the newest once) and normalizes every frame of the histories, stored raw: an update normalizes them
@@ -28,7 +30,9 @@ from warpkick.config import DAggerConfig, StageConfig
 from warpkick.learn import distributed
 from warpkick.learn import teacher as teachers
 from warpkick.learn.algorithms.ppo import gradient_step
+from warpkick.learn.checkpoint import load_checkpoint
 from warpkick.learn.modules import EmpiricalNormalization, Student, build_student
+from warpkick.learn.policy import action_std
 from warpkick.learn.storage import AggregationBuffer, RolloutStorage
 from warpkick.sim import t1
 from warpkick.stages import Stage
@@ -130,6 +134,9 @@ class DAgger:
         history_length, frame_dim = dims[group]
         student, normalizer = build_student(cfg, frame_dim, history_length, num_actions)
         teacher = teachers.load(cfg, stage)
+        if cfg.dagger.copy_teacher_std:  # the std adapt's rollouts will sample at (a resumed run loads its own)
+            with torch.no_grad():
+                student.log_std.copy_(action_std(load_checkpoint(cfg.dagger.teacher)).log())
         buffer = AggregationBuffer(cfg.dagger.buffer_size, {"history": dims[group], "labels": (num_actions,)}, device)
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, {
             "student_actions": (num_actions,), "labels": (num_actions,), "teacher_acted": (), "rewards": ()}, device)

@@ -85,6 +85,7 @@ from warpkick.learn.algorithms.ppo import (
     value_loss,
 )
 from warpkick.learn.modules import EmpiricalNormalization, StudentActorCritic, build_student, mlp
+from warpkick.learn.policy import action_std
 from warpkick.learn.storage import RolloutStorage
 from warpkick.stages import Stage
 
@@ -123,6 +124,13 @@ def cost_settings(cfg: StageConfig) -> dict:
 
 def _describe(settings: dict, keys: list[str]) -> str:
     return ", ".join(f"{k} {settings[k]}" for k in keys)
+
+
+def _stds(std: torch.Tensor) -> str:
+    low, high = std.min().item(), std.max().item()
+    if high - low <= 1e-3 * high:
+        return f"std {low:.4g}"
+    return f"std {std.mean().item():.4g} (per joint {low:.4g}-{high:.4g})"
 
 
 def _measured_record(cfg: StageConfig) -> dict | None:
@@ -304,15 +312,15 @@ class NP3O:
         record = _measured_record(cfg)
         if record is None or ckpt["stage"] != "distill":
             return []
-        std, measured = ckpt["policy"]["log_std"].exp(), record["settings"]["action_std"]
-        if torch.allclose(std, torch.full_like(std, measured), rtol=1e-3, atol=0.0):
+        std = action_std(ckpt)
+        measured = torch.tensor(record["settings"]["action_std"], dtype=std.dtype)
+        if measured.shape == std.shape and torch.allclose(std, measured, rtol=1e-3, atol=0.0):
             return []
-        low, high = std.min().item(), std.max().item()
-        here = f"{low:.4g}" if high - low <= 1e-3 * high else f"{low:.4g}-{high:.4g} over its joints"
-        return [f"np3o.cost_limit {cfg.np3o.cost_limit:.4g} was measured with the gait's actions sampled at std "
-                f"{measured:g} ({COST_LIMIT_RECORD.name}), but {cfg.runner.init} samples its actions at std {here}: "
-                f"measure the limit at its std (`python -m warpkick.eval.cost_limit --action-std "
-                f"{std.mean().item():.4g}`), or give --np3o.cost-limit and --np3o.cost-limit-source"]
+        return [f"np3o.cost_limit {cfg.np3o.cost_limit:.4g} was measured with the gait's actions sampled at "
+                f"{_stds(measured)} (that of {record['settings']['action_std_of'] or 'no policy'}; "
+                f"{COST_LIMIT_RECORD.name}), but {cfg.runner.init} samples its actions at {_stds(std)}: measure the "
+                f"limit at its std (`python -m warpkick.eval.cost_limit --action-std-of {cfg.runner.init}`), or give "
+                "--np3o.cost-limit and --np3o.cost-limit-source"]
 
     fresh_on_warm_start = ("critic", "cost_critic", "critic_normalizer")
     """Networks a warm start may lack (a distilled student has no critics): they start untrained."""

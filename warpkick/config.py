@@ -284,7 +284,8 @@ class DAggerConfig:
     """Start the student's Gaussian std at its teacher's, per joint, instead of `student.init_noise_std`:
     the std N-P3O's rollouts sample at in `adapt` (the MSE loss never changes it), so the student explores
     as its teacher did at the end of its training. At 0.135 on every joint even the chase teacher (its own
-    std 0.05-0.13) falls every 20 s or so and pays 2.4 x its penalties (`adapt_cost_limit.json`'s notes)."""
+    std 0.05-0.13) falls about every 20 s in the adapt env and pays 0.082 a step in penalties, against
+    0.029 at the kick teacher's std (python -m warpkick.eval.cost_limit, 64 worlds x 20 s x 3 seeds)."""
     loss: Literal["mse", "gaussian_nll"] = "mse"
     """The imitation loss on the teacher's mean action: the mean squared error of the student's mean, or
     the negative log-likelihood of the teacher's action under the student's Gaussian (learns its std too)."""

@@ -15,12 +15,13 @@ from warpkick.learn.algorithms.np3o import (
     cost_settings,
     cost_surrogate,
     kappa_at,
+    new_cost_critic,
     normalized_costs,
     objective_and_cost,
     survival_per_step,
 )
 from warpkick.learn.algorithms.ppo import PPO
-from warpkick.learn.modules import ActorCritic, mlp
+from warpkick.learn.modules import ActorCritic
 from warpkick.learn.storage import RolloutStorage, gae
 
 CLIP = 0.2
@@ -100,7 +101,8 @@ def test_survival_is_out_of_the_cost_and_its_weights():
 
 
 class ConstantCritic(nn.Module):
-    """A cost critic that says `value` everywhere (a known bootstrap)."""
+    """A cost critic that says `value` everywhere (a known bootstrap: V_C = value / (1 - gamma), the critic
+    predicting the per-step cost)."""
 
     def __init__(self, value: float):
         super().__init__()
@@ -111,11 +113,12 @@ class ConstantCritic(nn.Module):
 
 
 def make_np3o(steps: int, envs: int, cfg: NP3OConfig, ppo: PPOConfig, cost_value: float = 0.5):
+    """N-P3O on a small actor-critic whose cost critic says V_C = `cost_value` everywhere."""
     torch.manual_seed(0)
     policy = ActorCritic(4, 4, 2, (8,), (8,), 0.5)
     storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2),
                              torch.device("cpu"))
-    return NP3O(policy, ConstantCritic(cost_value), cfg, ppo, storage)
+    return NP3O(policy, ConstantCritic((1.0 - ppo.gamma) * cost_value), cfg, ppo, storage)
 
 
 def test_cost_returns_bootstrap_time_outs_through_the_cost_critic_and_stop_at_falls():
@@ -195,7 +198,7 @@ def toy_learners(limit: float | None, steps: int, envs: int) -> NP3O | PPO:
         return PPO(policy, ppo_cfg, RolloutStorage(steps, envs, PPO.fields("teacher", (4,), 2), torch.device("cpu")))
     storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2), torch.device("cpu"))
     cfg = NP3OConfig(cost_limit=limit, kappa=1.0, kappa_initial=1.0, kappa_warmup_iterations=0, critic_warmup_iterations=0)
-    return NP3O(policy, mlp(4, (16,), 1), cfg, ppo_cfg, storage)
+    return NP3O(policy, new_cost_critic(4, (16,)), cfg, ppo_cfg, storage)
 
 
 def first_action_drop(learner: NP3O | PPO, updates: int, steps: int, envs: int) -> float:
@@ -215,25 +218,25 @@ def first_action_drop(learner: NP3O | PPO, updates: int, steps: int, envs: int) 
 
 
 def test_an_active_constraint_lowers_the_costly_action_and_ppo_does_not():
-    """The cost ~1 a step is far over h = 0.1: three N-P3O updates move the costly action's mean down by
+    """The cost ~1 a step is far over h = 0.1: five N-P3O updates move the costly action's mean down by
     several times what PPO's updates move it (PPO sees zero reward; only its critic's noise moves it)."""
     steps, envs = 16, 64
-    constrained = first_action_drop(toy_learners(0.1, steps, envs), 3, steps, envs)
-    unconstrained = first_action_drop(toy_learners(None, steps, envs), 3, steps, envs)
+    constrained = first_action_drop(toy_learners(0.1, steps, envs), 5, steps, envs)
+    unconstrained = first_action_drop(toy_learners(None, steps, envs), 5, steps, envs)
     print(f"action 0's mean fell by {constrained:.3f} under N-P3O, by {unconstrained:.3f} under PPO")
-    assert constrained > 0.15 and constrained > unconstrained + 0.15
+    assert constrained > 0.2 and constrained > unconstrained + 0.2
 
 
 def test_the_critic_warm_up_fits_the_critics_alone_until_the_cost_estimate_meets_the_cost():
-    """An untrained cost critic bootstraps each rollout's cost return with about zero, so the estimate
-    (1 - gamma) J_C starts near half the true per-step cost of 0.05 (the rollout is 16 of a discounted
-    horizon of 10 steps); ten critic-only updates, at the warm-up's rate (1e-3; at the student's 1e-4
-    they would not), bring it to the cost, the actor untouched."""
+    """A new cost critic bootstraps each rollout's cost return with zero, so the estimate (1 - gamma) J_C
+    starts below half the true per-step cost of 0.05 (lambda-returns over a 16-step rollout, a discounted
+    horizon of 10); six critic-only updates at the warm-up's rate (1e-3; at the student's 1e-4, 0.041)
+    bring it to the cost, the actor untouched."""
     steps, envs, cost = 16, 32, 0.05
     torch.manual_seed(0)
     storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2), torch.device("cpu"))
-    algo = NP3O(ActorCritic(4, 4, 2, (16,), (16,), 0.5), mlp(4, (16,), 1),
-                NP3OConfig(cost_limit=1.0, critic_warmup_iterations=10), PPOConfig(gamma=0.9, learning_rate=1e-4),
+    algo = NP3O(ActorCritic(4, 4, 2, (16,), (16,), 0.5), new_cost_critic(4, (16,)),
+                NP3OConfig(cost_limit=1.0, critic_warmup_iterations=6), PPOConfig(gamma=0.9, learning_rate=1e-4),
                 storage)
     actor = {k: v.clone() for k, v in algo.policy.actor.state_dict().items()}
     critics = [p.clone() for p in (*algo.policy.critic.parameters(), *algo.cost_critic.parameters())]
@@ -246,11 +249,11 @@ def test_the_critic_warm_up_fits_the_critics_alone_until_the_cost_estimate_meets
         algo.compute_returns({"teacher": torch.randn(envs, 4, generator=observations)})
         return algo.update()
 
-    warmup = [iteration() for _ in range(10)]
+    warmup = [iteration() for _ in range(6)]
     assert all(s.critic_warmup and s.kappa == 0.0 and s.kl == 0.0 and s.cost_per_step == pytest.approx(cost)
                for s in warmup)
     print("cost estimate over the warm-up:", [round(s.cost_estimate, 4) for s in warmup])
-    assert warmup[0].cost_estimate < 0.6 * cost and warmup[-1].cost_estimate == pytest.approx(cost, rel=0.05)
+    assert warmup[0].cost_estimate < 0.5 * cost and warmup[-1].cost_estimate == pytest.approx(cost, rel=0.05)
     for name, weights in algo.policy.actor.state_dict().items():
         torch.testing.assert_close(weights, actor[name], rtol=0, atol=0)
     assert all(not torch.equal(p, q) for p, q in zip(critics, (*algo.policy.critic.parameters(),

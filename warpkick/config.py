@@ -324,10 +324,12 @@ class NP3OConfig:
     critic_warmup_iterations: int = 50
     """Updates at the start of a run from `distill` (whose critics are new) that train the value and cost
     critics alone on the student's rollouts, the student unchanged and kappa's warm-up not started
-    (counted in runner.iterations): an untrained cost critic bootstraps each 24-step rollout with about
-    zero, so the constraint's cost estimate (1 - gamma) J_C starts far from the cost. Each update moves
-    a critic's output by a few tenths at the warm-up's rate, and the values are tens (1 / (1 - gamma) =
-    100 steps of reward): 50 updates, about 15 s of a GPU. CPU: 5."""
+    (counted in runner.iterations): a new cost critic bootstraps each 24-step rollout with zero, so the
+    constraint's cost estimate (1 - gamma) J_C starts far below the cost. The cost critic, in per-step
+    units, fits each rollout's lambda-returns in an update, but those carry the bootstrap only 24 steps
+    further into the ~100-step discounted horizon: the estimate closes about a tenth of its remaining
+    gap per rollout. 50 updates, about 15 s of a GPU; CPU: 5 (a smoke run's; 15 for an estimate near
+    convergence)."""
     critic_warmup_learning_rate: float = 1e-3
     """Adam's rate during the critic warm-up (the teachers' rate: new critics are fitted as a teacher's
     are; the student's lower `ppo.learning_rate` and its KL rule take over once the student learns)."""

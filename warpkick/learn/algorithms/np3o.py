@@ -44,11 +44,14 @@ In `adapt` the actor is the distilled student (`modules.Student` on its history 
 the value and cost critics read the privileged state (`StudentActorCritic`). A warm start from a
 `distill` checkpoint takes its student and frame normalizer; the critics start untrained, so the
 first `critic_warmup_iterations` updates train them alone on the student's rollouts (the student
-unchanged, kappa's warm-up not started): with 24-step rollouts an untrained cost critic bootstraps
-each rollout's cost return with about zero, so (1 - gamma) J_C counts some 24 of the ~100 steps of the
-discounted horizon (the cost looks a fraction of what it is), while the cost advantages, returns
-minus values of about zero, are all positive (their mean mu in the violation makes the constraint
-look violated by whatever the policy does). (The
+unchanged, kappa's warm-up not started, at `critic_warmup_learning_rate`): with 24-step rollouts a new
+cost critic bootstraps each rollout's cost return with zero, so (1 - gamma) J_C counts some 24 of the
+~100 steps of the discounted horizon (the cost looks a fraction of what it is), while the cost
+advantages, returns minus values of zero, are all positive (their mean mu in the violation makes the
+constraint look violated by whatever the policy does). Unlike the value critic, whose level PPO never
+reads (it normalizes the advantages), the cost critic's level is read, so it predicts (1 - gamma) V_C,
+a per-step cost like h: a new one reaches it in a few updates, where V_C itself, 1 / (1 - gamma) times
+larger, would take hundreds of Adam steps. (The
 teacher's critic could seed the value critic, but it valued another reward, the cost critic has no
 counterpart, and a distill checkpoint only names its teacher's file.) The logs show the estimate,
 (1 - gamma) J_C, beside the rollout's measured cost per step: they agree where episodes outlast the
@@ -140,6 +143,16 @@ def _measured_record(cfg: StageConfig) -> dict | None:
         return None
     record = measured_cost_limit()
     return record if n.cost_limit_source == record["source"] else None
+
+
+def new_cost_critic(critic_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
+    """The cost critic, (B, critic_dim) -> (1 - gamma) V_C (B, K): a per-step cost, whose level the
+    constraint reads (J_C, mu) and which a new critic reaches in a few updates. Its output layer starts
+    at zero: no cost, where a random layer's output would be read as 1 / (1 - gamma) steps of it."""
+    critic = mlp(critic_dim, hidden, NUM_COSTS)
+    nn.init.zeros_(critic[-1].weight)
+    nn.init.zeros_(critic[-1].bias)
+    return critic
 
 
 def kappa_at(update: int, cfg: NP3OConfig) -> float:
@@ -280,6 +293,9 @@ class NP3O:
         if not (cfg.runner.init or cfg.runner.resume):
             problems.append(f"stage {cfg.stage!r} refines a distilled student: give --init CKPT (a distill checkpoint) "
                             "or --resume an adapt run")
+        if not cfg.ppo.gamma < 1:
+            problems.append(f"N-P3O's per-step cost needs ppo.gamma < 1 (the limit is h / (1 - gamma) over the "
+                            f"discounted horizon), got {cfg.ppo.gamma}")
         if n.critic_warmup_iterations < 0 or not n.critic_warmup_learning_rate > 0:
             problems.append(f"np3o.critic_warmup_iterations must be >= 0 and np3o.critic_warmup_learning_rate > 0, "
                             f"got {n.critic_warmup_iterations} and {n.critic_warmup_learning_rate}")
@@ -335,7 +351,7 @@ class NP3O:
         (history_length, frame_dim), (critic_dim,) = dims[groups[0]], dims[groups[1]]
         student, frame_normalizer = build_student(cfg, frame_dim, history_length, num_actions)
         policy = StudentActorCritic(student, critic_dim, cfg.ppo.critic_hidden)
-        cost_critic = mlp(critic_dim, cfg.np3o.cost_critic_hidden, NUM_COSTS)
+        cost_critic = new_cost_critic(critic_dim, cfg.np3o.cost_critic_hidden)
         critic_normalizer = EmpiricalNormalization(critic_dim) if cfg.ppo.normalize_observations else nn.Identity()
         for module in (policy, cost_critic, frame_normalizer, critic_normalizer):
             module.to(device)
@@ -345,6 +361,10 @@ class NP3O:
                    survival_per_step(cfg))
 
     # --- the algorithm interface ---------------------------------------------------------------------
+
+    def _cost_values(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """V_C (B, K), from the cost critic's (1 - gamma) V_C (`new_cost_critic`)."""
+        return self.cost_critic(critic_obs) / (1.0 - self.ppo.gamma)
 
     @property
     def learning_rate(self) -> float:
@@ -371,7 +391,7 @@ class NP3O:
         dist = self.policy.distribution(actor_obs)
         actions = dist.sample()
         self._pending = (actor_obs, critic_obs, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev,
-                         self.policy.evaluate(critic_obs), self.cost_critic(critic_obs))
+                         self.policy.evaluate(critic_obs), self._cost_values(critic_obs))
         return actions
 
     @torch.no_grad()
@@ -395,7 +415,7 @@ class NP3O:
         self.normalizers[1].train()
         storage, gamma, lam = self.storage, self.ppo.gamma, self.ppo.lam
         storage.compute_returns(self.policy.evaluate(critic_obs), gamma, lam, self.ppo.normalize_advantage)
-        storage.compute_returns(self.cost_critic(critic_obs), gamma, lam, False, rewards="costs",
+        storage.compute_returns(self._cost_values(critic_obs), gamma, lam, False, rewards="costs",
                                 values="cost_values", out="cost_")
         storage.data["cost_advantages"], violation = normalized_costs(
             storage["cost_advantages"], storage["cost_returns"], self.limits, gamma)
@@ -439,8 +459,9 @@ class NP3O:
             critic_obs = batch[self.critic_group]
             v_loss = value_loss(self.policy.evaluate(critic_obs), batch["values"], batch["returns"], ppo.clip_param,
                                 clipped)
-            c_loss = value_loss(self.cost_critic(critic_obs), batch["cost_values"], batch["cost_returns"],
-                                ppo.clip_param, clipped)
+            unit = 1.0 - ppo.gamma  # the cost critic's: its loss is in per-step costs, its clip PPO's on V_C
+            c_loss = value_loss(self.cost_critic(critic_obs), unit * batch["cost_values"], unit * batch["cost_returns"],
+                                unit * ppo.clip_param, clipped)
             loss = ppo.value_loss_coef * v_loss + cfg.cost_value_loss_coef * c_loss
             policy_parts = torch.zeros(4, device=totals.device)
             if not warmup:

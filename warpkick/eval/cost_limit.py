@@ -145,8 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     s = record["spread"]
     std = np.array(record["settings"]["action_std"])
     print(f"gait cost {record['gait_cost_per_step']:.5f} +- {s['standard_error']:.5f} per step at action std "
-          f"{std.mean():.4f} ({std.min():.4f}-{std.max():.4f}) (worlds: std {s['worlds_std']:.5f}, {s['worlds_min']:.5f}-{s['worlds_max']:.5f}; seeds: "
-          f"{', '.join(f'{c:.5f}' for c in s['seeds'])}), {record['falls']} falls -> limit h = {record['limit']:.5f}")
+          f"{std.mean():.4f} ({std.min():.4f}-{std.max():.4f}) (worlds: std {s['worlds_std']:.5f}, "
+          f"{s['worlds_min']:.5f}-{s['worlds_max']:.5f}; seeds: {', '.join(f'{c:.5f}' for c in s['seeds'])}), "
+          f"{record['falls']} falls -> limit h = {record['limit']:.5f}")
     if cfg.out:
         Path(cfg.out).write_text(json.dumps(record, indent=1) + "\n")
         print(f"wrote {cfg.out}")

@@ -230,7 +230,7 @@ def test_an_active_constraint_lowers_the_costly_action_and_ppo_does_not():
 def test_the_critic_warm_up_fits_the_critics_alone_until_the_cost_estimate_meets_the_cost():
     """A new cost critic bootstraps each rollout's cost return with zero, so the estimate (1 - gamma) J_C
     starts below half the true per-step cost of 0.05 (lambda-returns over a 16-step rollout, a discounted
-    horizon of 10); six critic-only updates at the warm-up's rate (1e-3; at the student's 1e-4, 0.041)
+    horizon of 10); six critic-only updates at the critics' rate (1e-3; at the student's 1e-4, 0.041)
     bring it to the cost, the actor untouched."""
     steps, envs, cost = 16, 32, 0.05
     torch.manual_seed(0)

@@ -330,9 +330,10 @@ class NP3OConfig:
     further into the ~100-step discounted horizon: the estimate closes about a tenth of its remaining
     gap per rollout. 50 updates, about 15 s of a GPU; CPU: 5 (a smoke run's; 15 for an estimate near
     convergence)."""
-    critic_warmup_learning_rate: float = 1e-3
-    """Adam's rate during the critic warm-up (the teachers' rate: new critics are fitted as a teacher's
-    are; the student's lower `ppo.learning_rate` and its KL rule take over once the student learns)."""
+    critic_learning_rate: float = 1e-3
+    """Adam's rate of the value and cost critics, fixed (the teachers' initial rate); the student's is
+    `ppo.learning_rate`, moved by the KL rule, which measures the policy's change and would hold new
+    critics at the student's 1e-5-1e-4."""
 
 
 COST_LIMIT_RECORD = Path(__file__).with_name("adapt_cost_limit.json")

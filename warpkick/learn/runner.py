@@ -142,10 +142,12 @@ def adapted_note(cfg: StageConfig, path: Path) -> str:
 
 def cost_summary(row: dict) -> str:
     """An N-P3O update's cost: measured per step, the constraint's estimate of it, the limit and whether
-    the constraint pushes; and whether the update trained the critics alone."""
+    the constraint pushes, the mean cost advantage (part of the violation; about 0 once the cost critic
+    fits); and whether the update trained the critics alone."""
     line = f" | cost {row['cost/per_step']:.4f} est {row['cost/estimate']:.4f}"
     if "cost/limit" in row:
         line += f" h {row['cost/limit']:.4f} {'active' if row['cost/active'] else 'inactive'}"
+    line += f" mu {row['cost/advantage_mean']:+.3f}"
     return line + (" | critic warm-up" if row["train/critic_warmup"] else "")
 
 

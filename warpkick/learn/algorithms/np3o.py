@@ -44,24 +44,27 @@ In `adapt` the actor is the distilled student (`modules.Student` on its history 
 the value and cost critics read the privileged state (`StudentActorCritic`). A warm start from a
 `distill` checkpoint takes its student and frame normalizer; the critics start untrained, so the
 first `critic_warmup_iterations` updates train them alone on the student's rollouts (the student
-unchanged, kappa's warm-up not started, at `critic_warmup_learning_rate`): with 24-step rollouts a new
-cost critic bootstraps each rollout's cost return with zero, so (1 - gamma) J_C counts some 24 of the
-~100 steps of the discounted horizon (the cost looks a fraction of what it is), while the cost
-advantages, returns minus values of zero, are all positive (their mean mu in the violation makes the
-constraint look violated by whatever the policy does). Unlike the value critic, whose level PPO never
-reads (it normalizes the advantages), the cost critic's level is read, so it predicts (1 - gamma) V_C,
-a per-step cost like h: a new one reaches it in a few updates, where V_C itself, 1 / (1 - gamma) times
-larger, would take hundreds of Adam steps. (The
-teacher's critic could seed the value critic, but it valued another reward, the cost critic has no
-counterpart, and a distill checkpoint only names its teacher's file.) The logs show the estimate,
-(1 - gamma) J_C, beside the rollout's measured cost per step: they agree where episodes outlast the
+unchanged, kappa's warm-up not started). With 24-step rollouts a new cost critic bootstraps each
+rollout's cost return with zero, so (1 - gamma) J_C counts some 24 of the ~100 steps of the
+discounted horizon (the cost looks a fraction of what it is), while the cost advantages, returns
+minus values of zero, are all positive: their mean mu, in return units, outweighs the per-step
+margin (1 - gamma) J_C - h in the violation until the critic is close, so the constraint looks
+violated whatever the policy does. (The teacher's critic could seed the value critic, but it valued
+another reward, the cost critic has no counterpart, and a distill checkpoint only names its
+teacher's file.) Unlike the value critic, whose level PPO never reads (it normalizes the
+advantages), the cost critic's level is read, so it predicts (1 - gamma) V_C, a per-step cost like
+h (`new_cost_critic`). The critics learn at their own fixed rate (`critic_learning_rate`), the
+student at the KL rule's: the rule measures the policy's change, and at the student's 1e-5-1e-4 new
+critics would take hundreds of updates to fit. The logs show the estimate (1 - gamma) J_C beside the
+rollout's measured cost per step, and mu: estimate and cost agree where episodes outlast the
 discounted horizon (time-outs bootstrap), while a policy that falls within it is credited with only
-the cost it lived to pay, so its estimate stays below its per-step cost. The frame normalizer stays as
-distillation left it (the student's weights were fitted to those statistics, and the perception that
-feeds it is the same); the critics' normalizer learns during rollouts.
+the cost it lived to pay, so its estimate stays below its per-step cost. The frame normalizer stays
+as distillation left it (the student's weights were fitted to those statistics, and the perception
+that feeds it is the same); the critics' normalizer learns during rollouts.
 
-As in `ppo.py`: actions are sampled in rollouts, the learning rate follows the KL rule on the device,
-and an update reads the host once, with a flag that every loss and gradient norm stayed finite.
+As in `ppo.py`: actions are sampled in rollouts, the student's learning rate follows the KL rule on
+the device, and an update reads the host once, with a flag that every loss and gradient norm stayed
+finite.
 """
 
 from __future__ import annotations
@@ -202,6 +205,9 @@ class UpdateStats:
     which bootstraps through the cost critic (channel 0)."""
     cost_critic: float
     """(1 - gamma) x the cost critic's mean prediction over the rollout (channel 0)."""
+    cost_advantage_mean: float
+    """mu, the mean cost advantage (return units; channel 0): about 0 for a critic that fits, and part of
+    the violation."""
     active: bool
     """The constraint pushes: its normalized violation is > 0, so the penalty is not zero at r = 1."""
     limit: float | None
@@ -215,7 +221,8 @@ class UpdateStats:
                "loss/cost_penalty": self.penalty, "loss/entropy": self.entropy, "policy/kl": self.kl,
                "policy/learning_rate": self.learning_rate, "policy/action_std": self.action_std,
                "cost/kappa": self.kappa, "cost/per_step": self.cost_per_step, "cost/estimate": self.cost_estimate,
-               "cost/critic": self.cost_critic, "train/critic_warmup": float(self.critic_warmup)}
+               "cost/critic": self.cost_critic, "cost/advantage_mean": self.cost_advantage_mean,
+               "train/critic_warmup": float(self.critic_warmup)}
         if self.limit is not None:
             out.update({"cost/limit": self.limit, "cost/violation": self.cost_estimate - self.limit,
                         "cost/active": float(self.active)})
@@ -245,8 +252,13 @@ class NP3O:
         """Policy updates so far (the kappa warm-up's position); the critic warm-up's are not counted."""
         self.critic_warmup_left = cfg.critic_warmup_iterations
         self._lr = torch.tensor(ppo.learning_rate, device=device)
-        self.optimizer = torch.optim.Adam([*policy.parameters(), *cost_critic.parameters()], lr=self._lr, fused=True)
+        self._critic_lr = torch.tensor(cfg.critic_learning_rate, device=device)
+        critics = [*policy.critic.parameters(), *cost_critic.parameters()]
+        actor = [p for p in policy.parameters() if all(p is not q for q in critics)]
+        self.optimizer = torch.optim.Adam([{"params": actor, "lr": self._lr}, {"params": critics, "lr": self._critic_lr}],
+                                          lr=self._lr, fused=True)
         self._violation = torch.zeros(NUM_COSTS, device=device)
+        self._cost_advantage_mean = torch.zeros(NUM_COSTS, device=device)
         self._cost_sum = torch.zeros(NUM_COSTS, device=device)
         self._pending: tuple | None = None
 
@@ -296,9 +308,9 @@ class NP3O:
         if not cfg.ppo.gamma < 1:
             problems.append(f"N-P3O's per-step cost needs ppo.gamma < 1 (the limit is h / (1 - gamma) over the "
                             f"discounted horizon), got {cfg.ppo.gamma}")
-        if n.critic_warmup_iterations < 0 or not n.critic_warmup_learning_rate > 0:
-            problems.append(f"np3o.critic_warmup_iterations must be >= 0 and np3o.critic_warmup_learning_rate > 0, "
-                            f"got {n.critic_warmup_iterations} and {n.critic_warmup_learning_rate}")
+        if n.critic_warmup_iterations < 0 or not n.critic_learning_rate > 0:
+            problems.append(f"np3o.critic_warmup_iterations must be >= 0 and np3o.critic_learning_rate > 0, got "
+                            f"{n.critic_warmup_iterations} and {n.critic_learning_rate}")
         if n.cost_coefficient is not None:
             if n.cost_coefficient < 0:
                 problems.append(f"np3o.cost_coefficient must be >= 0, got {n.cost_coefficient}")
@@ -371,9 +383,11 @@ class NP3O:
         return float(self._lr)
 
     def set_learning_rate(self, value: float) -> None:
+        """The student's rate (the KL rule's; the critics keep `critic_learning_rate`), also after loading an
+        optimizer state, which brings the saved groups' rates."""
         self._lr.fill_(value)
-        for group in self.optimizer.param_groups:
-            group["lr"] = self._lr
+        actor, critics = self.optimizer.param_groups
+        actor["lr"], critics["lr"] = self._lr, self._critic_lr
 
     @property
     def constrained(self) -> bool:
@@ -417,6 +431,7 @@ class NP3O:
         storage.compute_returns(self.policy.evaluate(critic_obs), gamma, lam, self.ppo.normalize_advantage)
         storage.compute_returns(self._cost_values(critic_obs), gamma, lam, False, rewards="costs",
                                 values="cost_values", out="cost_")
+        self._cost_advantage_mean = distributed.mean(storage["cost_advantages"].flatten(0, 1).mean(0))  # mu
         storage.data["cost_advantages"], violation = normalized_costs(
             storage["cost_advantages"], storage["cost_returns"], self.limits, gamma)
         self._violation = distributed.mean(violation)  # one constraint for every rank, as for the KL
@@ -439,9 +454,9 @@ class NP3O:
         return loss, torch.stack([surrogate, penalty, entropy, kl]).detach()
 
     def update(self) -> UpdateStats:
-        """One N-P3O update; during the critic warm-up one of the critics alone, at their own learning
-        rate and with unclipped value losses (the clip holds a fitted critic near its old values, and new
-        ones are far from the returns); the logged rate is the student's."""
+        """One N-P3O update; during the critic warm-up one of the critics alone, with unclipped value
+        losses (the clip holds a fitted critic near its old values, and new ones are far from the
+        returns). The logged rate is the student's."""
         cfg, ppo = self.cfg, self.ppo
         warmup = self.critic_warmup_left > 0
         kappa = kappa_at(self.updates, cfg) if self.constrained and not warmup else 0.0
@@ -449,9 +464,6 @@ class NP3O:
         totals = torch.zeros(6, device=self.storage.device)
         finite = torch.ones((), dtype=torch.bool, device=totals.device)
         n = 0
-        student_rate = self._lr.clone()
-        if warmup:  # the optimizer reads this tensor: the critics' rate now, the student's again after
-            self._lr.fill_(cfg.critic_warmup_learning_rate)
         observed = tuple(dict.fromkeys((self.actor_group, self.critic_group)))
         names = (*observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages", "cost_values",
                  "cost_returns", "cost_advantages")
@@ -478,16 +490,16 @@ class NP3O:
         self._cost_sum.zero_()
         storage.clear()
         if warmup:
-            self._lr.copy_(student_rate)
             self.critic_warmup_left -= 1
         else:
             self.updates += 1
         logged = distributed.mean(torch.cat([totals / n, self._lr.reshape(1),
                                              self.policy.action_std.detach().mean().reshape(1), per_step,
-                                             (self._violation[:1] > 0).float(), finite.reshape(1).float()]))
-        s, v, c, p, e, k, lr, std, cost, estimate, critic, active, ok = logged.tolist()  # the update's one host read
+                                             self._cost_advantage_mean[:1], (self._violation[:1] > 0).float(),
+                                             finite.reshape(1).float()]))
+        s, v, c, p, e, k, lr, std, cost, estimate, critic, mu, active, ok = logged.tolist()  # the update's one host read
         limit = self.cfg.cost_limit if self.constrained else None
-        return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, estimate, critic, active == 1.0, limit, warmup,
+        return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, estimate, critic, mu, active == 1.0, limit, warmup,
                            finite=ok == 1.0)
 
     def state_dict(self) -> dict:

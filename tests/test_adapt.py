@@ -19,7 +19,11 @@ from warpkick.eval.metrics import PAPER_TABLES
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.learn.checkpoint import load_checkpoint, save_checkpoint
-from warpkick.learn.policy import example_input, load_policy
+from warpkick.learn.policy import action_std, example_input, load_policy
+from warpkick.learn.student import inherit as inherit_student
+
+CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
+CHASE, KICK_TEACHER = CHECKPOINTS / "chase" / "checkpoint.pt", CHECKPOINTS / "kick-paper" / "checkpoint.pt"
 
 
 def run_cost_limit(args: list[str]) -> dict:
@@ -41,6 +45,16 @@ def test_the_limit_command_reproduces_its_number_from_its_record(tmp_path):
     second = run_cost_limit(again)
     assert second["limit"] == first["limit"] and second["source"].split(": python")[0] == first["source"].split(
         ": python")[0]
+    # the gait's actions are noisy as a student's: at the std of a given policy (a student starts with
+    # its teacher's), by default the gait's own; its mean actions cost less
+    assert first["settings"]["action_std"] == pytest.approx(action_std(load_checkpoint(CHASE)).tolist())
+    assert "survival" not in first["settings"]["cost_step_weights"]
+    kick_std = run_cost_limit([*args[:-1], str(tmp_path / "c.json"), "--action-std-of", str(KICK_TEACHER)])
+    assert kick_std["settings"]["action_std"] == pytest.approx(action_std(load_checkpoint(KICK_TEACHER)).tolist())
+    assert kick_std["settings"]["action_std_of"] == str(KICK_TEACHER)
+    mean_actions = run_cost_limit([*args[:-1], str(tmp_path / "d.json"), "--no-stochastic"])
+    assert not any(mean_actions["settings"]["action_std"]) and mean_actions["gait_cost_per_step"] < first[
+        "gait_cost_per_step"]
 
 
 @pytest.mark.slow
@@ -75,6 +89,43 @@ def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings(
     assert NP3O.config_problems(cfg) == []
     cfg.np3o.cost_limit = None
     assert "np3o.cost_limit must be a per-step cost > 0" in NP3O.config_problems(cfg)[0]
+
+
+def test_a_student_sampling_at_another_std_than_the_limit_was_measured_at_is_refused():
+    cfg, record = stage_config("adapt", "cpu", smoke=True), measured_cost_limit()["settings"]
+    measured = torch.tensor(record["action_std"])
+    cfg.runner.init = "student.pt"
+
+    def checkpoint_of(std: torch.Tensor, stage: str = "distill") -> dict:
+        return {"stage": stage, "policy": {"log_std": std.log(), "student.log_std": std.log()}}
+
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(measured)) == []
+    (problem,) = NP3O.warm_start_problems(cfg, checkpoint_of(torch.full((23,), 0.135)))
+    assert f"measured with the gait's actions sampled at std {measured.mean():.4g} (per joint" in problem
+    assert f"that of {record['action_std_of']}" in problem
+    assert "student.pt samples its actions at std 0.135:" in problem and "--action-std-of student.pt" in problem
+    # an adapted student keeps the std it learned; a limit of one's own or no limit checks nothing
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured, "adapt")) == []
+    cfg.np3o.cost_limit_source = "mine"
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured)) == []
+    cfg.np3o.cost_limit_source, cfg.np3o.cost_coefficient = measured_cost_limit()["source"], 1.0
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured)) == []
+
+
+def test_adapt_takes_the_students_reward_shaping_and_keeps_its_own_layout_and_pushes():
+    taught = stage_config("distill", "cpu", smoke=True)  # a student of a teacher trained with the paper's kick design
+    taught.dagger.teacher_stage = "kick"
+    taught.task.approach, taught.task.ball_velocity_min, taught.task.ball_velocity_window_s = "ball", None, 0.0
+    taught.task.only_positive_rewards, taught.task.approach_gain = True, 1.0
+    taught.task.reward_weights = {"ball_velocity": 5.0}
+    taught.task.ball_push_speed, taught.task.robot_annulus = 0.1, (0.5, 4.0)
+    adapt = stage_config("adapt", "cpu", smoke=True)
+    cfg = inherit_student(adapt, "student.pt", {"stage": "distill", "config": taught.to_dict()})
+    assert (cfg.task.approach, cfg.task.ball_velocity_min, cfg.task.ball_velocity_window_s) == ("ball", None, 0.0)
+    assert cfg.task.only_positive_rewards and cfg.task.approach_gain == 1.0
+    assert cfg.task.reward_weights == {"ball_velocity": 5.0}
+    assert (cfg.task.ball_push_speed, cfg.task.robot_annulus) == (adapt.task.ball_push_speed, adapt.task.robot_annulus)
+    assert cfg.randomization == adapt.randomization
 
 
 def test_discounted_future_returns_stop_at_dones_and_normalize_to_the_unit_interval():
@@ -149,9 +200,8 @@ def test_the_ablation_refuses_a_row_of_the_wrong_stage_or_method(checkpoints, tm
     assert (tmp_path / "out" / "ablation.md").read_text() == "mine"
 
 
-KICK_TEACHER = Path(__file__).resolve().parents[1] / "checkpoints" / "kick-paper" / "checkpoint.pt"
 SMALL = ["--sim.device", "cpu", "--smoke", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
-         "--ppo.num-learning-epochs", "1"]
+         "--ppo.num-learning-epochs", "1", "--np3o.critic-warmup-iterations", "1"]
 
 
 @pytest.fixture(scope="module")
@@ -182,13 +232,19 @@ def test_a_short_adapt_run_of_each_method_writes_and_resumes(student, method, tm
     assert set(first["networks"]) == {"actor", "normalizer", "critic", "cost_critic", "critic_normalizer"}
     row = json.loads((tmp_path / "a" / "metrics.jsonl").read_text().splitlines()[-1])
     assert row["cost/per_step"] == row["cost/per_step"] and ("cost/limit" in row) == (not method)
-    # the student came over unchanged but for one update: the frame normalizer is the distilled one
-    torch.testing.assert_close(first["normalizer"]["mean"], load_checkpoint(student)["normalizer"]["mean"])
+    # the first iteration warmed the critics up: the student is the distilled one, weights and frame normalizer
+    distilled = load_checkpoint(student)
+    assert row["train/critic_warmup"] == 1.0 and "cost/estimate" in row
+    assert (first["np3o_updates"], first["np3o_critic_warmup_left"]) == (0, 0)
+    for name, weights in distilled["policy"].items():
+        torch.testing.assert_close(first["policy"][f"student.{name}"], weights, rtol=0, atol=0)
+    torch.testing.assert_close(first["normalizer"]["mean"], distilled["normalizer"]["mean"])
     assert "python -m warpkick.eval.ablation --" in capsys.readouterr().out
     assert cli_main(["--stage", "adapt", "--resume", str(tmp_path / "a" / "checkpoint.pt"), "--iterations", "2",
                      "--runner.run-name", "b", *common]) == 0
     second = load_checkpoint(tmp_path / "b" / "checkpoint.pt")
-    assert second["iteration"] == 2 and second["np3o_updates"] == 2 and second["config"]["np3o"] == cfg["np3o"]
+    assert second["iteration"] == 2 and second["np3o_updates"] == 1 and second["config"]["np3o"] == cfg["np3o"]
+    assert not torch.equal(second["policy"]["student.mlp.0.weight"], distilled["policy"]["mlp.0.weight"])
     # the adapted student is a policy the evaluation and export read
     policy = load_policy(tmp_path / "b" / "checkpoint.pt")
     assert policy.metadata.stage == "adapt" and policy.metadata.input_shape == (50, policy.metadata.observation_dim)

@@ -7,15 +7,18 @@ import pytest
 import torch
 from torch import nn
 
-from warpkick.config import NP3OConfig, PPOConfig
+from warpkick.config import NP3OConfig, PPOConfig, stage_config
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.np3o import (
     NP3O,
     constraint_penalty,
+    cost_settings,
     cost_surrogate,
     kappa_at,
+    new_cost_critic,
     normalized_costs,
     objective_and_cost,
+    survival_per_step,
 )
 from warpkick.learn.algorithms.ppo import PPO
 from warpkick.learn.modules import ActorCritic
@@ -81,15 +84,25 @@ def test_the_warm_up_rises_linearly_to_kappa():
     assert kappa_at(0, NP3OConfig(kappa=0.7, kappa_warmup_iterations=0)) == 0.7
 
 
-def test_the_objective_is_the_task_reward_and_the_cost_the_negated_regularization_reward():
+def test_the_objective_takes_survival_and_the_cost_is_the_regularization_penalties():
     task, regularization = torch.tensor([0.3, 0.0]), torch.tensor([0.02 - 0.05, 0.02])  # survival 0.02 included
-    objective, cost = objective_and_cost(task, regularization)
-    torch.testing.assert_close(objective, task)
-    torch.testing.assert_close(cost, torch.tensor([0.03, -0.02]))
+    objective, cost = objective_and_cost(task, regularization, 0.02)
+    torch.testing.assert_close(objective, task + 0.02)
+    torch.testing.assert_close(cost, torch.tensor([0.05, 0.0]))  # a step with no penalty costs nothing
+
+
+def test_survival_is_out_of_the_cost_and_its_weights():
+    cfg = stage_config("adapt", "cpu", smoke=True)
+    assert survival_per_step(cfg) == pytest.approx(1.0 * cfg.sim.control_dt)  # the table's weight, per step
+    weights = cost_settings(cfg)["cost_step_weights"]
+    assert "survival" not in weights and weights and all(w <= 0 for w in weights.values())
+    cfg.task.reward_weights = {"survival": 2.0}
+    assert survival_per_step(cfg) == pytest.approx(2.0 * cfg.sim.control_dt)
 
 
 class ConstantCritic(nn.Module):
-    """A cost critic that says `value` everywhere (a known bootstrap)."""
+    """A cost critic that says `value` everywhere (a known bootstrap: V_C = value / (1 - gamma), the critic
+    predicting the per-step cost)."""
 
     def __init__(self, value: float):
         super().__init__()
@@ -100,11 +113,12 @@ class ConstantCritic(nn.Module):
 
 
 def make_np3o(steps: int, envs: int, cfg: NP3OConfig, ppo: PPOConfig, cost_value: float = 0.5):
+    """N-P3O on a small actor-critic whose cost critic says V_C = `cost_value` everywhere."""
     torch.manual_seed(0)
     policy = ActorCritic(4, 4, 2, (8,), (8,), 0.5)
     storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2),
                              torch.device("cpu"))
-    return NP3O(policy, ConstantCritic(cost_value), cfg, ppo, storage)
+    return NP3O(policy, ConstantCritic((1.0 - ppo.gamma) * cost_value), cfg, ppo, storage)
 
 
 def test_cost_returns_bootstrap_time_outs_through_the_cost_critic_and_stop_at_falls():
@@ -135,13 +149,14 @@ def test_cost_returns_bootstrap_time_outs_through_the_cost_critic_and_stop_at_fa
 
 def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalty_off():
     for beta in (1.0, 1.5):
-        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta), PPOConfig(num_mini_batches=2))
+        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta, critic_warmup_iterations=0), PPOConfig(num_mini_batches=2))
         assert not algo.constrained
         algo.act({"teacher": torch.randn(4, 4)})
         task, regularization = torch.tensor([0.3, 0.1, 0.0, 0.2]), torch.tensor([-0.03, 0.01, 0.02, -0.1])
         no = torch.zeros(4, dtype=torch.bool)
         algo.process_env_step(EnvStep({}, task + regularization, no, no, task, regularization))
         # r = task - beta * cost = task + beta * regularization: beta = 1 is the kick stage's reward
+        # (without survival here; it would count once, in the objective, whatever beta)
         torch.testing.assert_close(algo.storage["rewards"][0], task + beta * regularization)
         algo.compute_returns({"teacher": torch.randn(4, 4)})
         stats = algo.update()
@@ -152,7 +167,7 @@ def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalt
 def test_a_satisfied_constraint_leaves_the_policy_step_of_ppo():
     """With the constraint far from active the penalty is zero, and the policy moves exactly as PPO's."""
     ppo_cfg = PPOConfig(num_learning_epochs=2, num_mini_batches=2, schedule="fixed")
-    algo = make_np3o(4, 8, NP3OConfig(cost_limit=1e6), ppo_cfg)
+    algo = make_np3o(4, 8, NP3OConfig(cost_limit=1e6, critic_warmup_iterations=0), ppo_cfg)
     torch.manual_seed(1)
     obs, rewards = torch.randn(5, 8, 4), torch.randn(4, 8)
     ppo = PPO(ActorCritic(4, 4, 2, (8,), (8,), 0.5), ppo_cfg, RolloutStorage(4, 8, PPO.fields("teacher", (4,), 2),
@@ -171,3 +186,79 @@ def test_a_satisfied_constraint_leaves_the_policy_step_of_ppo():
     assert stats.finite
     for (name, a), b in zip(algo.policy.state_dict().items(), ppo.policy.state_dict().values()):
         torch.testing.assert_close(a, b, msg=name)
+
+
+def toy_learners(limit: float | None, steps: int, envs: int) -> NP3O | PPO:
+    """N-P3O with the constraint at `limit`, its penalty at full strength from the first update, or
+    (None) unconstrained PPO; the same actor in each."""
+    ppo_cfg = PPOConfig(schedule="fixed", gamma=0.9, lam=0.9)
+    torch.manual_seed(0)
+    policy = ActorCritic(4, 4, 2, (16,), (16,), 0.5)
+    if limit is None:
+        return PPO(policy, ppo_cfg, RolloutStorage(steps, envs, PPO.fields("teacher", (4,), 2), torch.device("cpu")))
+    storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2), torch.device("cpu"))
+    cfg = NP3OConfig(cost_limit=limit, kappa=1.0, kappa_initial=1.0, kappa_warmup_iterations=0, critic_warmup_iterations=0)
+    return NP3O(policy, new_cost_critic(4, (16,)), cfg, ppo_cfg, storage)
+
+
+def first_action_drop(learner: NP3O | PPO, updates: int, steps: int, envs: int) -> float:
+    """How far `updates` updates lower the mean of action 0, whose every step costs 1 + a_0; the task
+    reward is zero."""
+    probe = torch.randn(256, 4, generator=torch.Generator().manual_seed(5))
+    before = learner.policy.act_inference(probe)[:, 0].mean().item()
+    observations, no, zero = torch.Generator().manual_seed(7), torch.zeros(envs, dtype=torch.bool), torch.zeros(envs)
+    torch.manual_seed(11)
+    for _ in range(updates):
+        for _ in range(steps):
+            actions = learner.act({"teacher": torch.randn(envs, 4, generator=observations)})
+            learner.process_env_step(EnvStep({}, zero, no, no, zero, -(1.0 + actions[:, 0])))
+        learner.compute_returns({"teacher": torch.randn(envs, 4, generator=observations)})
+        assert learner.update().finite
+    return before - learner.policy.act_inference(probe)[:, 0].mean().item()
+
+
+def test_an_active_constraint_lowers_the_costly_action_and_ppo_does_not():
+    """The cost ~1 a step is far over h = 0.1: five N-P3O updates move the costly action's mean down by
+    several times what PPO's updates move it (PPO sees zero reward; only its critic's noise moves it)."""
+    steps, envs = 16, 64
+    constrained = first_action_drop(toy_learners(0.1, steps, envs), 5, steps, envs)
+    unconstrained = first_action_drop(toy_learners(None, steps, envs), 5, steps, envs)
+    print(f"action 0's mean fell by {constrained:.3f} under N-P3O, by {unconstrained:.3f} under PPO")
+    assert constrained > 0.2 and constrained > unconstrained + 0.2
+
+
+def test_the_critic_warm_up_fits_the_critics_alone_until_the_cost_estimate_meets_the_cost():
+    """A new cost critic bootstraps each rollout's cost return with zero, so the estimate (1 - gamma) J_C
+    starts below half the true per-step cost of 0.05 (lambda-returns over a 16-step rollout, a discounted
+    horizon of 10); six critic-only updates at the critics' rate (1e-3; at the student's 1e-4, 0.041)
+    bring it to the cost, the actor untouched."""
+    steps, envs, cost = 16, 32, 0.05
+    torch.manual_seed(0)
+    storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2), torch.device("cpu"))
+    algo = NP3O(ActorCritic(4, 4, 2, (16,), (16,), 0.5), new_cost_critic(4, (16,)),
+                NP3OConfig(cost_limit=1.0, critic_warmup_iterations=6), PPOConfig(gamma=0.9, learning_rate=1e-4),
+                storage)
+    actor = {k: v.clone() for k, v in algo.policy.actor.state_dict().items()}
+    critics = [p.clone() for p in (*algo.policy.critic.parameters(), *algo.cost_critic.parameters())]
+    observations, no, task = torch.Generator().manual_seed(1), torch.zeros(envs, dtype=torch.bool), torch.full((envs,), 0.1)
+
+    def iteration():
+        for _ in range(steps):
+            algo.act({"teacher": torch.randn(envs, 4, generator=observations)})
+            algo.process_env_step(EnvStep({}, task, no, no, task, torch.full((envs,), -cost)))
+        algo.compute_returns({"teacher": torch.randn(envs, 4, generator=observations)})
+        return algo.update()
+
+    warmup = [iteration() for _ in range(6)]
+    assert all(s.critic_warmup and s.kappa == 0.0 and s.kl == 0.0 and s.cost_per_step == pytest.approx(cost)
+               for s in warmup)
+    print("cost estimate over the warm-up:", [round(s.cost_estimate, 4) for s in warmup])
+    assert warmup[0].cost_estimate < 0.5 * cost and warmup[-1].cost_estimate == pytest.approx(cost, rel=0.05)
+    for name, weights in algo.policy.actor.state_dict().items():
+        torch.testing.assert_close(weights, actor[name], rtol=0, atol=0)
+    assert all(not torch.equal(p, q) for p, q in zip(critics, (*algo.policy.critic.parameters(),
+                                                               *algo.cost_critic.parameters())))
+    assert algo.updates == 0 and algo.learning_rate == pytest.approx(1e-4)  # the student's rate, kept for it
+    after = iteration()  # then the student learns, and kappa's warm-up starts
+    assert not after.critic_warmup and after.kappa == NP3OConfig().kappa_initial and algo.updates == 1
+    assert not torch.equal(algo.policy.actor[0].weight, actor["0.weight"])

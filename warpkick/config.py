@@ -252,8 +252,9 @@ class StudentConfig:
     hidden: tuple[int, ...] = (256, 256, 128)
     """The MLP on [latent, newest normalized frame] (paper: 256-256-128)."""
     init_noise_std: float = 0.135
-    """Std of the student's Gaussian around its mean (as the teachers'): DAgger's student acts with the
-    mean and, with the MSE loss, never changes it; N-P3O samples from it, the Gaussian NLL learns it."""
+    """Std of the student's Gaussian around its mean where distillation does not start it at its teacher's
+    (`dagger.copy_teacher_std`): DAgger's student acts with the mean and, with the MSE loss, never changes
+    it; N-P3O samples from it, the Gaussian NLL learns it."""
 
 
 @dataclasses.dataclass
@@ -285,6 +286,12 @@ class DAggerConfig:
     learning_rate: float = 5e-4
     """Adam's rate, fixed."""
     max_grad_norm: float = 1.0
+    copy_teacher_std: bool = True
+    """Start the student's Gaussian std at its teacher's, per joint, instead of `student.init_noise_std`:
+    the std N-P3O's rollouts sample at in `adapt` (the MSE loss never changes it), so the student explores
+    as its teacher did at the end of its training. At 0.135 on every joint even the chase teacher (its own
+    std 0.05-0.13) falls about every 20 s in the adapt env and pays 0.082 a step in penalties, against
+    0.029 at the kick teacher's std (python -m warpkick.eval.cost_limit, 64 worlds x 20 s x 3 seeds)."""
     loss: Literal["mse", "gaussian_nll"] = "mse"
     """The imitation loss on the teacher's mean action: the mean squared error of the student's mean, or
     the negative log-likelihood of the teacher's action under the student's Gaussian (learns its std too)."""
@@ -299,10 +306,11 @@ class NP3OConfig:
     rate and its KL rule, gamma, lambda, entropy, networks) are `ppo`'s."""
 
     cost_limit: float | None = None
-    """h: the per-step regularization cost (the negated aggregated regularization reward) the constraint
-    allows. The adapt stage's default is 1.5 x the chase gait's per-step cost in its env,
-    measured by `python -m warpkick.eval.cost_limit` into `adapt_cost_limit.json` (paper: 1.5 x the
-    per-step average regularization cost of a walking gait)."""
+    """h: the per-step regularization cost (the regularization penalties; survival, a bonus, counts in
+    the objective: `np3o.objective_and_cost`) the constraint allows. The adapt stage's default is 1.5 x
+    the chase gait's per-step cost in its env at the student's action std, measured by `python -m
+    warpkick.eval.cost_limit` into `adapt_cost_limit.json` (paper: 1.5 x the per-step average
+    regularization cost of a walking gait); a distilled student that samples at another std is refused."""
     cost_limit_source: str = ""
     """Where `cost_limit` comes from: the measurement's policy and settings (give one with a limit of
     your own)."""
@@ -319,6 +327,19 @@ class NP3OConfig:
     compounding schedule reaches its cap after about 107)."""
     cost_value_loss_coef: float = 1.0
     cost_critic_hidden: tuple[int, ...] = (512, 256, 128)
+    critic_warmup_iterations: int = 50
+    """Updates at the start of a run from `distill` (whose critics are new) that train the value and cost
+    critics alone on the student's rollouts, the student unchanged and kappa's warm-up not started
+    (counted in runner.iterations): a new cost critic bootstraps each 24-step rollout with zero, so the
+    constraint's cost estimate (1 - gamma) J_C starts far below the cost. The cost critic, in per-step
+    units, fits each rollout's lambda-returns in an update, but those carry the bootstrap only 24 steps
+    further into the ~100-step discounted horizon: the estimate closes about a tenth of its remaining
+    gap per rollout. 50 updates, about 15 s of a GPU; CPU: 5 (a smoke run's; 15 for an estimate near
+    convergence)."""
+    critic_learning_rate: float = 1e-3
+    """Adam's rate of the value and cost critics, fixed (the teachers' initial rate); the student's is
+    `ppo.learning_rate`, moved by the KL rule, which measures the policy's change and would hold new
+    critics at the student's 1e-5-1e-4."""
 
 
 COST_LIMIT_RECORD = Path(__file__).with_name("adapt_cost_limit.json")
@@ -476,6 +497,7 @@ def stage_config(stage: str, device: str = "cuda", smoke: bool = False) -> Stage
         cfg.dagger.mini_batch_size = 512
         cfg.dagger.num_mini_batches = 8
         cfg.dagger.beta_anneal_iterations = 5
+        cfg.np3o.critic_warmup_iterations = 5
     elif not device.startswith("cuda"):
         cfg.sim.nworld = CPU_WORLDS
         cfg.runner.max_minutes = CPU_MINUTES
@@ -484,6 +506,7 @@ def stage_config(stage: str, device: str = "cuda", smoke: bool = False) -> Stage
         cfg.dagger.buffer_size = 8 * cfg.sim.nworld * cfg.runner.steps_per_env
         cfg.dagger.mini_batch_size = 2048
         cfg.dagger.num_mini_batches = 8
+        cfg.np3o.critic_warmup_iterations = 20
     return cfg
 
 

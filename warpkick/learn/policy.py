@@ -204,6 +204,12 @@ BUILDERS: dict[str, PolicyKind] = {
 }
 
 
+def action_std(ckpt: dict) -> torch.Tensor:
+    """A checkpoint's Gaussian std per action, from its learned log-std (an adapted student's under
+    `student.`): what its rollouts sample at."""
+    return ckpt["policy"]["student.log_std" if ckpt["stage"] == "adapt" else "log_std"].exp()
+
+
 @dataclasses.dataclass
 class Policy:
     module: nn.Module
@@ -294,9 +300,15 @@ def save_onnx(module: nn.Module, example: torch.Tensor, input_name: str, output_
 
 
 def onnx_metadata(path: str | Path) -> dict[str, str]:
+    """An ONNX file's metadata properties; an ExportError where the file is not an ONNX model."""
     import onnx
+    from google.protobuf.message import DecodeError
 
-    model = onnx.load(str(path), load_external_data=False)
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except DecodeError as e:
+        raise ExportError(f"{path} is not an exported network: it does not parse as ONNX ({e}); export a policy "
+                          "with `python -m warpkick.learn.policy export --checkpoint CKPT --out DIR`") from e
     return {p.key: p.value for p in model.metadata_props}
 
 

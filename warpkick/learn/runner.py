@@ -151,6 +151,17 @@ def adapted_note(cfg: StageConfig, path: Path) -> str:
             "<the kick teacher>)")
 
 
+def cost_summary(row: dict) -> str:
+    """An N-P3O update's cost: measured per step, the constraint's estimate of it, the limit and whether
+    the constraint pushes, the mean cost advantage (part of the violation; about 0 once the cost critic
+    fits); and whether the update trained the critics alone."""
+    line = f" | cost {row['cost/per_step']:.4f} est {row['cost/estimate']:.4f}"
+    if "cost/limit" in row:
+        line += f" h {row['cost/limit']:.4f} {'active' if row['cost/active'] else 'inactive'}"
+    line += f" mu {row['cost/advantage_mean']:+.3f}"
+    return line + (" | critic warm-up" if row["train/critic_warmup"] else "")
+
+
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
     """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
     there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
@@ -208,6 +219,8 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
     parent = load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
     warm = load(r.init, stage.warm_starts, f"warm-starting {cfg.stage!r}",
                 fresh=algorithms.resolve(stage).fresh_on_warm_start) if r.init else None
+    if warm:
+        algorithms.check_warm_start(cfg, stage, warm)
     if stage.teachers:  # refused here if it does not fit; its algorithm loads it
         teacher.load(cfg, stage, resumed=parent)
     if parent and parent["iteration"] >= r.iterations:
@@ -505,5 +518,6 @@ class Runner:
                 f"| r/step {row['train/mean_step_reward']:.3f} | {ep} | std {row['policy/action_std']:.2f} "
                 f"lr {row['policy/learning_rate']:.1e}"
                 + (f" | imitation {row['loss/imitation']:.4f} beta {row['dagger/beta']:.2f}" if "dagger/beta" in row
-                   else "") + (f" | {bad} bad world-steps" if bad else "")
+                   else "") + (cost_summary(row) if "cost/per_step" in row else "")
+                + (f" | {bad} bad world-steps" if bad else "")
                 + f" | ETA {format_duration(eta_s)}")

@@ -27,21 +27,44 @@ compounds 1.0004**iteration); the cost critic's gradient norm is clipped apart f
 that with kappa = 0 the policy takes PPO's step exactly. OmniSafe's and SafePO's P3O are the
 unnormalized original (episode cost against a return limit).
 
-The objective is the task reward alone and the cost the negated aggregated regularization reward, as
-the paper writes them (Table "Reward functions": `survival` is a regularization term, so the cost is
-the other terms' penalty minus the survival bonus). With `cost_coefficient` beta the cost is folded
-into the reward instead, r = task - beta * cost = task + beta * regularization (with beta = 1 the kick
-stage's reward), and kappa is 0: PPO with a fixed regularization coefficient, the paper's PPO-1.0 /
-PPO-1.5 ablations.
+The objective is the task reward plus the survival bonus, the cost the regularization penalties (the
+negated regularization reward without survival). The paper's reward table lists survival (+1) among
+the regularization rewards, but sets h to "1.5 x the per-step average regularization *cost* of a
+walking gait": a margin on what the gait pays in penalties. With survival in the cost, the 1.5 would
+scale penalties minus the bonus (with the shipped gait the penalty budget is then only 1.2 x its
+penalties, and with penalties below the bonus the margin would tighten the limit instead), and
+staying alive would count against the constraint rather than for the objective. So survival, a
+reward for not falling, is moved to the objective; since its r is 1 at every step, its share of the
+env's regularization sum is its step weight (`survival_per_step`). With `cost_coefficient` beta the
+cost is folded into the reward instead, r = objective - beta * cost = task + survival + beta *
+penalties (with beta = 1 the kick stage's reward), and kappa is 0: PPO with a fixed regularization
+coefficient on the penalties, the paper's PPO-1.0 / PPO-1.5 ablations.
 
 In `adapt` the actor is the distilled student (`modules.Student` on its history of noisy frames) and
 the value and cost critics read the privileged state (`StudentActorCritic`). A warm start from a
-`distill` checkpoint takes its student and frame normalizer; the critics start untrained. The frame
-normalizer stays as distillation left it (the student's weights were fitted to those statistics, and
-the perception that feeds it is the same); the critics' normalizer learns during rollouts.
+`distill` checkpoint takes its student and frame normalizer; the critics start untrained, so the
+first `critic_warmup_iterations` updates train them alone on the student's rollouts (the student
+unchanged, kappa's warm-up not started). With 24-step rollouts a new cost critic bootstraps each
+rollout's cost return with zero, so (1 - gamma) J_C counts some 24 of the ~100 steps of the
+discounted horizon (the cost looks a fraction of what it is), while the cost advantages, returns
+minus values of zero, are all positive: their mean mu, in return units, outweighs the per-step
+margin (1 - gamma) J_C - h in the violation until the critic is close, so the constraint looks
+violated whatever the policy does. (The teacher's critic could seed the value critic, but it valued
+another reward, the cost critic has no counterpart, and a distill checkpoint only names its
+teacher's file.) Unlike the value critic, whose level PPO never reads (it normalizes the
+advantages), the cost critic's level is read, so it predicts (1 - gamma) V_C, a per-step cost like
+h (`new_cost_critic`). The critics learn at their own fixed rate (`critic_learning_rate`), the
+student at the KL rule's: the rule measures the policy's change, and at the student's 1e-5-1e-4 new
+critics would take hundreds of updates to fit. The logs show the estimate (1 - gamma) J_C beside the
+rollout's measured cost per step, and mu: estimate and cost agree where episodes outlast the
+discounted horizon (time-outs bootstrap), while a policy that falls within it is credited with only
+the cost it lived to pay, so its estimate stays below its per-step cost. The frame normalizer stays
+as distillation left it (the student's weights were fitted to those statistics, and the perception
+that feeds it is the same); the critics' normalizer learns during rollouts.
 
-As in `ppo.py`: actions are sampled in rollouts, the learning rate follows the KL rule on the device,
-and an update reads the host once, with a flag that every loss and gradient norm stayed finite.
+As in `ppo.py`: actions are sampled in rollouts, the student's learning rate follows the KL rule on
+the device, and an update reads the host once, with a flag that every loss and gradient norm stayed
+finite.
 """
 
 from __future__ import annotations
@@ -68,6 +91,7 @@ from warpkick.learn.algorithms.ppo import (
     value_loss,
 )
 from warpkick.learn.modules import EmpiricalNormalization, StudentActorCritic, build_student, mlp
+from warpkick.learn.policy import action_std
 from warpkick.learn.storage import RolloutStorage
 from warpkick.stages import Stage
 
@@ -76,25 +100,62 @@ if TYPE_CHECKING:
 
 NUM_COSTS = 1
 """Cost channels of the `adapt` stage: the aggregated regularization penalty."""
+SURVIVAL = "survival"
+"""The regularization group's one bonus (r = 1 every step): N-P3O counts it in the objective."""
 
 
-def objective_and_cost(task_reward: torch.Tensor, regularization_reward: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """What N-P3O maximizes (the task reward) and what it constrains (the negated regularization reward),
-    from the env's weighted sums."""
-    return task_reward, -regularization_reward
+def objective_and_cost(task_reward: torch.Tensor, regularization_reward: torch.Tensor,
+                       survival_reward: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """What N-P3O maximizes (the task reward and the survival bonus) and what it constrains (the
+    regularization penalties), from the env's weighted sums and survival's per-step reward."""
+    return task_reward + survival_reward, survival_reward - regularization_reward
+
+
+def _step_weights(cfg: StageConfig) -> dict[str, float]:
+    column = stages.stage(cfg.stage).reward_column
+    weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
+    return {t.name: float(w) for t, w in zip(rewards.REWARD_TABLE, weights) if t.group == "regularization"}
+
+
+def survival_per_step(cfg: StageConfig) -> float:
+    """Survival's share of the env's per-step regularization reward: its step weight w dt (r = 1)."""
+    return _step_weights(cfg)[SURVIVAL]
 
 
 def cost_settings(cfg: StageConfig) -> dict:
-    """What a per-step cost depends on beyond the policy: the control period and the cost's weights."""
-    column = stages.stage(cfg.stage).reward_column
-    weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
+    """What a per-step cost depends on beyond the policy: the control period and the penalties' weights."""
     return {"sim.dt": cfg.sim.dt, "sim.substeps": cfg.sim.substeps,
-            "cost_step_weights": {t.name: float(w) for t, w in zip(rewards.REWARD_TABLE, weights)
-                                  if t.group == "regularization"}}
+            "cost_step_weights": {k: w for k, w in _step_weights(cfg).items() if k != SURVIVAL}}
 
 
 def _describe(settings: dict, keys: list[str]) -> str:
     return ", ".join(f"{k} {settings[k]}" for k in keys)
+
+
+def _stds(std: torch.Tensor) -> str:
+    low, high = std.min().item(), std.max().item()
+    if high - low <= 1e-3 * high:
+        return f"std {low:.4g}"
+    return f"std {std.mean().item():.4g} (per joint {low:.4g}-{high:.4g})"
+
+
+def _measured_record(cfg: StageConfig) -> dict | None:
+    """The measured limit's record where this run constrains its cost by it, else None."""
+    n = cfg.np3o
+    if n.cost_coefficient is not None or not COST_LIMIT_RECORD.is_file():
+        return None
+    record = measured_cost_limit()
+    return record if n.cost_limit_source == record["source"] else None
+
+
+def new_cost_critic(critic_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
+    """The cost critic, (B, critic_dim) -> (1 - gamma) V_C (B, K): a per-step cost, whose level the
+    constraint reads (J_C, mu) and which a new critic reaches in a few updates. Its output layer starts
+    at zero: no cost, where a random layer's output would be read as 1 / (1 - gamma) steps of it."""
+    critic = mlp(critic_dim, hidden, NUM_COSTS)
+    nn.init.zeros_(critic[-1].weight)
+    nn.init.zeros_(critic[-1].bias)
+    return critic
 
 
 def kappa_at(update: int, cfg: NP3OConfig) -> float:
@@ -138,44 +199,66 @@ class UpdateStats:
     action_std: float
     kappa: float
     cost_per_step: float
-    """The rollout's mean cost per step (channel 0)."""
-    violation: float
-    """(1 - gamma) J_C - h of the rollout (channel 0): > 0 where the constraint is violated."""
+    """The rollout's measured mean cost per step (channel 0)."""
+    cost_estimate: float
+    """(1 - gamma) J_C, the per-step cost the constraint compares with h: J_C the mean cost lambda-return,
+    which bootstraps through the cost critic (channel 0)."""
+    cost_critic: float
+    """(1 - gamma) x the cost critic's mean prediction over the rollout (channel 0)."""
+    cost_advantage_mean: float
+    """mu, the mean cost advantage (return units; channel 0): about 0 for a critic that fits, and part of
+    the violation."""
+    active: bool
+    """The constraint pushes: its normalized violation is > 0, so the penalty is not zero at r = 1."""
     limit: float | None
     """h (channel 0); None where the cost is folded into the reward."""
+    critic_warmup: bool
+    """This update trained the critics alone (`np3o.critic_warmup_iterations`)."""
     finite: bool
 
     def logged(self) -> dict[str, float]:
         out = {"loss/surrogate": self.surrogate, "loss/value": self.value, "loss/cost_value": self.cost_value,
                "loss/cost_penalty": self.penalty, "loss/entropy": self.entropy, "policy/kl": self.kl,
                "policy/learning_rate": self.learning_rate, "policy/action_std": self.action_std,
-               "cost/kappa": self.kappa, "cost/per_step": self.cost_per_step}
+               "cost/kappa": self.kappa, "cost/per_step": self.cost_per_step, "cost/estimate": self.cost_estimate,
+               "cost/critic": self.cost_critic, "cost/advantage_mean": self.cost_advantage_mean,
+               "train/critic_warmup": float(self.critic_warmup)}
         if self.limit is not None:
-            out.update({"cost/limit": self.limit, "cost/violation": self.violation})
+            out.update({"cost/limit": self.limit, "cost/violation": self.cost_estimate - self.limit,
+                        "cost/active": float(self.active)})
         return out
 
 
 class NP3O:
     def __init__(self, policy: nn.Module, cost_critic: nn.Module, cfg: NP3OConfig, ppo: PPOConfig,
                  storage: RolloutStorage, groups: tuple[str, str] = ("teacher", "teacher"),
-                 normalizers: tuple[nn.Module, nn.Module] | None = None):
+                 normalizers: tuple[nn.Module, nn.Module] | None = None, survival_reward: float = 0.0):
         """`policy`: distribution(actor observation), evaluate(critic observation) -> (B,), action_std;
         `cost_critic`: critic observation -> (B, K); `groups`: the actor's and the critics' observation
         groups; `normalizers`: theirs, the actor's frozen, the critics' learning during rollouts (where
-        the groups are the same, the actor's normalizes both)."""
+        the groups are the same, the actor's normalizes both); `survival_reward`: survival's per-step
+        reward, moved from the env's regularization sum to the objective (`objective_and_cost`)."""
         if cfg.cost_coefficient is None and cfg.cost_limit is None:
             raise ValueError("N-P3O needs a cost limit (np3o.cost_limit) or a fixed cost coefficient")
         self.policy, self.cost_critic = policy, cost_critic
         self.cfg, self.ppo, self.storage = cfg, ppo, storage
+        self.survival_reward = survival_reward
         self.actor_group, self.critic_group = groups
         self.normalizers = (nn.Identity(), nn.Identity()) if normalizers is None else normalizers
         self.normalizers[0].eval()
         device = storage.device
         self.limits = torch.full((NUM_COSTS,), 0.0 if cfg.cost_limit is None else cfg.cost_limit, device=device)
         self.updates = 0
+        """Policy updates so far (the kappa warm-up's position); the critic warm-up's are not counted."""
+        self.critic_warmup_left = cfg.critic_warmup_iterations
         self._lr = torch.tensor(ppo.learning_rate, device=device)
-        self.optimizer = torch.optim.Adam([*policy.parameters(), *cost_critic.parameters()], lr=self._lr, fused=True)
+        self._critic_lr = torch.tensor(cfg.critic_learning_rate, device=device)
+        critics = [*policy.critic.parameters(), *cost_critic.parameters()]
+        actor = [p for p in policy.parameters() if all(p is not q for q in critics)]
+        self.optimizer = torch.optim.Adam([{"params": actor, "lr": self._lr}, {"params": critics, "lr": self._critic_lr}],
+                                          lr=self._lr, fused=True)
         self._violation = torch.zeros(NUM_COSTS, device=device)
+        self._cost_advantage_mean = torch.zeros(NUM_COSTS, device=device)
         self._cost_sum = torch.zeros(NUM_COSTS, device=device)
         self._pending: tuple | None = None
 
@@ -222,6 +305,12 @@ class NP3O:
         if not (cfg.runner.init or cfg.runner.resume):
             problems.append(f"stage {cfg.stage!r} refines a distilled student: give --init CKPT (a distill checkpoint) "
                             "or --resume an adapt run")
+        if not cfg.ppo.gamma < 1:
+            problems.append(f"N-P3O's per-step cost needs ppo.gamma < 1 (the limit is h / (1 - gamma) over the "
+                            f"discounted horizon), got {cfg.ppo.gamma}")
+        if n.critic_warmup_iterations < 0 or not n.critic_learning_rate > 0:
+            problems.append(f"np3o.critic_warmup_iterations must be >= 0 and np3o.critic_learning_rate > 0, got "
+                            f"{n.critic_warmup_iterations} and {n.critic_learning_rate}")
         if n.cost_coefficient is not None:
             if n.cost_coefficient < 0:
                 problems.append(f"np3o.cost_coefficient must be >= 0, got {n.cost_coefficient}")
@@ -232,8 +321,9 @@ class NP3O:
         if not 0 <= n.kappa_initial <= n.kappa or n.kappa_warmup_iterations < 0:
             problems.append(f"np3o needs 0 <= kappa_initial <= kappa and kappa_warmup_iterations >= 0, got "
                             f"{n.kappa_initial}, {n.kappa}, {n.kappa_warmup_iterations}")
-        if COST_LIMIT_RECORD.is_file() and n.cost_limit_source == measured_cost_limit()["source"]:
-            measured, here = measured_cost_limit()["settings"], cost_settings(cfg)
+        record = _measured_record(cfg)
+        if record is not None:
+            measured, here = record["settings"], cost_settings(cfg)
             differ = [k for k in here if here[k] != measured[k]]
             if differ:
                 problems.append(f"np3o.cost_limit {n.cost_limit:.4g} was measured with {_describe(measured, differ)}, "
@@ -241,6 +331,24 @@ class NP3O:
                                 "settings, measure under these (`python -m warpkick.eval.cost_limit`), or give "
                                 "--np3o.cost-limit and --np3o.cost-limit-source")
         return problems
+
+    @staticmethod
+    def warm_start_problems(cfg: StageConfig, ckpt: dict) -> list[str]:
+        """What a warm start cannot be adapted with: a distilled student whose actions are sampled at
+        another std than the measured limit's gait was (exploration noise alone changes the per-step
+        cost). A warm start from `adapt` keeps the std it learned under the limit."""
+        record = _measured_record(cfg)
+        if record is None or ckpt["stage"] != "distill":
+            return []
+        std = action_std(ckpt)
+        measured = torch.tensor(record["settings"]["action_std"], dtype=std.dtype)
+        if measured.shape == std.shape and torch.allclose(std, measured, rtol=1e-3, atol=0.0):
+            return []
+        return [f"np3o.cost_limit {cfg.np3o.cost_limit:.4g} was measured with the gait's actions sampled at "
+                f"{_stds(measured)} (that of {record['settings']['action_std_of'] or 'no policy'}; "
+                f"{COST_LIMIT_RECORD.name}), but {cfg.runner.init} samples its actions at {_stds(std)}: measure the "
+                f"limit at its std (`python -m warpkick.eval.cost_limit --action-std-of {cfg.runner.init}`), or give "
+                "--np3o.cost-limit and --np3o.cost-limit-source"]
 
     fresh_on_warm_start = ("critic", "cost_critic", "critic_normalizer")
     """Networks a warm start may lack (a distilled student has no critics): they start untrained."""
@@ -255,24 +363,31 @@ class NP3O:
         (history_length, frame_dim), (critic_dim,) = dims[groups[0]], dims[groups[1]]
         student, frame_normalizer = build_student(cfg, frame_dim, history_length, num_actions)
         policy = StudentActorCritic(student, critic_dim, cfg.ppo.critic_hidden)
-        cost_critic = mlp(critic_dim, cfg.np3o.cost_critic_hidden, NUM_COSTS)
+        cost_critic = new_cost_critic(critic_dim, cfg.np3o.cost_critic_hidden)
         critic_normalizer = EmpiricalNormalization(critic_dim) if cfg.ppo.normalize_observations else nn.Identity()
         for module in (policy, cost_critic, frame_normalizer, critic_normalizer):
             module.to(device)
         shapes = {g: tuple(dims[g]) for g in groups}
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(groups, shapes, num_actions), device)
-        return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer))
+        return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer),
+                   survival_per_step(cfg))
 
     # --- the algorithm interface ---------------------------------------------------------------------
+
+    def _cost_values(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """V_C (B, K), from the cost critic's (1 - gamma) V_C (`new_cost_critic`)."""
+        return self.cost_critic(critic_obs) / (1.0 - self.ppo.gamma)
 
     @property
     def learning_rate(self) -> float:
         return float(self._lr)
 
     def set_learning_rate(self, value: float) -> None:
+        """The student's rate (the KL rule's; the critics keep `critic_learning_rate`), also after loading an
+        optimizer state, which brings the saved groups' rates."""
         self._lr.fill_(value)
-        for group in self.optimizer.param_groups:
-            group["lr"] = self._lr
+        actor, critics = self.optimizer.param_groups
+        actor["lr"], critics["lr"] = self._lr, self._critic_lr
 
     @property
     def constrained(self) -> bool:
@@ -290,13 +405,13 @@ class NP3O:
         dist = self.policy.distribution(actor_obs)
         actions = dist.sample()
         self._pending = (actor_obs, critic_obs, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev,
-                         self.policy.evaluate(critic_obs), self.cost_critic(critic_obs))
+                         self.policy.evaluate(critic_obs), self._cost_values(critic_obs))
         return actions
 
     @torch.no_grad()
     def process_env_step(self, step: EnvStep) -> None:
         actor_obs, critic_obs, actions, log_prob, mean, std, values, cost_values = self._pending
-        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward)
+        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward, self.survival_reward)
         reward = objective if self.constrained else objective - self.cfg.cost_coefficient * cost
         time_out = step.time_out.float()
         self._cost_sum += cost.sum()
@@ -314,15 +429,38 @@ class NP3O:
         self.normalizers[1].train()
         storage, gamma, lam = self.storage, self.ppo.gamma, self.ppo.lam
         storage.compute_returns(self.policy.evaluate(critic_obs), gamma, lam, self.ppo.normalize_advantage)
-        storage.compute_returns(self.cost_critic(critic_obs), gamma, lam, False, rewards="costs",
+        storage.compute_returns(self._cost_values(critic_obs), gamma, lam, False, rewards="costs",
                                 values="cost_values", out="cost_")
+        self._cost_advantage_mean = distributed.mean(storage["cost_advantages"].flatten(0, 1).mean(0))  # mu
         storage.data["cost_advantages"], violation = normalized_costs(
             storage["cost_advantages"], storage["cost_returns"], self.limits, gamma)
         self._violation = distributed.mean(violation)  # one constraint for every rank, as for the KL
 
+    def _policy_loss(self, batch: dict[str, torch.Tensor], kappa: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """A minibatch's policy loss (clipped surrogate + constraint penalty - entropy) and its logged
+        parts (surrogate, penalty, entropy, KL); the KL rule sets the learning rate."""
+        ppo = self.ppo
+        dist = self.policy.distribution(batch[self.actor_group])
+        log_prob = dist.log_prob(batch["actions"]).sum(-1)
+        entropy = dist.entropy().sum(-1).mean()
+        kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
+        if ppo.schedule == "adaptive":
+            self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), ppo.desired_kl))
+        surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], ppo.clip_param)
+        penalty = constraint_penalty(
+            cost_surrogate(batch["cost_advantages"], log_prob, batch["log_prob"], ppo.clip_param),
+            self._violation, kappa)
+        loss = surrogate + penalty - ppo.entropy_coef * entropy
+        return loss, torch.stack([surrogate, penalty, entropy, kl]).detach()
+
     def update(self) -> UpdateStats:
+        """One N-P3O update; during the critic warm-up one of the critics alone, with unclipped value
+        losses (the clip holds a fitted critic near its old values, and new ones are far from the
+        returns). The logged rate is the student's."""
         cfg, ppo = self.cfg, self.ppo
-        kappa = kappa_at(self.updates, cfg) if self.constrained else 0.0
+        warmup = self.critic_warmup_left > 0
+        kappa = kappa_at(self.updates, cfg) if self.constrained and not warmup else 0.0
+        clipped = ppo.use_clipped_value_loss and not warmup
         totals = torch.zeros(6, device=self.storage.device)
         finite = torch.ones((), dtype=torch.bool, device=totals.device)
         n = 0
@@ -330,50 +468,53 @@ class NP3O:
         names = (*observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages", "cost_values",
                  "cost_returns", "cost_advantages")
         for batch in self.storage.minibatches(names, ppo.num_mini_batches, ppo.num_learning_epochs):
-            actor_obs, critic_obs = batch[self.actor_group], batch[self.critic_group]
-            dist = self.policy.distribution(actor_obs)
-            log_prob = dist.log_prob(batch["actions"]).sum(-1)
-            entropy = dist.entropy().sum(-1).mean()
-            kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
-            if ppo.schedule == "adaptive":
-                self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), ppo.desired_kl))
-            surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], ppo.clip_param)
-            penalty = constraint_penalty(
-                cost_surrogate(batch["cost_advantages"], log_prob, batch["log_prob"], ppo.clip_param),
-                self._violation, kappa)
+            critic_obs = batch[self.critic_group]
             v_loss = value_loss(self.policy.evaluate(critic_obs), batch["values"], batch["returns"], ppo.clip_param,
-                                ppo.use_clipped_value_loss)
-            c_loss = value_loss(self.cost_critic(critic_obs), batch["cost_values"], batch["cost_returns"],
-                                ppo.clip_param, ppo.use_clipped_value_loss)
-            loss = (surrogate + penalty + ppo.value_loss_coef * v_loss + cfg.cost_value_loss_coef * c_loss
-                    - ppo.entropy_coef * entropy)
+                                clipped)
+            unit = 1.0 - ppo.gamma  # the cost critic's: its loss is in per-step costs, its clip PPO's on V_C
+            c_loss = value_loss(self.cost_critic(critic_obs), unit * batch["cost_values"], unit * batch["cost_returns"],
+                                unit * ppo.clip_param, clipped)
+            loss = ppo.value_loss_coef * v_loss + cfg.cost_value_loss_coef * c_loss
+            policy_parts = torch.zeros(4, device=totals.device)
+            if not warmup:
+                policy_loss, policy_parts = self._policy_loss(batch, kappa)
+                loss = loss + policy_loss
             finite &= gradient_step(self.optimizer, loss, (self.policy, self.cost_critic), ppo.max_grad_norm)
-            totals += torch.stack([surrogate.detach(), v_loss.detach(), c_loss.detach(), penalty.detach(),
-                                   entropy.detach(), kl.detach()])
+            surrogate, penalty, entropy, kl = policy_parts
+            totals += torch.stack([surrogate, v_loss.detach(), c_loss.detach(), penalty, entropy, kl])
             n += 1
-        cost_per_step = self._cost_sum / (self.storage.num_steps * self.storage.num_envs)
+        storage = self.storage
+        per_step = torch.stack([self._cost_sum / (storage.num_steps * storage.num_envs),
+                                (1.0 - ppo.gamma) * storage["cost_returns"].flatten(0, 1).mean(0),
+                                (1.0 - ppo.gamma) * storage["cost_values"].flatten(0, 1).mean(0)])[:, 0]
         self._cost_sum.zero_()
-        discounted_per_step = (1.0 - ppo.gamma) * self.storage["cost_returns"].flatten(0, 1).mean(0)
-        self.storage.clear()
-        self.updates += 1
+        storage.clear()
+        if warmup:
+            self.critic_warmup_left -= 1
+        else:
+            self.updates += 1
         logged = distributed.mean(torch.cat([totals / n, self._lr.reshape(1),
-                                             self.policy.action_std.detach().mean().reshape(1), cost_per_step[:1],
-                                             (discounted_per_step - self.limits)[:1], finite.reshape(1).float()]))
-        s, v, c, p, e, k, lr, std, cost, violation, ok = logged.tolist()  # the update's one host read
+                                             self.policy.action_std.detach().mean().reshape(1), per_step,
+                                             self._cost_advantage_mean[:1], (self._violation[:1] > 0).float(),
+                                             finite.reshape(1).float()]))
+        s, v, c, p, e, k, lr, std, cost, estimate, critic, mu, active, ok = logged.tolist()  # the update's one host read
         limit = self.cfg.cost_limit if self.constrained else None
-        return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, violation, limit, finite=ok == 1.0)
+        return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, estimate, critic, mu, active == 1.0, limit, warmup,
+                           finite=ok == 1.0)
 
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "cost_critic": self.cost_critic.state_dict(),
                 "normalizer": self.normalizers[0].state_dict(), "critic_normalizer": self.normalizers[1].state_dict(),
                 "optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate,
-                "np3o_updates": self.updates}
+                "np3o_updates": self.updates, "np3o_critic_warmup_left": self.critic_warmup_left}
 
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
         """A checkpoint's networks; with `warm_start` False (a resumed run) also the optimizer and the
-        warm-up's position. A warm start from `distill` takes its student and frame normalizer, at the
-        configured learning rate (the critics are new); one from `adapt` everything but the optimizer,
-        and keeps the learning rate it reached (as PPO's)."""
+        kappa warm-up's position. A warm start from `distill` takes its student and frame normalizer, at
+        the configured learning rate (the critics are new: the critic warm-up trains them first); one
+        from `adapt` everything but the optimizer (with its critics, the rest of their warm-up, none
+        once done; a checkpoint from before the warm-up has trained critics), and keeps the learning
+        rate it reached (as PPO's)."""
         self.normalizers[0].load_state_dict(state["normalizer"])
         if state["stage"] == "distill":
             self.policy.student.load_state_dict(state["policy"])
@@ -381,6 +522,7 @@ class NP3O:
         self.policy.load_state_dict(state["policy"])
         self.cost_critic.load_state_dict(state["cost_critic"])
         self.normalizers[1].load_state_dict(state["critic_normalizer"])
+        self.critic_warmup_left = state.get("np3o_critic_warmup_left", 0)
         if not warm_start:
             self.optimizer.load_state_dict(state["optimizer"])
             self.updates = state["np3o_updates"]

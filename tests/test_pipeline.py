@@ -15,7 +15,7 @@ from warpkick.learn.runner import Runner
 from warpkick.pipeline import pack, run
 from warpkick.pipeline.__main__ import main as pipeline_main
 from warpkick.pipeline.state import GateResult, Leg, PipelineError, State
-from warpkick.pipeline.steps import training_steps
+from warpkick.pipeline.steps import eval_steps, training_steps
 
 
 def test_the_steps_follow_the_stage_registry(monkeypatch):
@@ -27,6 +27,9 @@ def test_the_steps_follow_the_stage_registry(monkeypatch):
     assert {steps[n].source for n in ("adapt-np3o", "adapt-ppo-1.0", "adapt-ppo-1.5")} == {"kick-student"}
     assert steps["adapt-ppo-1.5"].overrides == ("--np3o.cost-coefficient", "1.5")
     assert steps["kick-teacher"].gate.at_least == 0.811 and steps["adapt-ppo-1.0"].gate is None
+    assert steps["adapt-np3o"].after == ("cost-limit",) and steps["kick-student"].after == ()
+    limit = next(e for e in eval_steps(tuple(steps.values())) if e.name == "cost-limit")
+    assert limit.needs == ("kick-student",)  # h at the std of the student that adapt refines
     # a stage added to the registry is a step, trained from the step of the stage it reads
     extra = dataclasses.replace(stages.STAGES["kick"], name="dribble", init_from="kick")
     monkeypatch.setitem(stages.STAGES, "dribble", extra)

@@ -21,7 +21,16 @@ from pathlib import Path
 from warpkick import stages
 from warpkick.learn.checkpoint import hardware_name, load_checkpoint
 from warpkick.pipeline.state import GateResult, Leg, PipelineError, State
-from warpkick.pipeline.steps import PRESETS, SHIPPED, EvalStep, Preset, TrainStep, eval_steps, training_steps
+from warpkick.pipeline.steps import (
+    COST_LIMIT,
+    PRESETS,
+    SHIPPED,
+    EvalStep,
+    Preset,
+    TrainStep,
+    eval_steps,
+    training_steps,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 ODOMETRY = REPO / SHIPPED / "odometry" / "odometry.onnx"
@@ -44,7 +53,7 @@ def step_names() -> list[str]:
 def needs(step: TrainStep | EvalStep) -> tuple[str, ...]:
     if isinstance(step, EvalStep):
         return step.needs
-    return () if step.source.startswith("shipped:") else (step.source,)
+    return (*(() if step.source.startswith("shipped:") else (step.source,)), *step.after)
 
 
 def source_checkpoint(state: State, step: TrainStep) -> Path:
@@ -98,7 +107,12 @@ def leg_argv(state: State, step: TrainStep, preset: Preset, number: int) -> list
     if legs:
         return ["--stage", step.stage, "--resume", str(state.path(legs[-1].run) / "checkpoint.pt"), *where]
     flag = "--teacher" if step.taught else "--init"
-    return [*preset.learn, "--stage", step.stage, flag, str(source_checkpoint(state, step)), *step.overrides, *where]
+    limit = []
+    if COST_LIMIT in step.after:  # the constraint from the limit measured at this student's std
+        record = json.loads(state.path(state.steps[COST_LIMIT].outputs[0]).read_text())
+        limit = ["--np3o.cost-limit", repr(record["limit"]), "--np3o.cost-limit-source", record["source"]]
+    return [*preset.learn, "--stage", step.stage, flag, str(source_checkpoint(state, step)), *step.overrides, *limit,
+            *where]
 
 
 def forget_lost_legs(state: State, step: TrainStep) -> None:
@@ -209,6 +223,21 @@ def best(state: State, name: str) -> str:
     return str(state.path(state.steps[name].best))
 
 
+def run_cost_limit(state: State, step: EvalStep) -> list[str]:
+    """h for the student of `step.needs[0]`, at its std (`python -m warpkick.eval.cost_limit`)."""
+    from warpkick.eval.cost_limit import main as cost_limit_main
+
+    size = PRESETS[state.preset].cost_limit
+    out = state.path(f"{step.name}/limit.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    argv = ["--worlds", str(size.worlds), "--seconds", f"{size.seconds:g}", "--seeds", *map(str, size.seeds),
+            "--action-std-of", best(state, step.needs[0]), "--device", state.options.get("device", "auto"),
+            "--out", str(out)]
+    if cost_limit_main(argv) != 0:
+        raise PipelineError(f"measuring the cost limit failed: python -m warpkick.eval.cost_limit {' '.join(argv)}")
+    return [state.relative(out)]
+
+
 def run_ablation(state: State, step: EvalStep) -> list[str]:
     from warpkick.eval.ablation import ROWS
     from warpkick.eval.ablation import main as ablation_main
@@ -268,7 +297,9 @@ def run_eval_step(state: State, step: EvalStep, clock: Callable[[], float]) -> N
     state.save()
     t0 = clock()
     train = {t.name: t for t in training_steps()}
-    if step.kind == "ablation":
+    if step.kind == "cost-limit":
+        s.outputs = run_cost_limit(state, step)
+    elif step.kind == "ablation":
         s.outputs = run_ablation(state, step)
     elif step.kind == "real":
         s.outputs = run_compare(state, step, "real", best(state, step.needs[1]))

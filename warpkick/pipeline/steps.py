@@ -5,8 +5,9 @@ Training steps (`training_steps`) follow the registry (`warpkick.stages`): the s
 start or teacher is the shipped root (`checkpoints/<stage>/`); every other stage trains from the step
 of the stage it reads, its `init_from` or, for a taught stage, each of its teachers (the kick teacher's
 student is the main line, the shipped root's a side branch); a stage with ablation methods
-(`eval.ablation.ROWS`: N-P3O, PPO-1.0, PPO-1.5 for adapt) trains one step per method. A step trains in
-legs until its gate holds or its budget of env steps is spent. After them: the ablation tables (the
+(`eval.ablation.ROWS`: N-P3O, PPO-1.0, PPO-1.5 for adapt) trains one step per method, and a constrained
+stage (algorithm np3o) waits for its cost limit, measured at the std of the student it adapts. A step
+trains in legs until its gate holds or its budget of env steps is spent. After them: the ablation tables (the
 9 x 9 grid, every policy on the same trials), the real-world protocol, and the final student through
 the deploy runtime; the side branch's student gets its chase evaluation and the deploy runtime too.
 """
@@ -46,6 +47,8 @@ class TrainStep:
     """The method of an ablation row (`np3o.cost_coefficient`; None: N-P3O, or a stage without methods)."""
     gate: Gate | None = None
     side_branch: bool = False
+    after: tuple[str, ...] = ()
+    """Other steps it needs done first: the cost limit an N-P3O stage's constraint is set from."""
 
     @property
     def taught(self) -> bool:
@@ -57,10 +60,15 @@ class TrainStep:
         return () if self.cost_coefficient is None else ("--np3o.cost-coefficient", f"{self.cost_coefficient:g}")
 
 
+COST_LIMIT = "cost-limit"
+"""The step that measures h for the constrained stage's students (`python -m warpkick.eval.cost_limit`):
+the chase gait in the adapt env, sampled at the std of the student to adapt, which the stage checks."""
+
+
 @dataclasses.dataclass(frozen=True)
 class EvalStep:
     name: str
-    kind: Literal["ablation", "real", "chase", "deploy-real", "deploy-chase"]
+    kind: Literal["cost-limit", "ablation", "real", "chase", "deploy-real", "deploy-chase"]
     needs: tuple[str, ...]
     """The training steps whose best checkpoints it evaluates (the first is the policy of a deploy step)."""
     side_branch: bool = False
@@ -98,10 +106,11 @@ def training_steps() -> tuple[TrainStep, ...]:
                     step_of[name] = step.name
             continue
         methods = [r.cost_coefficient for r in ROWS if r.stage == name] or [None]
+        after = (COST_LIMIT,) if stage.algorithm == "np3o" else ()
         for coefficient in methods:
             method = _method_name(coefficient) if len(methods) > 1 else ""
             step = TrainStep(f"{name}-{method}" if method else f"{name}-teacher", name, step_of[stage.init_from],
-                             coefficient, GATES.get(f"{name}@{method}" if method else name))
+                             coefficient, GATES.get(f"{name}@{method}" if method else name), after=after)
             steps.append(step)
             if coefficient is None:
                 step_of[name] = step.name
@@ -118,7 +127,9 @@ def eval_steps(train: tuple[TrainStep, ...]) -> tuple[EvalStep, ...]:
     rows = [step for r in ROWS for step in by_stage.get(r.stage, [])]
     final = next(s.name for s in train if s.stage == ROWS[0].stage and s.cost_coefficient is None)
     teacher = next(s.name for s in train if not s.taught and not stages.stage(s.stage).noisy_perception)
-    out = [EvalStep("ablation", "ablation", tuple(dict.fromkeys(rows))),
+    constrained = next(s for s in train if COST_LIMIT in s.after)
+    out = [EvalStep(COST_LIMIT, "cost-limit", (constrained.source,)),
+           EvalStep("ablation", "ablation", tuple(dict.fromkeys(rows))),
            EvalStep("real-world", "real", (final, teacher)),
            EvalStep("deploy", "deploy-real", (final,))]
     for step in train:
@@ -137,6 +148,13 @@ class EvalSize:
 
 
 @dataclasses.dataclass(frozen=True)
+class LimitSize:
+    worlds: int
+    seconds: float
+    seeds: tuple[int, ...]
+
+
+@dataclasses.dataclass(frozen=True)
 class Preset:
     name: str
     summary: str
@@ -148,6 +166,7 @@ class Preset:
     gate_eval: EvalSize
     final_eval: EvalSize
     chase_eval: EvalSize
+    cost_limit: LimitSize
     deploy_trials: int
     """Chase trials of a deploy step (the real-world protocol's are always 5 x 3)."""
     deploy_episode_s: float = 0.0
@@ -165,17 +184,19 @@ PRESETS = {
     "gpu": Preset("gpu", "one GPU: 4096 worlds, the paper's 9 x 9 x 50 grid for the tables", TEACHER_CONTROL,
                   {"kick-teacher": 600e6, "kick-student": 150e6, "chase-student": 60e6}, 150e6,
                   gate_eval=EvalSize(1.0, 10, 20.0), final_eval=EvalSize(1.0, 50, 20.0),
-                  chase_eval=EvalSize(1.0, 1024, 10.0), deploy_trials=200, reserve_minutes=0.7),
+                  chase_eval=EvalSize(1.0, 1024, 10.0), cost_limit=LimitSize(1024, 20.0, (0, 1, 2)),
+                  deploy_trials=200, reserve_minutes=0.7),
     "cpu": Preset("cpu", "a CPU (C MuJoCo): 512 worlds; smaller evaluations, for hours in the background",
                   ("--nworld", "512", *TEACHER_CONTROL), {"kick-teacher": 300e6, "kick-student": 60e6,
                                                           "chase-student": 30e6}, 60e6,
                   gate_eval=EvalSize(2.0, 2, 20.0), final_eval=EvalSize(1.0, 5, 20.0),
-                  chase_eval=EvalSize(1.0, 1024, 10.0), deploy_trials=100, reserve_minutes=2.0),
+                  chase_eval=EvalSize(1.0, 1024, 10.0), cost_limit=LimitSize(64, 20.0, (0, 1, 2)),
+                  deploy_trials=100, reserve_minutes=2.0),
     "tiny": Preset("tiny", "the whole pipeline in minutes on a CPU: smoke-sized legs of one iteration, tiny "
                    "evaluations (a test of the machinery, not of learning)",
                    ("--smoke", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
                     "--dagger.buffer-size", "64", "--dagger.mini-batch-size", "16", "--dagger.num-mini-batches", "2",
                     *TEACHER_CONTROL), {}, 64.0,
                    gate_eval=EvalSize(8.0, 1, 0.4), final_eval=EvalSize(8.0, 1, 0.4), chase_eval=EvalSize(1.0, 2, 0.4),
-                   deploy_trials=1, deploy_episode_s=0.4, leg_iterations=1, reserve_minutes=0.0),
+                   cost_limit=LimitSize(2, 0.4, (0,)), deploy_trials=1, deploy_episode_s=0.4, leg_iterations=1, reserve_minutes=0.0),
 }

@@ -309,8 +309,9 @@ class NP3OConfig:
     """h: the per-step regularization cost (the regularization penalties; survival, a bonus, counts in
     the objective: `np3o.objective_and_cost`) the constraint allows. The adapt stage's default is 1.5 x
     the chase gait's per-step cost in its env at the student's action std, measured by `python -m
-    warpkick.eval.cost_limit` into `adapt_cost_limit.json` (paper: 1.5 x the per-step average
-    regularization cost of a walking gait); a distilled student that samples at another std is refused."""
+    warpkick.eval.cost_limit` into `benchmarks/results/adapt_cost_limit.json` (paper: 1.5 x the
+    per-step average regularization cost of a walking gait); a distilled student that samples at
+    another std is refused."""
     cost_limit_source: str = ""
     """Where `cost_limit` comes from: the measurement's policy and settings (give one with a limit of
     your own)."""
@@ -342,7 +343,10 @@ class NP3OConfig:
     critics at the student's 1e-5-1e-4."""
 
 
-COST_LIMIT_RECORD = Path(__file__).with_name("adapt_cost_limit.json")
+MEASURED = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+"""The one home of measured results that are not a shipped checkpoint's (those sit beside its card in
+`checkpoints/<name>/`): benchmarks, experiments, and the measurements a stage's defaults read."""
+COST_LIMIT_RECORD = MEASURED / "adapt_cost_limit.json"
 """The adapt stage's measured cost limit, its provenance and spread (`python -m warpkick.eval.cost_limit`)."""
 
 

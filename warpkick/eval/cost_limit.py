@@ -18,10 +18,10 @@ action-rate, torque and acceleration terms, and a limit measured at another nois
 or leave room for, exploration noise alone. The adapt stage refuses a student whose std is not the
 recorded one. `--no-stochastic` measures the mean actions' cost, for comparison.
 
-The record (default: warpkick/adapt_cost_limit.json, which the adapt stage's config reads) holds the
-limit, the gait's cost, its spread over worlds and seeds, the checkpoint and its hash, the settings
-(which the adapt stage checks its own against, the action std among them), the device and the
-command that reproduces it.
+The record (default: benchmarks/results/adapt_cost_limit.json, which the adapt stage's defaults read)
+holds the limit, the gait's cost, its spread over worlds and seeds, the checkpoint and its hash, the
+settings (which the adapt stage checks its own against, the action std among them), the device and
+the command that reproduces it.
 """
 
 from __future__ import annotations

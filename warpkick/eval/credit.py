@@ -14,7 +14,7 @@ G_t = r_t + gamma (1 - done_t) G_{t+1} (the stage's gamma) is normalized to [0, 
 shown; a kick is the first touch after `kick_gap_s` without one. The world with the most kicks is
 kept; the window ends just before its (`cycles` + 1)-th kick.
 
-    python -m warpkick.eval.credit --device cpu     # notebooks/results/credit-assignment/credit.json, .png
+    python -m warpkick.eval.credit --device cpu     # benchmarks/results/credit-assignment/credit.json, .png
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class CreditConfig:
     seed: int = 0
     stochastic: bool = False
     device: str = "auto"
-    out: str = "notebooks/results/credit-assignment"
+    out: str = "benchmarks/results/credit-assignment"
     overwrite: bool = False
     """Replace an existing credit.json in `out`."""
 

@@ -24,7 +24,7 @@ import time
 import torch
 
 from warpkick import quiet_warp
-from warpkick.config import stage_config
+from warpkick.stages import default_config
 from warpkick.learn.runner import Runner
 
 
@@ -37,7 +37,7 @@ def timed(call, repeats: int) -> float:
 
 
 def config(backend: str, nworld: int):
-    cfg = stage_config("chase", "cpu")
+    cfg = default_config("chase", "cpu")
     cfg.sim.nworld, cfg.sim.device, cfg.sim.backend = nworld, "cpu", backend
     cfg.sim.dt, cfg.sim.substeps, cfg.control.delay_substeps = 0.005, 4, (0, 3)
     return cfg

@@ -23,7 +23,7 @@ import torch
 import warp as wp
 
 from warpkick import quiet_warp
-from warpkick.config import stage_config
+from warpkick.stages import default_config
 from warpkick.sim.core import GraphedCall
 from warpkick.sim.env import StrikerEnv
 
@@ -40,7 +40,7 @@ def timed_replays(call, steps: int) -> float:
 
 
 def bench(nworld: int, steps: int, dt: float, substeps: int) -> dict:
-    cfg = stage_config("chase", "cuda")
+    cfg = default_config("chase", "cuda")
     cfg.sim.nworld = nworld
     cfg.sim.dt = dt
     cfg.sim.substeps = substeps

@@ -17,12 +17,12 @@ import torch
 
 from benchmarks.env_throughput import raw_ceiling
 from warpkick import quiet_warp
-from warpkick.config import stage_config
+from warpkick.stages import default_config
 from warpkick.learn.runner import Runner
 
 
 def bench(nworld: int, iterations: int, dt: float, substeps: int) -> dict:
-    cfg = stage_config("chase", "cuda")
+    cfg = default_config("chase", "cuda")
     cfg.sim.nworld = nworld
     cfg.sim.dt = dt
     cfg.sim.substeps = substeps

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from warpkick.config import COST_LIMIT_RECORD, measured_cost_limit, stage_config
+from warpkick.config import COST_LIMIT_RECORD, measured_cost_limit
 from warpkick.eval import ablation, credit
 from warpkick.eval.cost_limit import main as cost_limit_main
 from warpkick.eval.metrics import PAPER_TABLES
@@ -20,7 +20,8 @@ from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.learn.checkpoint import load_checkpoint, save_checkpoint
 from warpkick.learn.policy import action_std, example_input, load_policy
-from warpkick.learn.student import inherit as inherit_student
+from warpkick.learn.inherit import inherit as inherit_student
+from warpkick.stages import default_config
 
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 CHASE, KICK_TEACHER = CHECKPOINTS / "chase" / "checkpoint.pt", CHECKPOINTS / "kick-paper" / "checkpoint.pt"
@@ -70,7 +71,7 @@ def test_the_shipped_limit_reproduces_its_first_seed(tmp_path):
 def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings():
     record = measured_cost_limit()
     assert COST_LIMIT_RECORD.name == "adapt_cost_limit.json"
-    cfg = stage_config("adapt", "cpu", smoke=True)
+    cfg = default_config("adapt", "cpu", smoke=True)
     assert cfg.np3o.cost_limit == record["limit"] and cfg.np3o.cost_limit_source == record["source"]
     assert record["limit"] == pytest.approx(record["factor"] * record["gait_cost_per_step"])
     cfg.sim.dt, cfg.sim.substeps = record["settings"]["sim.dt"], record["settings"]["sim.substeps"]
@@ -92,7 +93,7 @@ def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings(
 
 
 def test_a_student_sampling_at_another_std_than_the_limit_was_measured_at_is_refused():
-    cfg, record = stage_config("adapt", "cpu", smoke=True), measured_cost_limit()["settings"]
+    cfg, record = default_config("adapt", "cpu", smoke=True), measured_cost_limit()["settings"]
     measured = torch.tensor(record["action_std"])
     cfg.runner.init = "student.pt"
 
@@ -113,13 +114,13 @@ def test_a_student_sampling_at_another_std_than_the_limit_was_measured_at_is_ref
 
 
 def test_adapt_takes_the_students_reward_shaping_and_keeps_its_own_layout_and_pushes():
-    taught = stage_config("distill", "cpu", smoke=True)  # a student of a teacher trained with the paper's kick design
+    taught = default_config("distill", "cpu", smoke=True)  # a student of a teacher trained with the paper's kick design
     taught.dagger.teacher_stage = "kick"
     taught.task.approach, taught.task.ball_velocity_min, taught.task.ball_velocity_window_s = "ball", None, 0.0
     taught.task.only_positive_rewards, taught.task.approach_gain = True, 1.0
     taught.task.reward_weights = {"ball_velocity": 5.0}
     taught.task.ball_push_speed, taught.task.robot_annulus = 0.1, (0.5, 4.0)
-    adapt = stage_config("adapt", "cpu", smoke=True)
+    adapt = default_config("adapt", "cpu", smoke=True)
     cfg = inherit_student(adapt, "student.pt", {"stage": "distill", "config": taught.to_dict()})
     assert (cfg.task.approach, cfg.task.ball_velocity_min, cfg.task.ball_velocity_window_s) == ("ball", None, 0.0)
     assert cfg.task.only_positive_rewards and cfg.task.approach_gain == 1.0
@@ -176,7 +177,7 @@ def checkpoints(tmp_path_factory):
     """Checkpoint files of each row's stage (only what the refusals read: stage and config)."""
     tmp = tmp_path_factory.mktemp("rows")
     for name, stage, coefficient in (("np3o", "adapt", None), ("ppo15", "adapt", 1.5), ("kick", "kick", None)):
-        cfg = stage_config(stage, "cpu", smoke=True)
+        cfg = default_config(stage, "cpu", smoke=True)
         cfg.np3o.cost_coefficient = coefficient
         save_checkpoint(tmp / f"{name}.pt", {"stage": stage, "config": cfg.to_dict(), "networks": {},
                                              "policy": {"w": torch.zeros(1)}, "normalizer": {}})
@@ -227,7 +228,7 @@ def test_a_short_adapt_run_of_each_method_writes_and_resumes(student, method, tm
     # the student's control, physics and network, the adapt stage's smaller perturbations
     assert (cfg["sim"]["dt"], cfg["sim"]["substeps"], cfg["student"]) == (taught["sim"]["dt"], taught["sim"]["substeps"],
                                                                           taught["student"])
-    assert cfg["randomization"]["push_force_std"] < stage_config("kick", "cpu", smoke=True).randomization.push_force_std
+    assert cfg["randomization"]["push_force_std"] < default_config("kick", "cpu", smoke=True).randomization.push_force_std
     assert cfg["np3o"]["cost_coefficient"] == (float(method[1]) if method else None)
     assert set(first["networks"]) == {"actor", "normalizer", "critic", "cost_critic", "critic_normalizer"}
     row = json.loads((tmp_path / "a" / "metrics.jsonl").read_text().splitlines()[-1])
@@ -255,7 +256,7 @@ def test_adapt_refuses_a_missing_or_wrong_student(tmp_path, capsys):
     assert cli_main(["--stage", "adapt", *SMALL]) == 2
     assert "refines a distilled student: give --init CKPT" in capsys.readouterr().err
     assert cli_main(["--stage", "adapt", "--init", str(KICK_TEACHER), *SMALL, "--runner.log-dir", str(tmp_path)]) == 2
-    assert "is a 'kick' checkpoint; --stage adapt refines a student" in capsys.readouterr().err
+    assert "is a 'kick' checkpoint; --stage adapt refines a distilled student" in capsys.readouterr().err
 
 
 def test_the_ablation_tables_of_a_student_before_and_after_and_its_teacher_on_the_same_trials(student, tmp_path):

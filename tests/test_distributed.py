@@ -18,12 +18,12 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from warpkick.config import stage_config
 from warpkick.learn import distributed
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.ppo import PPO, gaussian_kl, surrogate_loss
 from warpkick.learn.modules import EmpiricalNormalization, build_policy
 from warpkick.learn.storage import RolloutStorage
+from warpkick.stages import default_config
 
 REPO = Path(__file__).resolve().parents[1]
 OBS, ACTIONS, STEPS, ENVS = 7, 3, 4, 6
@@ -61,7 +61,7 @@ def batch(seed: int, rows: int) -> dict[str, torch.Tensor]:
 
 def policy():
     torch.manual_seed(0)
-    actor_critic, _ = build_policy(stage_config("chase", "cpu", smoke=True), OBS, ACTIONS)
+    actor_critic, _ = build_policy(default_config("chase", "cpu", smoke=True), OBS, ACTIONS)
     return actor_critic
 
 
@@ -112,7 +112,7 @@ def test_normalizer_statistics_merge_to_those_of_one_normalizer_on_all_rows(tmp_
 
 
 def _ppo_update(rank: int) -> dict:
-    cfg = stage_config("chase", "cpu", smoke=True)
+    cfg = default_config("chase", "cpu", smoke=True)
     torch.manual_seed(100 + rank)  # different initial weights on each rank: the broadcast must align them
     actor_critic, normalizer = build_policy(cfg, OBS, ACTIONS)
     storage = RolloutStorage(STEPS, ENVS, PPO.fields("teacher", (OBS,), ACTIONS), torch.device("cpu"))

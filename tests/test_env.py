@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from warpkick.config import stage_config
 from warpkick.kernels import observations, rewards
 from warpkick.sim.env import StrikerEnv
+from warpkick.stages import default_config
 
 
 def make_env(stage="kick", nworld=4, randomize=True, delay=None, **task):
-    cfg = stage_config(stage, "cpu", smoke=True)
+    cfg = default_config(stage, "cpu", smoke=True)
     cfg.sim.nworld = nworld
     cfg.sim.device = "cpu"
     cfg.randomization.enabled = randomize

@@ -8,6 +8,7 @@ import reference as ref
 import warp as wp
 from kernel_utils import arr, launch, vj
 
+from warpkick import stages
 from warpkick.kernels import rewards
 from warpkick.kernels.types import NUM_JOINTS
 from warpkick.sim import t1
@@ -84,6 +85,8 @@ def run(s: dict, weights: np.ndarray, only_positive: int, requires_grad=False, p
     return arrays, outs
 
 
+CHASE, KICK = stages.stage("chase").reward_weights, stages.stage("kick").reward_weights
+
 # the paper's ball-velocity term: unbounded below, credited always
 PAPER_BALL_VELOCITY = {**PARAMS, "min_ball_speed_reward": -1e30, "ball_credit_steps": 0}
 
@@ -92,7 +95,7 @@ PAPER_BALL_VELOCITY = {**PARAMS, "min_ball_speed_reward": -1e30, "ball_credit_st
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_every_term_equals_its_formula(seed, params):
     s = random_state(seed)
-    weights = rewards.step_weights("kick", DT)
+    weights = rewards.step_weights(KICK, DT)
     _, (terms, task, regu, total) = run(s, weights, 0, params=params)
     expected = ref.reward_terms(s, params)
     got = terms.numpy()
@@ -107,30 +110,30 @@ def test_every_term_equals_its_formula(seed, params):
 
 def test_only_positive_clips_the_total_not_the_parts():
     s = random_state(3)
-    _, (_, task, regu, total) = run(s, rewards.step_weights("chase", DT), 1)
+    _, (_, task, regu, total) = run(s, rewards.step_weights(CHASE, DT), 1)
     raw = task.numpy() + regu.numpy()
     assert np.any(raw < 0)
     np.testing.assert_allclose(total.numpy(), np.maximum(raw, 0.0), atol=1e-6)
 
 
 def test_weights_are_the_papers_scaled_by_dt_and_overridable():
-    chase = dict(zip(rewards.TERM_NAMES, rewards.step_weights("chase", DT) / DT))
-    kick = dict(zip(rewards.TERM_NAMES, rewards.step_weights("kick", DT) / DT))
+    chase = dict(zip(rewards.TERM_NAMES, rewards.step_weights(CHASE, DT) / DT))
+    kick = dict(zip(rewards.TERM_NAMES, rewards.step_weights(KICK, DT) / DT))
     assert chase["chase_lin_vel"] == pytest.approx(2.0) and kick["chase_lin_vel"] == pytest.approx(2.0)
     assert chase["feet_swing"] == pytest.approx(3.0) and kick["feet_swing"] == pytest.approx(3.0)
     # the paper's kick weights where ours keep the chase gait and tracking (the `paper` variant uses them)
-    assert rewards.paper_kick_weights() == {"chase_lin_vel": 0.5, "chase_ang_vel": 0.5, "feet_swing": 0.0,
+    assert stages.PAPER_KICK_WEIGHTS == {"chase_lin_vel": 0.5, "chase_ang_vel": 0.5, "feet_swing": 0.0,
                                             "arm_swing": 0.0}
     assert chase["ball_velocity"] == 0.0 and kick["ball_velocity"] == pytest.approx(4.0)
     assert chase["feet_yaw"] == pytest.approx(-1.0) and kick["feet_yaw"] == 0.0
     assert chase["base_height"] == pytest.approx(-20.0) and chase["torque"] == pytest.approx(-2e-4)
-    over = dict(zip(rewards.TERM_NAMES, rewards.step_weights("kick", DT, {"ball_velocity": 5.0}) / DT))
+    over = dict(zip(rewards.TERM_NAMES, rewards.step_weights(KICK, DT, {"ball_velocity": 5.0}) / DT))
     assert over["ball_velocity"] == pytest.approx(5.0) and over["survival"] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="unknown reward terms"):
-        rewards.step_weights("kick", DT, {"ball_speed": 1.0})
-    with pytest.raises(ValueError, match="no column for stage 'distill'"):
-        rewards.step_weights("distill", DT)
-    assert len(rewards.REWARD_TABLE) == 25 and "| `ball_velocity` | task | 0 | 4 |" in rewards.markdown_table()
+        rewards.step_weights(KICK, DT, {"ball_speed": 1.0})
+    with pytest.raises(ValueError, match="stage 'distill' scores with its teacher's reward weights"):
+        stages.stage("distill").scoring_stage()
+    assert len(rewards.REWARD_TABLE) == 25 and "| `ball_velocity` | task | 0 | 4 |" in stages.reward_table_markdown()
 
 
 SMOOTH = {"chase_lin_vel": ["base_lin_vel_world"], "chase_ang_vel": ["base_ang_vel_base"],

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 import reference as ref
 
-from warpkick.config import stage_config
 from warpkick.kernels import contacts
 from warpkick.sim import scene, t1
 from warpkick.sim.env import StrikerEnv
+from warpkick.stages import default_config
 
 
 @pytest.fixture(scope="module", params=["mujoco_warp", "mujoco"])
 def stepped_env(request):
-    cfg = stage_config("kick", "cpu", smoke=True)
+    cfg = default_config("kick", "cpu", smoke=True)
     cfg.sim.nworld, cfg.sim.device = 6, "cpu"
     cfg.randomization.enabled = False  # C MuJoCo below uses the nominal model
     cfg.sim.backend = request.param

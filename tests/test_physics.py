@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warpkick.config import stage_config
 from warpkick.kernels import control, health
 from warpkick.kernels.types import vecj
 from warpkick.sim import scene, t1
 from warpkick.sim.core import SimCore
+from warpkick.stages import default_config
 
 # Trunk height band of a robot dropped at the default pose and settling on both feet over 0.5 s:
 # the default pose stands the trunk at 0.670 m; the legs give under load and the drop adds a dip.
@@ -23,7 +23,7 @@ BACKENDS = ("mujoco_warp", "mujoco")
 
 
 def core_config(nworld: int, randomize: bool = False, backend: str = "mujoco_warp", **sim):
-    cfg = stage_config("chase", "cpu", smoke=True)
+    cfg = default_config("chase", "cpu", smoke=True)
     cfg.sim.nworld = nworld
     cfg.sim.device = "cpu"
     cfg.sim.backend = backend
@@ -97,7 +97,7 @@ def test_pd_holds_default_pose_with_base_fixed_mujoco_warp():
 
 
 def test_dropped_robot_lands_on_both_feet_c_mujoco():
-    m = scene.soccer_model(stage_config("chase", "cpu", smoke=True).scene)
+    m = scene.soccer_model(default_config("chase", "cpu", smoke=True).scene)
     d = mujoco.MjData(m)
     d.qpos[:] = t1.standing_qpos(m, clearance=0.02)
     qadr, dadr = joint_addresses(m)

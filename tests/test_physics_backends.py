@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 import torch
 
-from warpkick.config import StageConfig, stage_config
+from warpkick.config import StageConfig
 from warpkick.eval.__main__ import main as eval_main
 from warpkick.kernels.rewards import TERM_NAMES
 from warpkick.learn.checkpoint import load_checkpoint
 from warpkick.learn.policy import load_policy
 from warpkick.sim.env import StrikerEnv
 from warpkick.sim.physics.cmujoco import ModelArrays
+from warpkick.stages import default_config
 
 CHASE = "checkpoints/chase/checkpoint.pt"
 NWORLD = 48
@@ -32,7 +33,7 @@ NWORLD = 48
 def kick_config(backend: str, nworld: int = NWORLD, converged: bool = False) -> StageConfig:
     """The kick task with randomization and pushes on, at the chase teacher's control settings."""
     teacher = StageConfig.from_dict(load_checkpoint(CHASE)["config"])
-    cfg = stage_config("kick", "cpu", smoke=True)
+    cfg = default_config("kick", "cpu", smoke=True)
     cfg.sim.nworld, cfg.sim.device, cfg.sim.backend = nworld, "cpu", backend
     cfg.sim.dt, cfg.sim.substeps = teacher.sim.dt, teacher.sim.substeps
     cfg.control.delay_substeps = teacher.control.delay_substeps

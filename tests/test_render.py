@@ -8,11 +8,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from warpkick.config import stage_config
 from warpkick.render import backend, clip, video
 from warpkick.render.frames import Renderer
 from warpkick.render.record import Recording
 from warpkick.sim import scene, t1
+from warpkick.stages import default_config
 
 
 @pytest.fixture
@@ -60,7 +60,7 @@ def test_osmesa_here_is_refused_with_its_reason_not_a_traceback():
 
 @pytest.fixture(scope="module")
 def model():
-    return scene.soccer_model(stage_config("chase", "cpu", smoke=True).scene)
+    return scene.soccer_model(default_config("chase", "cpu", smoke=True).scene)
 
 
 def test_the_view_projects_the_ball_onto_its_own_pixels(model):

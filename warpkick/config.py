@@ -1,6 +1,7 @@
 """Every knob of warpkick in typed dataclasses: one config per stage, printable, saved in checkpoints.
 
-`stage_config(name, device, smoke)` returns the defaults for a stage; the CLI (tyro) overrides any field,
+A stage's defaults are these dataclasses' with the stage's own overrides (`warpkick.stages`:
+`default_config(name, device, smoke)`, sized here by `sized`); the CLI (tyro) overrides any field,
 e.g. `--sim.nworld 8192 --task.episode-length-s 20`; the fields every run sets have a short form
 (`short`: `--nworld`, `--device`, `--iterations`, ...). Values the paper gives are the defaults; where
 it is silent the default says so in its comment.
@@ -17,11 +18,6 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import tyro
-
-from warpkick import stages
-from warpkick.kernels import rewards
-
-StageName = Literal[stages.IMPLEMENTED]
 
 
 def short(flag: str):
@@ -403,7 +399,8 @@ class RunnerConfig:
 
 @dataclasses.dataclass
 class StageConfig:
-    stage: StageName = "chase"
+    stage: str = "chase"
+    """A stage of `warpkick.stages.STAGES`: chase, kick, distill, adapt."""
     sim: SimConfig = dataclasses.field(default_factory=SimConfig)
     scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
     control: ControlConfig = dataclasses.field(default_factory=ControlConfig)
@@ -453,10 +450,6 @@ def _from_dict(cls, data):
     return cls(**kwargs)
 
 
-PAPER_KICK_WEIGHTS = ("--task.reward-weights",
-                      *(str(x) for item in rewards.paper_kick_weights().items() for x in item))
-
-
 CPU_WORLDS = 512
 """Worlds of the CPU configuration: C MuJoCo's rate per world is about the same from 256 to 1024 worlds on
 2 cores (benchmarks/RESULTS.md), and 512 x 24 steps make PPO minibatches of 3072."""
@@ -464,34 +457,23 @@ CPU_MINUTES = 5.0
 """The CPU configuration's wall-clock budget: a bounded first run that shows learning; --resume continues it."""
 
 
-def stage_config(stage: str, device: str = "cuda", smoke: bool = False) -> StageConfig:
-    """The default config of a stage: full size on CUDA; on a CPU a training configuration for the C MuJoCo
-    backend (`CPU_WORLDS` worlds, `CPU_MINUTES` of budget); with `smoke` the tiny one that checks in a minute
-    that everything runs (the tests')."""
-    stages.trainable(stage)
-    cfg = StageConfig(stage=stage)
-    if stage in ("kick", "adapt"):  # adapt refines the kick student in the kick task
-        cfg.task.robot_annulus = (0.5, 2.0)
-        cfg.task.ball_push_interval_s = 4.0
-        cfg.task.only_positive_rewards = False
-        cfg.task.approach = "behind_ball"
-        cfg.task.ball_velocity_min = -1.0
-        cfg.task.ball_velocity_window_s = 2.0
-    if stage == "kick":
-        cfg.runner.iterations = 3000
-    if stage == "distill":
-        cfg.runner.iterations = 1000
-    if stage == "adapt":
-        # "smaller perturbations to the robot and ball" (paper, Student Adaptation): half the kick stage's
-        # pushes and ball pushes (it gives no values)
-        cfg.randomization.push_force_std, cfg.randomization.push_torque_std = 5.0, 1.0
-        cfg.task.ball_push_speed = 0.05
-        # a fine-tune: Adam's first steps at the teachers' 1e-3 move the distilled student by a KL of tens
-        # (its std is 0.135) before the KL rule can lower the rate
-        cfg.ppo.learning_rate = 1e-4
-        if COST_LIMIT_RECORD.is_file():
-            record = measured_cost_limit()
-            cfg.np3o.cost_limit, cfg.np3o.cost_limit_source = record["limit"], record["source"]
+def with_fields(cfg: StageConfig, fields: dict[str, object]) -> StageConfig:
+    """`cfg` with 'section.field' values set (a stage's defaults); an unknown field is an error."""
+    out = copy.deepcopy(cfg)
+    for name, value in fields.items():
+        section, _, field = name.partition(".")
+        target = getattr(out, section, None)
+        if not dataclasses.is_dataclass(target) or field not in {f.name for f in dataclasses.fields(target)}:
+            raise ValueError(f"{name!r} is not a field of the stage config (section.field, as in 'task.approach')")
+        setattr(target, field, copy.deepcopy(value))
+    return out
+
+
+def sized(cfg: StageConfig, device: str, smoke: bool) -> StageConfig:
+    """`cfg` at the size of a run on `device`: as it is on CUDA; on a CPU a training configuration for the C
+    MuJoCo backend (`CPU_WORLDS` worlds, `CPU_MINUTES` of budget); with `smoke` the tiny one that checks in a
+    minute that everything runs (the tests')."""
+    cfg = copy.deepcopy(cfg)
     if smoke:
         cfg.runner.smoke = True
         cfg.sim.nworld = 32
@@ -514,35 +496,9 @@ def stage_config(stage: str, device: str = "cuda", smoke: bool = False) -> Stage
     return cfg
 
 
-# Named alternatives of a stage's design, as command-line overrides of its config: the reward
-# landscape (`python -m warpkick.eval.landscape`) scores them and the sweep (`python -m
-# warpkick.learn.sweep`) trains them side by side. "default" is the stage as configured above.
-VARIANTS: dict[str, dict[str, tuple[str, ...]]] = {
-    "kick": {
-        "default": (),
-        "paper": ("--task.only-positive-rewards", "--task.approach", "ball", "--task.ball-velocity-min", "None",
-                  "--task.ball-velocity-window-s", "0", *PAPER_KICK_WEIGHTS),
-        "paper-weights": PAPER_KICK_WEIGHTS,
-        "clipped": ("--task.only-positive-rewards",),
-        "ball-target": ("--task.approach", "ball"),
-        "unbounded": ("--task.ball-velocity-min", "None"),
-        "no-window": ("--task.ball-velocity-window-s", "0"),
-        "gamma-995": ("--ppo.gamma", "0.995"),
-    },
-}
-
-
 def apply_overrides(cfg: StageConfig, args: tuple[str, ...] | list[str]) -> StageConfig:
     """`cfg` with command-line style overrides (`--task.approach ball ...`) applied, as the CLI does."""
     return tyro.cli(StageConfig, default=copy.deepcopy(cfg), args=list(args))
-
-
-def variant_config(stage: str, name: str, device: str = "cuda") -> StageConfig:
-    """A named variant of a stage's defaults (`VARIANTS`); an unknown name is an error."""
-    names = VARIANTS.get(stage, {"default": ()})
-    if name not in names:
-        raise ValueError(f"unknown {stage} variant {name!r}; known: {', '.join(names)}")
-    return apply_overrides(stage_config(stage, device), names[name])
 
 
 def _non_finite(value, name: str) -> list[str]:
@@ -554,43 +510,11 @@ def _non_finite(value, name: str) -> list[str]:
     return [f"{name} = {value}"] if isinstance(value, float) and not math.isfinite(value) else []
 
 
-def dagger_problems(cfg: StageConfig, for_training: bool) -> list[str]:
-    """What is wrong with a student's config; `for_training`: also what only its training needs (an env
-    that evaluates the student runs as many worlds as there are trials, whatever its buffer held)."""
-    d, problems = cfg.dagger, []
-    if not d.teacher:
-        problems.append("dagger.teacher is not set: give --teacher CKPT (a chase or kick teacher checkpoint)")
-    if not (0.0 <= d.beta_end <= 1.0 and 0.0 <= d.beta_start <= 1.0):
-        problems.append(f"dagger.beta_start and dagger.beta_end must be probabilities, got {d.beta_start} and "
-                        f"{d.beta_end}")
-    if d.beta_anneal_iterations < 0:
-        problems.append(f"dagger.beta_anneal_iterations must be >= 0, got {d.beta_anneal_iterations}")
-    rollout = cfg.sim.nworld * cfg.runner.steps_per_env
-    if for_training and d.buffer_size < rollout:
-        problems.append(f"dagger.buffer_size = {d.buffer_size} must hold at least one iteration's samples "
-                        f"(nworld * steps_per_env = {rollout})")
-    if not 1 <= d.mini_batch_size <= d.buffer_size or d.num_mini_batches < 1:
-        problems.append(f"dagger.mini_batch_size must be in [1, buffer_size] and dagger.num_mini_batches >= 1, got "
-                        f"{d.mini_batch_size} and {d.num_mini_batches}")
-    if d.learning_rate <= 0 or d.max_grad_norm <= 0:
-        problems.append("dagger.learning_rate and dagger.max_grad_norm must be > 0")
-    s = cfg.student
-    if not len(s.conv_channels) == len(s.conv_kernels) == len(s.conv_strides) >= 1:
-        problems.append("student.conv_channels, conv_kernels and conv_strides must name the same layers (>= 1)")
-    if s.init_noise_std <= 0:
-        problems.append(f"student.init_noise_std must be > 0, got {s.init_noise_std}")
-    return problems
-
-
-def validate(cfg: StageConfig, for_training: bool = False) -> None:
-    """Refuse values that would silently corrupt a run, with what to do instead (`for_training`: the
-    runner's check, which adds what only the learner needs)."""
+def field_problems(cfg: StageConfig) -> list[str]:
+    """The values that would silently corrupt a run, each with what to do instead (`stages.validate` adds
+    what the stage registry refuses, an algorithm's `config_problems` what it cannot train with)."""
     problems = [f"{p} is not a finite number" for section, values in cfg.to_dict().items()
                 for p in _non_finite(values, section)]
-    unknown = sorted(set(cfg.task.reward_weights) - set(rewards.TERM_NAMES))
-    if unknown:
-        problems.append(f"unknown reward terms {unknown} in task.reward_weights; the table has: "
-                        f"{', '.join(rewards.TERM_NAMES)}")
     sim = cfg.sim
     if sim.nworld < 1:
         problems.append(f"sim.nworld must be >= 1, got {sim.nworld}")
@@ -638,11 +562,6 @@ def validate(cfg: StageConfig, for_training: bool = False) -> None:
     for value, name in ((ppo.learning_rate, "learning_rate"), (ppo.init_noise_std, "init_noise_std")):
         if not math.isfinite(value) or value <= 0:
             problems.append(f"ppo.{name} must be a positive number, got {value}")
-    if stages.stage(cfg.stage).algorithm == "dagger":
-        problems += dagger_problems(cfg, for_training)
-    elif cfg.dagger.teacher:
-        problems.append(f"--teacher is for a stage that learns from a teacher (distill); stage {cfg.stage!r} learns "
-                        "by itself: leave --teacher out")
     r = cfg.runner
     for name in ("iterations", "steps_per_env", "save_interval", "log_interval"):
         if getattr(r, name) < 1:
@@ -657,6 +576,11 @@ def validate(cfg: StageConfig, for_training: bool = False) -> None:
     width, height = r.video_size
     if not (0 < width <= 1280 and 0 < height <= 720 and width % 2 == 0 and height % 2 == 0):
         problems.append(f"runner.video_size {r.video_size} must be even numbers within 1280 x 720")
+    return problems
+
+
+def refuse(problems: list[str]) -> None:
+    """Raise the ValueError that lists `problems` (nothing when there are none)."""
     if len(problems) == 1:
         raise ValueError(f"invalid config: {problems[0]}")
     if problems:

@@ -1,25 +1,67 @@
-"""The four training stages as data: `chase` -> `kick` -> `distill` -> `adapt`.
+"""The training stages, one registration each: `chase` -> `kick` -> `distill` -> `adapt`.
 
-One row per stage: what it trains, the algorithm (`warpkick.learn.algorithms`), the column of the
-reward table its env scores with (`kernels/rewards.py`), what each of its networks reads (observation
-groups of `kernels/observations.py`), the stage whose checkpoints warm-start it (every stage also
-resumes its own), whether its checkpoints can be evaluated (`python -m warpkick.eval`) and whether it
-is implemented yet. Every other module asks this table; an unknown stage, column or group is an
-error here, never a fallback. A stage's config defaults are `config.stage_config`'s.
+A `Stage` is everything that makes a stage itself: what it trains, its algorithm (a name of
+`warpkick.learn.algorithms.ALGORITHMS`), what each of its networks reads (observation groups of
+`kernels/observations.py`; the actor's group makes its policy a teacher's MLP or a student's history
+network), its reward weights (per second, by term name of `kernels/rewards.REWARD_TABLE`), its config
+defaults (overrides of `config.StageConfig`'s fields), the stage whose checkpoints warm-start it, the
+stages that may teach it and what a run takes from the checkpoint it starts from (`Inheritance`),
+named variants of its design and the evaluation that measures its task. Adding a stage is adding an
+entry to `STAGES`: every other module asks this table, and an unknown stage, term, group or field is
+an error here, never a fallback. `default_config(name, device, smoke)` is a stage's config: the
+`StageConfig` defaults, the stage's overrides and the device's sizing (`config.sized`).
 
 A stage with `teachers` learns from a teacher's checkpoint (`--teacher`): `distill` from a `chase` or a
-`kick` teacher. It practises its teacher's task: its run takes the teacher's task layout and control
-settings from that checkpoint (`learn.teacher.inherit`), and its `reward_column` is None, meaning the
-column of the teacher's stage (`scored_column`; its config records that stage). A chase student thus
-runs the chase layout and logs chase rewards, a kick student the kick ones; a teacher of another
-stage is refused.
+`kick` teacher. It practises its teacher's task: its run takes the teacher's task and control from that
+checkpoint (its `Inheritance`), and its `reward_weights` are None, meaning its teacher's stage's (which
+its config records in `dagger.teacher_stage`). A chase student thus runs the chase task and logs chase
+rewards, a kick student the kick ones; a teacher of another stage is refused.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Literal
 
+import numpy as np
+
+from warpkick import config
+from warpkick.config import COST_LIMIT_RECORD, StageConfig
 from warpkick.kernels import observations, rewards
+
+RUN_SIM_FIELDS = ("sim.nworld", "sim.device", "sim.graph")
+"""The sim fields that stay a run's own whatever it inherits: how many worlds, where, how it is launched."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Inheritance:
+    """What a run of a stage takes from the checkpoint it starts from, as its defaults (options given on
+    the command line still override them): a policy's weights mean something only with the robot, task
+    and control it was trained with."""
+
+    option: Literal["teacher", "init"]
+    """`--teacher` (the policy it learns from; recorded in `dagger.teacher` and `dagger.teacher_stage`) or
+    `--init` (the policy it refines; recorded in `runner.init`)."""
+    needs: str
+    """What the stage does with that checkpoint, for the messages ('learns from a teacher')."""
+    takes: tuple[str, ...]
+    """Config sections ('task') and fields ('dagger.teacher_stage') taken from the checkpoint's config."""
+    keeps: tuple[str, ...] = RUN_SIM_FIELDS
+    """Fields of those sections that stay the stage's own."""
+    requires: Mapping[str, object] = dataclasses.field(default_factory=dict)
+    """Values the checkpoint's config must have ('dagger.teacher_stage': 'kick')."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Measured:
+    """A default read from a measured record when a config is built (`record[key]`); while the record does
+    not exist the field keeps the config's own default."""
+
+    record: Path
+    key: str
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,59 +70,143 @@ class Stage:
     summary: str
     algorithm: str
     """A name of `warpkick.learn.algorithms.ALGORITHMS`."""
-    reward_column: str | None
-    """The reward table's weight column the env scores this stage with; None: its teacher's stage's."""
-    observations: dict[str, str]
+    observations: Mapping[str, str]
     """Network -> the observation group it reads (`observations.GROUPS`); `actor` is the policy."""
-    init_from: str | None
+    reward_weights: Mapping[str, float] | None
+    """Term name -> weight per second (a term not named weighs 0); None: its teacher's stage's."""
+    defaults: Mapping[str, object] = dataclasses.field(default_factory=dict)
+    """'section.field' -> this stage's default, over `StageConfig`'s (a `Measured` one is read from its record)."""
+    init_from: str | None = None
     """The stage whose checkpoint warm-starts this one (`--init`)."""
-    evaluable: bool
-    implemented: bool
     teachers: tuple[str, ...] = ()
     """The stages whose checkpoints may teach this one (`--teacher`); it then runs their task."""
+    inherits: Inheritance | None = None
+    """What a run takes from the checkpoint it starts from (None: only the warm start's weights)."""
+    variants: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+    """Named alternatives of its design as command-line overrides (`default` is the stage as registered):
+    the reward landscape (`python -m warpkick.eval.landscape`) scores them, the sweep trains them."""
+    evaluation: tuple[str, ...] = ()
+    """The `python -m warpkick.eval` options that measure its task (empty: its teacher's stage's)."""
 
     def __post_init__(self):
-        if self.reward_column is None and not self.teachers:
-            raise ValueError(f"stage {self.name!r} scores with its teacher's reward column but names no teachers")
-        if self.reward_column is not None and self.reward_column not in rewards.STAGE_COLUMNS:
-            raise ValueError(f"stage {self.name!r}: the reward table has no column {self.reward_column!r}; it has "
-                             f"{', '.join(rewards.STAGE_COLUMNS)}")
+        if self.reward_weights is None and not self.teachers:
+            raise ValueError(f"stage {self.name!r} scores with its teacher's reward weights but names no teachers")
+        unknown = sorted(set(self.reward_weights or {}) - set(rewards.TERM_NAMES))
+        if unknown:
+            raise ValueError(f"stage {self.name!r}: unknown reward terms {unknown}; the table has "
+                             f"{', '.join(rewards.TERM_NAMES)}")
         unknown = sorted(set(self.observations.values()) - set(observations.GROUPS))
         if unknown:
             raise ValueError(f"stage {self.name!r}: unknown observation groups {unknown}; the env writes "
                              f"{', '.join(observations.GROUPS)}")
+        if "actor" not in self.observations:
+            raise ValueError(f"stage {self.name!r} names no `actor` observation group: its policy would read nothing")
+        config.with_fields(StageConfig(), {k: v for k, v in self.defaults.items() if not isinstance(v, Measured)})
 
     @property
     def noisy_perception(self) -> bool:
         """Whether its policy sees the perceived ball and goal (a student) rather than the true ones."""
         return self.observations["actor"] != "teacher"
 
-    def scored_column(self, teacher_stage: str = "") -> str:
-        """The reward column its env scores with: its own, or a taught stage's teacher's stage's."""
-        if self.reward_column is not None:
-            return self.reward_column
-        if teacher_stage not in self.teachers:
-            raise ValueError(f"stage {self.name!r} scores with its teacher's reward column, and its teacher is a "
-                             f"{' or '.join(map(repr, self.teachers))} checkpoint, not {teacher_stage or 'unset'!r}")
-        return stage(teacher_stage).scored_column()
-
     @property
     def warm_starts(self) -> tuple[str, ...]:
         """Stages whose checkpoints may initialise this one: its `init_from` and itself."""
         return (self.name,) if self.init_from is None else (self.init_from, self.name)
 
+    @property
+    def variant_names(self) -> tuple[str, ...]:
+        return ("default", *self.variants)
+
+    def variant(self, name: str) -> tuple[str, ...]:
+        """A named variant's overrides (`default`: none); an unknown name is an error."""
+        if name not in self.variant_names:
+            raise ValueError(f"unknown {self.name} variant {name!r}; known: {', '.join(self.variant_names)}")
+        return self.variants.get(name, ())
+
+    def scoring_stage(self, teacher_stage: str = "") -> Stage:
+        """The stage whose reward weights and evaluation it uses: itself, or a taught stage's teacher's stage."""
+        if self.reward_weights is not None:
+            return self
+        if teacher_stage not in self.teachers:
+            raise ValueError(f"stage {self.name!r} scores with its teacher's reward weights, and its teacher is a "
+                             f"{' or '.join(map(repr, self.teachers))} checkpoint, not {teacher_stage or 'unset'!r}")
+        return stage(teacher_stage).scoring_stage()
+
+
+CHASE_WEIGHTS = {
+    # task
+    "chase_lin_vel": 2.0, "chase_ang_vel": 2.0, "feet_swing": 3.0, "arm_swing": 1.0, "head_tracking_ball": 1.0,
+    # regularization
+    "survival": 1.0, "base_height": -20.0, "orientation": -5.0, "torque": -2e-4, "torque_tiredness": -1e-2,
+    "power": -2e-4, "lin_vel_z": -2.0, "ang_vel_xy": -0.2, "joint_velocity": -1e-4, "joint_acceleration": -1e-7,
+    "base_acceleration": -1e-4, "action_rate": -1.0, "upper_body_symmetry": -0.5, "joint_pos_limits": -1.0,
+    "collision": -1.0, "feet_slip": -0.1, "feet_yaw": -1.0, "feet_roll": -0.1, "feet_distance": -1.0,
+}
+"""The paper's chase weights (Summary of Reward Functions)."""
+
+# The kick stage keeps the chase gait and tracking weights where the paper's table drops them
+# (`PAPER_KICK_WEIGHTS`): under the paper's, the stand its kick design teaches (checkpoints/kick-paper)
+# is worth more than walking to the ball, and the tracking terms are too weak to lead round it to the
+# kick side (the reward landscape: `python -m warpkick.eval.landscape`, tests/test_landscape.py).
+KICK_WEIGHTS = {**CHASE_WEIGHTS, "ball_velocity": 4.0, "feet_yaw": 0.0}
+PAPER_KICK_WEIGHTS = {"chase_lin_vel": 0.5, "chase_ang_vel": 0.5, "feet_swing": 0.0, "arm_swing": 0.0}
+"""The paper's kick weights where the kick stage's differ (its `paper` variants use them)."""
+PAPER_KICK_OVERRIDES = ("--task.reward-weights", *(str(x) for item in PAPER_KICK_WEIGHTS.items() for x in item))
+
+KICK_TASK = {
+    "task.robot_annulus": (0.5, 2.0), "task.ball_push_interval_s": 4.0, "task.only_positive_rewards": False,
+    "task.approach": "behind_ball", "task.ball_velocity_min": -1.0, "task.ball_velocity_window_s": 2.0,
+}
+"""The kick task over the chase one (each field's docstring says why); adapt refines the kick student in it."""
+
+ADAPT_TASK_FIELDS = tuple(f"task.{name}" for name in (
+    "episode_length_s", "ball_region_x", "ball_region_y", "robot_annulus", "replace_annulus", "ball_push_interval_s",
+    "ball_push_speed"))
+"""The task fields that stay the adapt stage's when it takes its student's task: the layout of its
+episodes and its (smaller) ball pushes."""
 
 TEACHER = {"actor": "teacher", "critic": "teacher"}
+GRID = ("--protocol", "grid", "--trials", "50")
+
 STAGES: dict[str, Stage] = {s.name: s for s in (
-    Stage("chase", "teacher: walk fast to the ball from 0.5-4 m away", "ppo", "chase", TEACHER, None, True, True),
-    Stage("kick", "teacher, from chase: directional kicks, continual kick cycles", "ppo", "kick", TEACHER, "chase",
-          True, True),
+    Stage("chase", "teacher: walk fast to the ball from 0.5-4 m away", "ppo", TEACHER, CHASE_WEIGHTS,
+          evaluation=("--protocol", "chase", "--episode-s", "10", "--trials", "256")),
+    Stage("kick", "teacher, from chase: directional kicks, continual kick cycles", "ppo", TEACHER, KICK_WEIGHTS,
+          {**KICK_TASK, "runner.iterations": 3000}, init_from="chase", evaluation=GRID, variants={
+              "paper": ("--task.only-positive-rewards", "--task.approach", "ball", "--task.ball-velocity-min", "None",
+                        "--task.ball-velocity-window-s", "0", *PAPER_KICK_OVERRIDES),
+              "paper-weights": PAPER_KICK_OVERRIDES,
+              "clipped": ("--task.only-positive-rewards",),
+              "ball-target": ("--task.approach", "ball"),
+              "unbounded": ("--task.ball-velocity-min", "None"),
+              "no-window": ("--task.ball-velocity-window-s", "0"),
+              "gamma-995": ("--ppo.gamma", "0.995"),
+          }),
     Stage("distill", "student (noisy perception, 50-frame history): imitate a chase or kick teacher", "dagger",
-          None, {"actor": "history", "teacher": "teacher"}, None, True, True, teachers=("chase", "kick")),
+          {"actor": "history", "teacher": "teacher"}, None, {"runner.iterations": 1000}, teachers=("chase", "kick"),
+          # the student practises the teacher's task with its domain randomization, control and physics, so
+          # that the teacher's labels are actions for the robot it learned to drive
+          inherits=Inheritance("teacher", "learns from a teacher", ("scene", "control", "randomization", "task", "sim"))),
     Stage("adapt", "student, from distill: refine under noise; smooth, efficient motion (constrained)", "np3o",
-          "kick", {"actor": "history", "critic": "teacher"}, "distill", True, True),
+          {"actor": "history", "critic": "teacher"}, KICK_WEIGHTS, {
+              **KICK_TASK,
+              # "smaller perturbations to the robot and ball" (paper, Student Adaptation): half the kick
+              # stage's pushes and ball pushes (it gives no values)
+              "randomization.push_force_std": 5.0, "randomization.push_torque_std": 1.0, "task.ball_push_speed": 0.05,
+              # a fine-tune: Adam's first steps at the teachers' 1e-3 move the distilled student by a KL of
+              # tens (its std is 0.135) before the KL rule can lower the rate
+              "ppo.learning_rate": 1e-4,
+              "np3o.cost_limit": Measured(COST_LIMIT_RECORD, "limit"),
+              "np3o.cost_limit_source": Measured(COST_LIMIT_RECORD, "source"),
+          }, init_from="distill", evaluation=GRID,
+          # the student's weights mean something only with the robot, perception and network it was
+          # distilled with, and it imitated a policy for its teacher's reward (commands, shaping, weight
+          # overrides): refining it under another would first unteach it. Where episodes start, how the
+          # ball is disturbed and the domain randomization stay the stage's, as the paper adapts under them.
+          inherits=Inheritance("init", "refines a distilled student", (
+              "scene", "control", "perception", "student", "task", "sim", "dagger.normalize_observations",
+              "dagger.teacher_stage"), (*RUN_SIM_FIELDS, *ADAPT_TASK_FIELDS), {"dagger.teacher_stage": "kick"})),
 )}
-IMPLEMENTED: tuple[str, ...] = tuple(name for name, s in STAGES.items() if s.implemented)
 
 
 def stage(name: str) -> Stage:
@@ -90,14 +216,58 @@ def stage(name: str) -> Stage:
     return STAGES[name]
 
 
-def trainable(name: str) -> Stage:
-    """The stage of that name if it can be trained, or a ValueError that says why not."""
-    s = stage(name)
-    if not s.implemented:
-        raise ValueError(f"stage {name!r} is not implemented yet; available: {', '.join(IMPLEMENTED)}")
-    return s
+def _resolved(defaults: Mapping[str, object]) -> dict[str, object]:
+    """A stage's defaults with every `Measured` one read from its record (left out while it has none)."""
+    out = {}
+    for name, value in defaults.items():
+        if isinstance(value, Measured):
+            if not value.record.is_file():
+                continue
+            value = json.loads(value.record.read_text())[value.key]
+        out[name] = value
+    return out
 
 
-def evaluable() -> tuple[str, ...]:
-    """The stages whose checkpoints `python -m warpkick.eval` runs."""
-    return tuple(name for name, s in STAGES.items() if s.evaluable and s.implemented)
+def default_config(name: str, device: str = "cuda", smoke: bool = False) -> StageConfig:
+    """The default config of a stage: full size on CUDA; on a CPU a training configuration for the C MuJoCo
+    backend; with `smoke` the tiny one that checks in a minute that everything runs (the tests')."""
+    cfg = config.with_fields(StageConfig(stage=name), _resolved(stage(name).defaults))
+    return config.sized(cfg, device, smoke)
+
+
+def variant_config(name: str, variant: str, device: str = "cuda") -> StageConfig:
+    """A named variant of a stage's defaults (`Stage.variants`); an unknown name is an error."""
+    return config.apply_overrides(default_config(name, device), stage(name).variant(variant))
+
+
+def step_weights(cfg: StageConfig, overrides: Mapping[str, float] | None = None) -> np.ndarray:
+    """The per-step reward weights w dt a config's env scores with: its stage's (a taught stage's teacher's
+    stage's), with `overrides` by name (default: the config's own `task.reward_weights`)."""
+    weights = stage(cfg.stage).scoring_stage(cfg.dagger.teacher_stage).reward_weights
+    return rewards.step_weights(weights, cfg.sim.control_dt, cfg.task.reward_weights if overrides is None else overrides)
+
+
+def reward_table_markdown() -> str:
+    """The reward table with the weights of every stage that has its own, and the paper's kick weights where
+    the kick stage's differ."""
+    columns = {name: {term: s.reward_weights.get(term, 0.0) for term in rewards.TERM_NAMES}
+               for name, s in STAGES.items() if s.reward_weights is not None}
+    columns["kick (paper)"] = PAPER_KICK_WEIGHTS
+    return rewards.markdown_table(columns)
+
+
+def validate(cfg: StageConfig) -> None:
+    """Refuse `config.field_problems` and what the stage registry refuses: unknown reward terms, a teacher
+    given to a stage that learns by itself."""
+    problems = config.field_problems(cfg)
+    unknown = sorted(set(cfg.task.reward_weights) - set(rewards.TERM_NAMES))
+    if unknown:
+        problems.append(f"unknown reward terms {unknown} in task.reward_weights; the table has: "
+                        f"{', '.join(rewards.TERM_NAMES)}")
+    if cfg.stage not in STAGES:
+        problems.append(f"unknown stage {cfg.stage!r}; stages: {', '.join(STAGES)}")
+    elif cfg.dagger.teacher and not stage(cfg.stage).teachers:
+        taught = ", ".join(name for name, s in STAGES.items() if s.teachers)
+        problems.append(f"--teacher is for a stage that learns from a teacher ({taught}); stage {cfg.stage!r} learns "
+                        "by itself: leave --teacher out")
+    config.refuse(problems)

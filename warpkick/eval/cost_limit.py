@@ -4,7 +4,7 @@
         --seeds 0 1 2 --action-std-of runs/<student>/checkpoint.pt
 
 The paper sets h to 1.5 x the per-step average regularization cost of a walking gait. Here the gait
-is a shipped teacher (the chase teacher by default) walking the adapt stage's env (`stage_config
+is a shipped teacher (the chase teacher by default) walking the adapt stage's env (`stages.default_config
 ("adapt")`: the kick task, its smaller pushes, domain randomization, episodes that end and restart as
 in training) with its own control settings (dt, substeps, action scale and clip, actuation delay),
 for `seconds` from the episode starts of each seed. The cost is N-P3O's (`np3o.objective_and_cost`):
@@ -36,8 +36,8 @@ import numpy as np
 import torch
 import tyro
 
-from warpkick import quiet_warp
-from warpkick.config import COST_LIMIT_RECORD, StageConfig, stage_config
+from warpkick import quiet_warp, stages
+from warpkick.config import COST_LIMIT_RECORD, StageConfig
 from warpkick.eval.landscape import driver_policy
 from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost, survival_per_step
 from warpkick.learn.checkpoint import current_commit, file_digest, hardware_name, load_checkpoint
@@ -69,7 +69,7 @@ class CostLimitConfig:
 
 def env_config(cfg: CostLimitConfig, gait: StageConfig, seed: int) -> StageConfig:
     """The adapt stage's env with the gait's control settings."""
-    env_cfg = stage_config("adapt", resolve_device(cfg.device))
+    env_cfg = stages.default_config("adapt", resolve_device(cfg.device))
     env_cfg.sim.dt, env_cfg.sim.substeps, env_cfg.control = gait.sim.dt, gait.sim.substeps, gait.control
     env_cfg.sim.nworld, env_cfg.sim.device, env_cfg.runner.seed = cfg.worlds, resolve_device(cfg.device), seed
     return env_cfg

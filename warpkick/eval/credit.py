@@ -29,8 +29,8 @@ import numpy as np
 import torch
 import tyro
 
-from warpkick import quiet_warp
-from warpkick.config import StageConfig, stage_config
+from warpkick import quiet_warp, stages
+from warpkick.config import StageConfig
 from warpkick.eval.landscape import driver_policy, placements, scripted_kick
 from warpkick.kernels import rewards
 from warpkick.learn.run_folder import check_writable
@@ -87,7 +87,7 @@ def kick_onsets(touching: np.ndarray, gap_steps: int) -> np.ndarray:
 
 
 def env_config(cfg: CreditConfig, driver: StageConfig) -> StageConfig:
-    env_cfg = stage_config("kick", resolve_device(cfg.device))
+    env_cfg = stages.default_config("kick", resolve_device(cfg.device))
     env_cfg.sim.dt, env_cfg.sim.substeps, env_cfg.control = driver.sim.dt, driver.sim.substeps, driver.control
     env_cfg.sim.nworld, env_cfg.sim.device, env_cfg.runner.seed = cfg.worlds, resolve_device(cfg.device), cfg.seed
     env_cfg.task.episode_length_s = cfg.seconds + 1.0  # one episode: a time-out would cut every return

@@ -40,7 +40,7 @@ import torch
 import tyro
 
 from warpkick import quiet_warp, stages
-from warpkick.config import StageConfig, variant_config
+from warpkick.config import StageConfig
 from warpkick.kernels import observations, rewards
 from warpkick.learn.checkpoint import check_compatible, load_checkpoint
 from warpkick.learn.modules import build_policy
@@ -59,7 +59,7 @@ ORDERING = (("kick_goalward", "approach"), ("approach", "walk_through"), ("kick_
 class LandscapeConfig:
     stage: str = "kick"
     designs: tuple[str, ...] = ("paper", "default")
-    """Variants of the stage (`warpkick.config.VARIANTS`) to score on the same rollouts."""
+    """Variants of the stage (`warpkick.stages.Stage.variants`) to score on the same rollouts."""
     driver: str = "checkpoints/chase/checkpoint.pt"
     """The policy that walks (its control settings are used for the rollouts)."""
     stand_driver: str = ""
@@ -98,7 +98,7 @@ def placements(behaviour: str, n: int, cfg: StageConfig, rng: np.random.Generato
 
 def rollout_config(cfg: LandscapeConfig, driver_cfg: StageConfig) -> StageConfig:
     """The first design's config with the driver's control settings, `worlds` worlds."""
-    env_cfg = variant_config(cfg.stage, cfg.designs[0], "cpu")
+    env_cfg = stages.variant_config(cfg.stage, cfg.designs[0], "cpu")
     env_cfg.sim.dt, env_cfg.sim.substeps = driver_cfg.sim.dt, driver_cfg.sim.substeps
     env_cfg.control = driver_cfg.control
     env_cfg.sim.nworld = cfg.worlds
@@ -110,7 +110,7 @@ def rollout_config(cfg: LandscapeConfig, driver_cfg: StageConfig) -> StageConfig
 def design_configs(cfg: LandscapeConfig, env_cfg: StageConfig) -> dict[str, StageConfig]:
     out = {}
     for name in cfg.designs:
-        design = variant_config(cfg.stage, name, "cpu")
+        design = stages.variant_config(cfg.stage, name, "cpu")
         design.sim, design.control = env_cfg.sim, env_cfg.control
         out[name] = design
     return out
@@ -123,7 +123,7 @@ def score_behaviour(cfg: LandscapeConfig, behaviour: str, driver, env_cfg: Stage
     ball_xy, robot_pose = placements(behaviour, env.nworld, env_cfg, np.random.default_rng(cfg.seed))
     env.fix_placements(ball_xy, robot_pose)
     scorers = {name: env.add_scorer(design) for name, design in designs.items()}
-    guide = torch_view(env.add_scorer(variant_config("kick", "default", "cpu")).target.heading_error)
+    guide = torch_view(env.add_scorer(stages.variant_config("kick", "default", "cpu")).target.heading_error)
     weights = {name: torch.as_tensor(s.step_weight_np, device=env.torch_device) for name, s in scorers.items()}
     views = {name: (torch_view(s.scores.reward), torch_view(s.scores.task_reward),
                     torch_view(s.scores.regularization_reward), torch_view(s.scores.terms))

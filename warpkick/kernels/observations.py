@@ -68,6 +68,8 @@ PROPRIO_DIM = sum(d for _, d, _, _ in _PROPRIO)
 
 GROUP_SHAPES = {"teacher": (TEACHER_DIM,), "student": (STUDENT_DIM,), "history": (HISTORY_LENGTH, STUDENT_DIM)}
 GROUPS = tuple(GROUP_SHAPES)
+GROUP_LAYOUTS = {"teacher": TEACHER_LAYOUT, "student": STUDENT_LAYOUT, "history": STUDENT_LAYOUT}
+"""Each group's vector layout (a history's: one frame's)."""
 
 
 @state_group

@@ -1,9 +1,9 @@
 """The reward table (paper: Summary of Reward Functions) and the kernel that evaluates it.
 
-`REWARD_TABLE` is the single source of every term: its name, its `@wp.func`, its weight in `chase` and
-in `kick`, whether it is a task or a regularization term, and its formula. The env, the docs and the
-notebooks all read it; changing a weight here (or `--task.reward-weights NAME W`) is all it takes.
-As in Booster Gym the weights are per second: the per-step reward is sum_i w_i * dt * r_i.
+`REWARD_TABLE` is the single source of every term: its name, its `@wp.func`, whether it is a task or a
+regularization term, and its formula. Each stage weighs the terms by name (`warpkick.stages`: its
+`reward_weights`; `--task.reward-weights NAME W` overrides one); the env, the docs and the notebooks all
+read the table. As in Booster Gym the weights are per second: the per-step reward is sum_i w_i * dt * r_i.
 
 `compute_rewards` evaluates all terms for all worlds in one pass and writes the raw term values
 (nworld, nterms), the weighted task sum and the weighted regularization sum (kept apart for the
@@ -17,6 +17,7 @@ PD torques, a the action, phi the gait phase in [0, 1), d the ball->goal unit ve
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 
 import numpy as np
 import warp as wp
@@ -278,57 +279,37 @@ def feet_distance(s: RewardInputs, w: int, p: RewardParams) -> float:
 class RewardTerm:
     name: str
     func: object
-    chase: float
-    kick: float
     group: str  # "task" | "regularization"
     formula: str
-    paper_kick: float | None = None
-    """The paper's kick weight where ours differs (the `paper` variant of the kick stage uses it)."""
-
-    def weight(self, column: str) -> float:
-        """The term's weight in a column: the name of the stage that defines it (`stages.Stage.reward_column`)."""
-        if column not in STAGE_COLUMNS:
-            raise ValueError(f"the reward table has no column for stage {column!r}; it has {', '.join(STAGE_COLUMNS)}")
-        return getattr(self, column)
 
 
-STAGE_COLUMNS = ("chase", "kick")
-
-
-# The kick column keeps the chase gait and tracking weights where the paper's table drops them (its
-# values in `paper_kick`): under the paper's, the stand its kick design teaches (checkpoints/kick-paper)
-# is worth more than walking to the ball, and the tracking terms are too weak to lead round it to the
-# kick side (the reward landscape: `python -m warpkick.eval.landscape`, tests/test_landscape.py).
 T, R = "task", "regularization"
 REWARD_TABLE: tuple[RewardTerm, ...] = (
-    RewardTerm("chase_lin_vel", chase_lin_vel, 2.0, 2.0, T, "exp(-|v_target - v_xy|^2 / sigma)", paper_kick=0.5),
-    RewardTerm("chase_ang_vel", chase_ang_vel, 2.0, 2.0, T, "exp(-(w_target - w_z)^2 / sigma)", paper_kick=0.5),
-    RewardTerm("feet_swing", feet_swing, 3.0, 3.0, T, "sum_feet 1[swing window of phi] * 1[foot off the floor]",
-               paper_kick=0.0),
-    RewardTerm("arm_swing", arm_swing, 1.0, 1.0, T, "sum 1[leg swing window] * 1[opposite arm swings forward]",
-               paper_kick=0.0),
-    RewardTerm("head_tracking_ball", head_tracking_ball, 1.0, 1.0, T, "1[ball in the head camera's FOV]"),
-    RewardTerm("ball_velocity", ball_velocity, 0.0, 4.0, T,
-               "clip(v_ball_xy . d, v_min, 6) [* 1[touched within the window]]"),
-    RewardTerm("survival", survival, 1.0, 1.0, R, "1"),
-    RewardTerm("base_height", base_height, -20.0, -20.0, R, "(h_des - h)^2"),
-    RewardTerm("orientation", orientation, -5.0, -5.0, R, "|g_xy|^2"),
-    RewardTerm("torque", torque, -2e-4, -2e-4, R, "|tau|^2"),
-    RewardTerm("torque_tiredness", torque_tiredness, -1e-2, -1e-2, R, "|tau / tau_max|^2"),
-    RewardTerm("power", power, -2e-4, -2e-4, R, "sum_j max(tau_j qdot_j, 0)"),
-    RewardTerm("lin_vel_z", lin_vel_z, -2.0, -2.0, R, "v_z^2"),
-    RewardTerm("ang_vel_xy", ang_vel_xy, -0.2, -0.2, R, "|w_xy|^2"),
-    RewardTerm("joint_velocity", joint_velocity, -1e-4, -1e-4, R, "|qdot|^2"),
-    RewardTerm("joint_acceleration", joint_acceleration, -1e-7, -1e-7, R, "|(qdot - qdot_prev) / dt|^2"),
-    RewardTerm("base_acceleration", base_acceleration, -1e-4, -1e-4, R, "|dv/dt|^2 + |dw/dt|^2 (world)"),
-    RewardTerm("action_rate", action_rate, -1.0, -1.0, R, "|a_t - a_{t-1}|^2"),
-    RewardTerm("upper_body_symmetry", upper_body_symmetry, -0.5, -0.5, R, "|q - q_0|^2 over arms and waist"),
-    RewardTerm("joint_pos_limits", joint_pos_limits, -1.0, -1.0, R, "sum_j 1[q_j > q_max] + 1[q_j < q_min]"),
-    RewardTerm("collision", collision, -1.0, -1.0, R, "number of non-foot robot contacts (floor, self)"),
-    RewardTerm("feet_slip", feet_slip, -0.1, -0.1, R, "sum_feet 1[stance] |v_foot|^2"),
-    RewardTerm("feet_yaw", feet_yaw, -1.0, 0.0, R, "sum_feet wrap(yaw_foot - yaw_base)^2"),
-    RewardTerm("feet_roll", feet_roll, -0.1, -0.1, R, "sum_feet roll_foot^2"),
-    RewardTerm("feet_distance", feet_distance, -1.0, -1.0, R, "max(d_ref - d_feet_lateral, 0)"),
+    RewardTerm("chase_lin_vel", chase_lin_vel, T, "exp(-|v_target - v_xy|^2 / sigma)"),
+    RewardTerm("chase_ang_vel", chase_ang_vel, T, "exp(-(w_target - w_z)^2 / sigma)"),
+    RewardTerm("feet_swing", feet_swing, T, "sum_feet 1[swing window of phi] * 1[foot off the floor]"),
+    RewardTerm("arm_swing", arm_swing, T, "sum 1[leg swing window] * 1[opposite arm swings forward]"),
+    RewardTerm("head_tracking_ball", head_tracking_ball, T, "1[ball in the head camera's FOV]"),
+    RewardTerm("ball_velocity", ball_velocity, T, "clip(v_ball_xy . d, v_min, 6) [* 1[touched within the window]]"),
+    RewardTerm("survival", survival, R, "1"),
+    RewardTerm("base_height", base_height, R, "(h_des - h)^2"),
+    RewardTerm("orientation", orientation, R, "|g_xy|^2"),
+    RewardTerm("torque", torque, R, "|tau|^2"),
+    RewardTerm("torque_tiredness", torque_tiredness, R, "|tau / tau_max|^2"),
+    RewardTerm("power", power, R, "sum_j max(tau_j qdot_j, 0)"),
+    RewardTerm("lin_vel_z", lin_vel_z, R, "v_z^2"),
+    RewardTerm("ang_vel_xy", ang_vel_xy, R, "|w_xy|^2"),
+    RewardTerm("joint_velocity", joint_velocity, R, "|qdot|^2"),
+    RewardTerm("joint_acceleration", joint_acceleration, R, "|(qdot - qdot_prev) / dt|^2"),
+    RewardTerm("base_acceleration", base_acceleration, R, "|dv/dt|^2 + |dw/dt|^2 (world)"),
+    RewardTerm("action_rate", action_rate, R, "|a_t - a_{t-1}|^2"),
+    RewardTerm("upper_body_symmetry", upper_body_symmetry, R, "|q - q_0|^2 over arms and waist"),
+    RewardTerm("joint_pos_limits", joint_pos_limits, R, "sum_j 1[q_j > q_max] + 1[q_j < q_min]"),
+    RewardTerm("collision", collision, R, "number of non-foot robot contacts (floor, self)"),
+    RewardTerm("feet_slip", feet_slip, R, "sum_feet 1[stance] |v_foot|^2"),
+    RewardTerm("feet_yaw", feet_yaw, R, "sum_feet wrap(yaw_foot - yaw_base)^2"),
+    RewardTerm("feet_roll", feet_roll, R, "sum_feet roll_foot^2"),
+    RewardTerm("feet_distance", feet_distance, R, "max(d_ref - d_feet_lateral, 0)"),
 )
 del T, R
 
@@ -338,25 +319,23 @@ _FUNCS = [t.func for t in REWARD_TABLE]
 _IS_TASK = [t.group == "task" for t in REWARD_TABLE]
 
 
-def step_weights(column: str, control_dt: float, overrides: dict[str, float] | None = None) -> np.ndarray:
-    """Per-step weights w_i * dt of a column of the table, with `overrides` {name: weight per second} applied."""
-    overrides = dict(overrides or {})
-    unknown = sorted(set(overrides) - set(TERM_NAMES))
+def step_weights(weights: Mapping[str, float], control_dt: float,
+                 overrides: Mapping[str, float] | None = None) -> np.ndarray:
+    """Per-step weights w_i * dt in table order from weights per second by name (a term not named weighs 0),
+    with `overrides` {name: weight per second} applied."""
+    given = {**weights, **(overrides or {})}
+    unknown = sorted(set(given) - set(TERM_NAMES))
     if unknown:
         raise ValueError(f"unknown reward terms {unknown}; the table has: {', '.join(TERM_NAMES)}")
-    return np.array([overrides.get(t.name, t.weight(column)) * control_dt for t in REWARD_TABLE], dtype=np.float32)
+    return np.array([given.get(name, 0.0) * control_dt for name in TERM_NAMES], dtype=np.float32)
 
 
-def paper_kick_weights() -> dict[str, float]:
-    """The paper's kick weights where the kick column differs from them."""
-    return {t.name: t.paper_kick for t in REWARD_TABLE if t.paper_kick is not None}
-
-
-def markdown_table() -> str:
-    """The table as Markdown, for the docs and notebooks."""
-    rows = ["| term | group | chase | kick | kick (paper) | formula |", "|---|---|---|---|---|---|"]
-    rows += [f"| `{t.name}` | {t.group} | {t.chase:g} | {t.kick:g} | {'' if t.paper_kick is None else f'{t.paper_kick:g}'}"
-             f" | {t.formula} |" for t in REWARD_TABLE]
+def markdown_table(columns: Mapping[str, Mapping[str, float]]) -> str:
+    """The table as Markdown with a column of weights per second for each design (blank: not named)."""
+    rows = [f"| term | group | {' | '.join(columns)} | formula |", "|---|---|" + "---|" * len(columns) + "---|"]
+    for t in REWARD_TABLE:
+        weights = " | ".join(f"{w[t.name]:g}" if t.name in w else "" for w in columns.values())
+        rows.append(f"| `{t.name}` | {t.group} | {weights} | {t.formula} |")
     return "\n".join(rows)
 
 

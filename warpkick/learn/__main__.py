@@ -10,10 +10,11 @@ every stage with or without a checkpoint; given `--teacher` or `--init`, with it
 `--sim.device` and `--runner.overwrite` (tyro aliases, declared on the fields); `--teacher` is
 `--dagger.teacher`. The stages are those of `warpkick.stages`. The device is CUDA when there is one,
 else the CPU with a small configuration that checks in minutes that everything runs (a smoke run; it
-trains no teacher). `--teacher CKPT` makes the teacher's task, scene, randomization, control and physics
-the run's defaults (`learn.teacher.inherit`); `--stage adapt --init CKPT` refines a distilled student
-with N-P3O under noisy perception and takes its scene, control, physics, perception and network and its
-teacher's task but for the adapt stage's layout and ball pushes (`learn.student.inherit`);
+trains no teacher). A stage with an `Inheritance` (`warpkick.stages`) takes its defaults from the
+checkpoint it starts from (`learn.inherit`): `--teacher CKPT` makes the teacher's task, scene,
+randomization, control and physics the run's defaults; `--stage adapt --init CKPT` refines a distilled
+student with N-P3O under noisy perception and takes its scene, control, physics, perception and network
+and its teacher's task but for the adapt stage's layout and ball pushes;
 `--np3o.cost-coefficient 1.0` (or 1.5) adapts it by PPO with the regularization in the reward instead
 (the paper's PPO-1.0 / PPO-1.5).
 
@@ -35,9 +36,10 @@ import sys
 import tyro
 
 from warpkick import quiet_warp, stages
-from warpkick.config import StageConfig, short_forms, stage_config
+from warpkick.config import StageConfig, short_forms
 from warpkick.learn import distributed
-from warpkick.learn.checkpoint import load_checkpoint, resolve
+from warpkick.learn.checkpoint import checkpoint_path, load_checkpoint
+from warpkick.learn.inherit import inherit, sources
 from warpkick.learn.resume import resumed_config
 
 
@@ -73,34 +75,25 @@ def parse_config(argv: list[str]) -> StageConfig:
     pre.add_argument("--runner.smoke", "--smoke", dest="smoke", action="store_true")
     known, _ = pre.parse_known_args(argv)
     try:
-        stage = stages.trainable(known.stage)
+        stage = stages.stage(known.stage)
     except ValueError as e:
         raise SystemExit(str(e)) from None
     from warpkick.sim.core import checked_device
 
-    defaults = stage_config(known.stage, checked_device(known.device or "auto"), known.smoke)
+    defaults = stages.default_config(known.stage, checked_device(known.device or "auto"), known.smoke)
     # --help lists the options with or without the checkpoint that sets their defaults (a new user's first
-    # command has none; given one, the help shows its values)
-    wants_help = bool({"-h", "--help"} & set(argv))
-    if stage.teachers and not known.resume:  # a resumed run's config already holds what its teacher set
-        from warpkick.learn import teacher
-
-        if known.teacher:
-            defaults = teacher.inherit(defaults, known.teacher, load_checkpoint(known.teacher))
-        elif not wants_help:
-            raise ValueError(f"--stage {known.stage} learns from a teacher: give --teacher CKPT (a "
-                             f"{' or '.join(stage.teachers)} checkpoint)")
-    elif stage.algorithm == "np3o" and not known.resume:  # adapt refines a student, with its settings
-        from warpkick.learn import student
-
-        if known.init:
-            defaults = student.inherit(defaults, known.init, load_checkpoint(known.init))
-        elif not wants_help:
-            raise ValueError(f"--stage {known.stage} refines a distilled student: give --init CKPT (a "
-                             f"{' or '.join(stage.warm_starts)} checkpoint)")
+    # command has none; given one, the help shows its values); a resumed run's config already holds them
+    rule = stage.inherits
+    if rule and not known.resume:
+        source = known.teacher if rule.option == "teacher" else known.init
+        if source:
+            defaults = inherit(defaults, source, load_checkpoint(source))
+        elif not ({"-h", "--help"} & set(argv)):
+            raise ValueError(f"--stage {known.stage} {rule.needs}: give --{rule.option} CKPT (a "
+                             f"{' or '.join(sources(stage))} checkpoint)")
     cfg = tyro.cli(StageConfig, default=defaults, args=argv, description=__doc__)
     if cfg.runner.resume:
-        cfg.runner.resume = str(resolve(cfg.runner.resume))
+        cfg.runner.resume = str(checkpoint_path(cfg.runner.resume))
         cfg = resumed_config(cfg, given_fields(argv), load_checkpoint(cfg.runner.resume))
     return cfg
 

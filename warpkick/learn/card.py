@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from warpkick.config import StageConfig, stage_config
+from warpkick import stages
+from warpkick.config import StageConfig
 from warpkick.eval.protocol import eval_flags
 from warpkick.learn.checkpoint import file_digest, load_checkpoint
 from warpkick.learn.resume import config_changes
@@ -40,7 +41,8 @@ class CardError(ValueError):
 
 def changed_fields(cfg: StageConfig) -> dict:
     """Fields that differ from the stage's CUDA defaults, as 'section.field': value."""
-    return {k: new for k, (_, new) in config_changes(stage_config(cfg.stage, "cuda").to_dict(), cfg.to_dict()).items()}
+    defaults = stages.default_config(cfg.stage, "cuda").to_dict()
+    return {k: new for k, (_, new) in config_changes(defaults, cfg.to_dict()).items()}
 
 
 def running_mean(values: np.ndarray, window: int) -> np.ndarray:

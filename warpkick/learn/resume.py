@@ -14,7 +14,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from warpkick.config import StageConfig, stage_config
+from warpkick import stages
+from warpkick.config import StageConfig
 
 SESSION = ("runner.resume", "runner.init", "runner.run_name", "runner.log_dir", "runner.overwrite", "runner.dry_run",
            "sim.device", "sim.threads")
@@ -37,7 +38,7 @@ def config_changes(before: dict, after: dict) -> dict[str, list]:
 def saved_config(ckpt: dict) -> StageConfig:
     """A checkpoint's config, with the stage's defaults for the fields added since it was written."""
     saved = ckpt["config"]
-    defaults = stage_config(saved["stage"], "cuda").to_dict()
+    defaults = stages.default_config(saved["stage"], "cuda").to_dict()
     return StageConfig.from_dict({k: {**v, **saved.get(k, {})} if isinstance(v, dict) else saved.get(k, v)
                                   for k, v in defaults.items()})
 

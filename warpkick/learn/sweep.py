@@ -3,7 +3,7 @@
     python -m warpkick.learn.sweep --stage kick --variants default paper --env-steps 40e6 \\
         --init checkpoints/chase/checkpoint.pt -- --sim.dt 0.005 --sim.substeps 4 --control.delay-substeps 0 3
 
-Each variant (a name in `warpkick.config.VARIANTS`) trains from the same warm start for the same
+Each variant (a name of the stage's `variants` in `warpkick.stages`) trains from the same warm start for the same
 number of env steps, in `<out>/<variant>/leg<k>/`, then is evaluated with the same grid trials; the
 comparison goes to `<out>/sweep.md` and `sweep.json` (success, kick accuracy and rate, falls, peak ball
 speed, energy, env steps, wall time) after every variant, so an interrupted sweep still leaves a
@@ -23,8 +23,8 @@ from pathlib import Path
 
 import tyro
 
-from warpkick import quiet_warp
-from warpkick.config import VARIANTS, apply_overrides, validate, variant_config
+from warpkick import quiet_warp, stages
+from warpkick.config import apply_overrides
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint
 
 COLUMNS = (("success_rate", "success"), ("kick_accuracy", "kick acc."), ("kick_rate", "kick rate"),
@@ -36,7 +36,7 @@ COLUMNS = (("success_rate", "success"), ("kick_accuracy", "kick acc."), ("kick_r
 class SweepConfig:
     stage: str = "kick"
     variants: tuple[str, ...] = ("default", "paper")
-    """Names in `warpkick.config.VARIANTS[stage]`."""
+    """Names of the stage's variants (`warpkick.stages.Stage.variants`; `default`: the stage as registered)."""
     init: str = "checkpoints/chase/checkpoint.pt"
     """Warm start of every variant's first leg ('' for none)."""
     env_steps: float = 40e6
@@ -61,7 +61,7 @@ def leg_config(sweep: SweepConfig, variant: str, overrides: list[str], out: Path
     from warpkick.sim.core import resolve_device
 
     device = resolve_device(sweep.device)
-    cfg = apply_overrides(variant_config(sweep.stage, variant, device), overrides)
+    cfg = apply_overrides(stages.variant_config(sweep.stage, variant, device), overrides)
     cfg.sim.nworld, cfg.sim.device, cfg.runner.seed = sweep.nworld, device, sweep.seed
     per_iteration = cfg.sim.nworld * cfg.runner.steps_per_env
     iterations = max(1, math.ceil(sweep.env_steps / per_iteration))
@@ -73,7 +73,7 @@ def leg_config(sweep: SweepConfig, variant: str, overrides: list[str], out: Path
         done = load_checkpoint(previous)["iteration"]
         cfg.runner.init, cfg.runner.resume, cfg.runner.iterations = "", str(previous), done + iterations
     cfg.runner.save_interval = max(1, min(cfg.runner.save_interval, iterations))
-    validate(cfg)
+    stages.validate(cfg)
     return cfg
 
 
@@ -120,7 +120,7 @@ def run_sweep(sweep: SweepConfig, overrides: list[str]) -> Path:
         previous = {r["variant"]: r for r in state["variants"]}
         variants, overrides = list(previous), state["overrides"]
     else:
-        known = VARIANTS.get(sweep.stage, {"default": ()})
+        known = stages.stage(sweep.stage).variant_names
         unknown = [v for v in sweep.variants if v not in known]
         if unknown:
             raise ValueError(f"unknown {sweep.stage} variants {unknown}; known: {', '.join(known)}")
@@ -143,7 +143,7 @@ def run_sweep(sweep: SweepConfig, overrides: list[str]) -> Path:
         result = evaluate_variant(sweep, checkpoint, out / variant / f"leg{leg}" / "eval-grid")
         row = {"variant": variant, "legs": leg, "checkpoint": str(checkpoint), "metrics": result["overall"],
                "env_steps": ckpt["env_steps"], "wall_time_s": ckpt["wall_time_s"], "iteration": ckpt["iteration"],
-               "args": list(VARIANTS.get(sweep.stage, {}).get(variant, ()))}
+               "args": list(stages.stage(sweep.stage).variant(variant))}
         rows = [r for r in rows if r["variant"] != variant] + [row]
         write_table(out, sweep, overrides, rows)
         o = result["overall"]

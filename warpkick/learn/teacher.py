@@ -1,47 +1,22 @@
-"""The teacher a student learns from (`distill`): the settings a student's run inherits from its
-checkpoint, and the teacher itself, refused unless it fits and loaded frozen.
+"""The teacher a student learns from (`distill`), refused unless it fits and loaded frozen (what the
+student's run takes from its checkpoint is the stage's `Inheritance`, `learn.inherit`).
 
-`inherit(cfg, path, ckpt)` is what `--teacher CKPT` does to a run's defaults: the student practises
-the teacher's task (layout, commands, episode length, reward overrides) on its scene, with its domain
-randomization, control (action scale and clip, actuation delay) and physics (dt, substeps, solver), so
-that the teacher's labels are actions for the robot it learned to drive. `load(cfg, stage)` refuses a
-teacher that is missing, of a stage the student cannot learn from, of other shapes, non-finite, or
-trained at another control period or action scale than the run's, and returns its deterministic policy.
+`load(cfg, stage)` refuses a teacher that is missing, of a stage the student cannot learn from, of
+other shapes, non-finite, or trained at another control period or action scale than the run's, and
+returns its deterministic policy.
 """
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 from pathlib import Path
 
 from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.learn.checkpoint import CheckpointError, all_finite
 from warpkick.learn.policy import Policy, load_policy
-from warpkick.learn.resume import saved_config
 
-INHERITED_SECTIONS = ("scene", "control", "randomization", "task")
-RUN_SIM_FIELDS = ("nworld", "device", "graph")
-"""The sim fields that stay the run's own: how many worlds, where, how it is launched."""
 MUST_MATCH = (("sim", "dt"), ("sim", "substeps"), ("control", "action_scale"), ("control", "action_clip"))
 """What the teacher's actions mean: joint targets, held for dt x substeps, at this scale and clip."""
-
-
-def inherit(cfg: StageConfig, path: str | Path, ckpt: dict) -> StageConfig:
-    """`cfg` with the teacher's task, scene, randomization, control and physics, and `dagger.teacher`
-    and `dagger.teacher_stage` naming it."""
-    taught = stages.stage(cfg.stage)
-    if ckpt["stage"] not in taught.teachers:
-        raise CheckpointError(f"{path} is a {ckpt['stage']!r} checkpoint; the {cfg.stage} stage's teacher is a "
-                              f"{' or '.join(map(repr, taught.teachers))} one")
-    teacher = saved_config(ckpt)
-    out = copy.deepcopy(cfg)
-    for section in INHERITED_SECTIONS:
-        setattr(out, section, copy.deepcopy(getattr(teacher, section)))
-    out.sim = dataclasses.replace(teacher.sim, **{k: getattr(cfg.sim, k) for k in RUN_SIM_FIELDS})
-    out.dagger.teacher, out.dagger.teacher_stage = str(path), ckpt["stage"]
-    return out
 
 
 def identity(policy: Policy) -> dict:
@@ -61,7 +36,7 @@ def load(cfg: StageConfig, stage: stages.Stage, resumed: dict | None = None) -> 
     policy = load_policy(path, stages=stage.teachers, purpose=f"the {stage.name} stage's teacher")
     if not all_finite(policy.module.state_dict()):
         raise CheckpointError(f"{path} holds inf/NaN weights (a run that diverged): it cannot teach")
-    trained = policy.metadata.stage_config()
+    trained = policy.metadata.training_config()
     differ = [f"{section}.{name} {getattr(getattr(trained, section), name)} (this run: "
               f"{getattr(getattr(cfg, section), name)})" for section, name in MUST_MATCH
               if getattr(getattr(trained, section), name) != getattr(getattr(cfg, section), name)]

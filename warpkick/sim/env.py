@@ -20,7 +20,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from warpkick.config import StageConfig, validate
+from warpkick import stages
+from warpkick.config import StageConfig
 from warpkick.kernels import observations
 from warpkick.kernels.types import NUM_JOINTS
 from warpkick.sim.core import GraphedCall, ModelIndex, SimCore, torch_view
@@ -42,7 +43,7 @@ class StrikerEnv:
     """Each observation group's shape per world (known before an env is built)."""
 
     def __init__(self, cfg: StageConfig):
-        validate(cfg)
+        stages.validate(cfg)
         wp.init()
         self.cfg = cfg
         self.core = SimCore(cfg)

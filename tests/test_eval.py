@@ -14,7 +14,6 @@ import torch
 import warp as wp
 from kernel_utils import arr, launch, vec_arr
 
-from warpkick.config import stage_config
 from warpkick.eval import metrics, report
 from warpkick.eval.__main__ import main as eval_main
 from warpkick.eval.protocol import EvalConfig, make_trials, protocol_stage_config
@@ -22,6 +21,7 @@ from warpkick.kernels import evaluation as col
 from warpkick.learn.checkpoint import save_checkpoint
 from warpkick.learn.modules import build_policy
 from warpkick.sim.env import StrikerEnv
+from warpkick.stages import default_config
 
 DT = 0.02
 
@@ -85,7 +85,7 @@ def test_energy_counts_only_steps_near_the_ball():
 
 
 def env_with_ball(ball_xy, ball_vel, nworld):
-    cfg = stage_config("kick", "cpu", smoke=True)
+    cfg = default_config("kick", "cpu", smoke=True)
     cfg.sim.nworld, cfg.sim.device = nworld, "cpu"
     cfg.randomization.enabled = False
     cfg.task.ball_push_interval_s = 0.0
@@ -105,7 +105,9 @@ def test_a_ball_rolled_into_the_goal_scores_and_one_past_the_post_does_not():
     record = col.start(2, "cpu")
     for step in range(1, 40):
         env.step(torch.zeros(2, 23))
-        col.accumulate(env.state, wp.vec2(7.0, 0.0), step, DT, 0.5, 10, 0.5, record)
+        core, task = env.state.core, env.state.task
+        col.accumulate(task.robot, task.ball, core.actuation, core.contacts, task.episode, wp.vec2(7.0, 0.0), step, DT,
+                       0.5, 10, 0.5, record)
     r = record.numpy()
     np.testing.assert_array_equal(r[:, col.SUCCESS], [1.0, 0.0])
     assert np.all(r[:, col.ACTIVE] == 0)  # both balls left the field: both trials are over
@@ -113,7 +115,7 @@ def test_a_ball_rolled_into_the_goal_scores_and_one_past_the_post_does_not():
 
 
 def test_grid_protocol_layout_and_refusals():
-    stage_cfg = stage_config("kick", "cpu", smoke=True)
+    stage_cfg = default_config("kick", "cpu", smoke=True)
     trials = make_trials(EvalConfig(), stage_cfg)
     assert trials.positions.shape == (81, 2) and len(trials.position) == 81 * 50
     assert trials.positions[:, 0].min() == -1.5 and trials.positions[:, 0].max() == 6.5
@@ -126,7 +128,7 @@ def test_grid_protocol_layout_and_refusals():
 
 
 def test_real_world_protocol_plays_on_the_kid_size_field():
-    stage_cfg = stage_config("kick", "cpu", smoke=True)
+    stage_cfg = default_config("kick", "cpu", smoke=True)
     ckpt = {"config": stage_cfg.to_dict()}
     real = protocol_stage_config(EvalConfig(protocol="real"), ckpt)
     assert (real.scene.field_length, real.scene.field_width, real.scene.goal_x) == (9.0, 6.0, 4.5)
@@ -174,7 +176,7 @@ def test_kick_accuracy_over_all_trials_counts_a_trial_without_a_kick_as_zero():
 def checkpoint(tmp_path_factory):
     """An untrained kick teacher, saved like the runner saves one."""
     tmp = tmp_path_factory.mktemp("ckpt")
-    cfg = stage_config("kick", "cpu", smoke=True)
+    cfg = default_config("kick", "cpu", smoke=True)
     cfg.sim.device = "cpu"
     cfg.ppo.actor_hidden = cfg.ppo.critic_hidden = (32,)
     torch.manual_seed(0)

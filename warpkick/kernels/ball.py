@@ -14,7 +14,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import dataclasses
 
 import warp as wp
 
@@ -27,9 +27,6 @@ from warpkick.kernels.random import (
     uniform_range,
 )
 from warpkick.kernels.types import NOT_TOUCHED, Ball, Clock, Contacts, PhysicsView, Placement, Robot, RobotModel
-
-if TYPE_CHECKING:
-    from warpkick.config import StageConfig
 
 REPLACE_CANDIDATES = 16
 
@@ -223,30 +220,51 @@ def track_touches(
 # --- launchers --------------------------------------------------------------------------------------
 
 
-def place(mask: wp.array, cfg: StageConfig, seed: int, clock: Clock, placement: Placement, ball: Ball) -> None:
+@dataclasses.dataclass(frozen=True)
+class BallParams:
+    """The ball's rules in a task: where episodes place it and the robot, the field and goal it plays in,
+    where it is re-placed and how it is pushed."""
+
+    ball_region_x: tuple[float, float]
+    ball_region_y: tuple[float, float]
+    """Where an episode's ball is drawn (world x, y) [m]."""
+    robot_annulus: tuple[float, float]
+    """The robot starts this far from the ball [m]; the inner radius also keeps a re-placed ball clear of it."""
+    replace_annulus: tuple[float, float]
+    """A ball that left the field is re-placed this far from its episode start [m]."""
+    push_interval_steps: int
+    """The ball gets a random velocity every this many control steps (0: never)."""
+    push_speed: float
+    """Per-axis U[-v, v] of that velocity [m/s]."""
+    field_half_length: float
+    field_half_width: float
+    goal_x: float
+    goal_half_width: float
+    goal_height: float
+    ball_radius: float
+
+
+def place(mask: wp.array, p: BallParams, seed: int, clock: Clock, placement: Placement, ball: Ball) -> None:
     """Where the masked worlds' new episodes put the ball and the robot."""
-    t = cfg.task
     wp.launch(sample_placement, dim=mask.shape[0], device=mask.device, inputs=[
-        seed, clock.counter, mask, wp.vec2(*t.ball_region_x), wp.vec2(*t.ball_region_y), wp.vec2(*t.robot_annulus),
+        seed, clock.counter, mask, wp.vec2(*p.ball_region_x), wp.vec2(*p.ball_region_y), wp.vec2(*p.robot_annulus),
         placement.placement_mode, placement.fixed_ball, placement.fixed_robot,
     ], outputs=[ball.ball_origin, placement.robot_xy, placement.robot_yaw])
 
 
-def events(m: RobotModel, view: PhysicsView, cfg: StageConfig, seed: int, clock: Clock, contacts: Contacts, robot: Robot,
+def events(m: RobotModel, view: PhysicsView, p: BallParams, seed: int, clock: Clock, contacts: Contacts, robot: Robot,
            ball: Ball) -> None:
     """This step's goal, out-of-field re-placement, ball push and touch count, in that order."""
-    sc, t = cfg.scene, cfg.task
     n, device = ball.ball_pos.shape[0], ball.ball_pos.device
     wp.launch(detect_goals, dim=n, device=device, inputs=[
-        ball.ball_pos_prev, ball.ball_pos, sc.goal_x, 0.5 * sc.goal_width, sc.goal_height, sc.ball_radius,
+        ball.ball_pos_prev, ball.ball_pos, p.goal_x, p.goal_half_width, p.goal_height, p.ball_radius,
     ], outputs=[ball.scored])
     wp.launch(replace_out_of_field, dim=n, device=device, inputs=[
-        m.ball_qposadr, m.ball_dofadr, sc.ball_radius, seed, clock.counter, 0.5 * sc.field_length,
-        0.5 * sc.field_width, wp.vec2(*t.replace_annulus), t.robot_annulus[0], ball.ball_origin, robot.base_pos,
+        m.ball_qposadr, m.ball_dofadr, p.ball_radius, seed, clock.counter, p.field_half_length, p.field_half_width,
+        wp.vec2(*p.replace_annulus), p.robot_annulus[0], ball.ball_origin, robot.base_pos,
     ], outputs=[view.qpos, view.qvel, ball.ball_pos, ball.ball_vel, ball.replaced])
     wp.launch(ball_push, dim=n, device=device, inputs=[
-        m.ball_dofadr, seed, clock.counter, clock.episode_step, cfg.sim.steps(t.ball_push_interval_s),
-        t.ball_push_speed,
+        m.ball_dofadr, seed, clock.counter, clock.episode_step, p.push_interval_steps, p.push_speed,
     ], outputs=[view.qvel, ball.ball_vel])
     wp.launch(track_touches, dim=n, device=device, inputs=[contacts.ball_robot_count, ball.replaced],
               outputs=[ball.steps_since_touch])

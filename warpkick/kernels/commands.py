@@ -11,16 +11,13 @@ is below it (0 is the paper's plain sign).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import dataclasses
 
 import warp as wp
 
 from warpkick.kernels.geometry import wrap_to_pi, yaw_of
 from warpkick.kernels.random import STREAM_COMMANDS, rng_key, uniform_range
 from warpkick.kernels.types import Ball, ChaseTarget, Clock, Commands, Robot
-
-if TYPE_CHECKING:
-    from warpkick.config import StageConfig, TaskConfig
 
 APPROACH_BALL = 0
 APPROACH_BEHIND_BALL = 1
@@ -129,17 +126,40 @@ def sample_commands(
 # --- launchers --------------------------------------------------------------------------------------
 
 
-def sample(mask: wp.array, cfg: StageConfig, seed: int, clock: Clock, c: Commands) -> None:
+@dataclasses.dataclass(frozen=True)
+class CommandRanges:
+    """Each episode's command magnitudes and gait frequency are drawn uniformly from these."""
+
+    lin_speed: tuple[float, float]
+    """|v^x| [m/s]."""
+    yaw_rate: tuple[float, float]
+    """omega^z [rad/s]."""
+    gait_frequency: tuple[float, float]
+    """[Hz]."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ApproachParams:
+    """Where a reward design's tracking targets lead (`TaskConfig.approach*`, `yaw_deadband`)."""
+
+    approach: str
+    """A key of `APPROACH_MODES`."""
+    gain: float
+    clearance: float
+    yaw_deadband: float
+
+
+def sample(mask: wp.array, ranges: CommandRanges, seed: int, clock: Clock, c: Commands) -> None:
     """The masked worlds' new episode commands and gait."""
-    t = cfg.task
     wp.launch(sample_commands, dim=mask.shape[0], device=mask.device, inputs=[
-        seed, clock.counter, mask, wp.vec2(*t.lin_speed), wp.vec2(*t.yaw_rate), wp.vec2(*t.gait_frequency),
+        seed, clock.counter, mask, wp.vec2(*ranges.lin_speed), wp.vec2(*ranges.yaw_rate),
+        wp.vec2(*ranges.gait_frequency),
     ], outputs=[c.lin_speed, c.yaw_rate, c.gait_frequency, c.gait_phase, c.gait_obs, c.command])
 
 
-def chase(task: TaskConfig, goal_pos: wp.vec2, robot: Robot, ball: Ball, c: Commands, target: ChaseTarget) -> None:
-    """The tracking targets of a reward design (`task`: its approach and deadband)."""
+def chase(p: ApproachParams, goal_pos: wp.vec2, robot: Robot, ball: Ball, c: Commands, target: ChaseTarget) -> None:
+    """The tracking targets of a reward design."""
     wp.launch(chase_commands, dim=robot.base_pos.shape[0], device=robot.base_pos.device, inputs=[
-        robot.base_pos, robot.base_quat, ball.ball_pos, goal_pos, c.lin_speed, c.yaw_rate, task.yaw_deadband,
-        APPROACH_MODES[task.approach], task.approach_gain, task.approach_clearance,
+        robot.base_pos, robot.base_quat, ball.ball_pos, goal_pos, c.lin_speed, c.yaw_rate, p.yaw_deadband,
+        APPROACH_MODES[p.approach], p.gain, p.clearance,
     ], outputs=[target.target_lin_vel_world, target.target_yaw_rate, target.heading_error])

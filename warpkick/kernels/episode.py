@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import dataclasses
 
 import warp as wp
 
@@ -20,9 +20,6 @@ from warpkick.kernels.types import (
     state_group,
     vecj,
 )
-
-if TYPE_CHECKING:
-    from warpkick.config import StageConfig
 
 # per-episode statistics kept after the weighted reward-term sums, in this order
 EPISODE_EXTRAS = ("length_s", "fell", "timed_out", "reached_ball_10s", "goals", "ball_touch_steps",
@@ -144,13 +141,26 @@ def remember_previous(
 # --- launchers --------------------------------------------------------------------------------------
 
 
-def record(cfg: StageConfig, clock: Clock, health: Health, contacts: Contacts, robot: Robot, ball: Ball,
+@dataclasses.dataclass(frozen=True)
+class EpisodeParams:
+    """When an episode ends and how its statistics count time."""
+
+    terminate_height: float
+    """A fall: the trunk below this [m]."""
+    episode_steps: int
+    """The time limit in control steps (a time-out)."""
+    reach_steps: int
+    """`reached_ball_10s` counts reaching within `REACH_DISTANCE` inside this many steps (`REACH_TIME_S`)."""
+    control_dt: float
+
+
+def record(p: EpisodeParams, clock: Clock, health: Health, contacts: Contacts, robot: Robot, ball: Ball,
            terms: wp.array, step_weight: wp.array, episode: Episode) -> None:
     """This step's terminations and statistics (`terms`, `step_weight`: the env's reward design)."""
     wp.launch(bookkeeping, dim=robot.base_pos.shape[0], device=robot.base_pos.device, inputs=[
         robot.base_pos, ball.ball_pos, clock.episode_step, health.bad, terms, step_weight, ball.scored,
-        contacts.ball_robot_count, ball.replaced, cfg.task.terminate_height, cfg.sim.steps(cfg.task.episode_length_s),
-        cfg.sim.steps(REACH_TIME_S), REACH_DISTANCE, cfg.sim.control_dt,
+        contacts.ball_robot_count, ball.replaced, p.terminate_height, p.episode_steps, p.reach_steps, REACH_DISTANCE,
+        p.control_dt,
     ], outputs=[episode.done, episode.time_out, episode.episode_sums, episode.reach_step, episode.finished_sums,
                 episode.finished_count])
 

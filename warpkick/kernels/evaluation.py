@@ -17,12 +17,10 @@ a fall, or the time limit. While it is active, each step updates:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import warp as wp
 
-if TYPE_CHECKING:
-    from warpkick.sim.env import WorldState
+from warpkick.kernels.episode import Episode
+from warpkick.kernels.types import Actuation, Ball, Contacts, Robot
 
 # columns of the per-trial record
 ACTIVE = 0
@@ -125,12 +123,12 @@ def start(nworld: int, device) -> wp.array:
     return record
 
 
-def accumulate(state: WorldState, goal_pos: wp.vec2, step: int, control_dt: float, kick_speed: float,
-               touch_window: int, near_distance: float, record: wp.array) -> None:
-    """Add env step `step` (1, 2, ...) of an env's `state` to the record."""
-    c, t = state.core, state.task
+def accumulate(robot: Robot, ball: Ball, actuation: Actuation, contacts: Contacts, episode: Episode,
+               goal_pos: wp.vec2, step: int, control_dt: float, kick_speed: float, touch_window: int,
+               near_distance: float, record: wp.array) -> None:
+    """Add env step `step` (1, 2, ...) of an env's state groups to the record."""
     wp.launch(accumulate_trials, dim=record.shape[0], device=record.device, inputs=[
-        t.ball.ball_pos, t.ball.ball_vel, t.robot.base_pos, t.robot.base_ang_vel_base, c.actuation.power_abs,
-        c.contacts.ball_robot_count, t.ball.scored, t.ball.replaced, t.episode.done, t.episode.time_out, goal_pos,
+        ball.ball_pos, ball.ball_vel, robot.base_pos, robot.base_ang_vel_base, actuation.power_abs,
+        contacts.ball_robot_count, ball.scored, ball.replaced, episode.done, episode.time_out, goal_pos,
         step, control_dt, kick_speed, touch_window, near_distance,
     ], outputs=[record])

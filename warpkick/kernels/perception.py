@@ -13,17 +13,13 @@ The camera frame is the head-camera site's: x forward along the optical axis, y 
 
 from __future__ import annotations
 
-import math
-from typing import TYPE_CHECKING
+import dataclasses
 
 import warp as wp
 
 from warpkick.kernels.geometry import quat_rotate_inv
 from warpkick.kernels.random import STREAM_PERCEPTION, normal, rng_key, uniform
 from warpkick.kernels.types import Ball, Camera, Clock, Perception, Robot
-
-if TYPE_CHECKING:
-    from warpkick.config import StageConfig
 
 
 @wp.func
@@ -146,35 +142,43 @@ def ball_visibility(
 # --- launchers --------------------------------------------------------------------------------------
 
 
-def ball_period_steps(cfg: StageConfig) -> int:
+@dataclasses.dataclass(frozen=True)
+class PerceptionParams:
+    """The camera's view and the detector's timing and noise (`PerceptionConfig`, in kernel units)."""
+
+    tan_half_hfov: float
+    tan_half_vfov: float
+    max_range: float
+    """Beyond this distance [m] the detector sees no ball."""
+    ball_period_steps: int
     """Control steps between ball detections (10 Hz at 50 Hz control: 5)."""
-    return max(1, int(round(1.0 / (cfg.perception.ball_rate_hz * cfg.sim.control_dt))))
+    ball_period_jitter: int
+    c_vel: float
+    c_min: float
+
+    @property
+    def fov(self) -> tuple[float, float, float]:
+        return self.tan_half_hfov, self.tan_half_vfov, self.max_range
 
 
-def _fov(cfg: StageConfig) -> tuple[float, float, float]:
-    p = cfg.perception
-    return math.tan(math.radians(0.5 * p.hfov_deg)), math.tan(math.radians(0.5 * p.vfov_deg)), p.max_range
-
-
-def reset_detections(mask: wp.array, cfg: StageConfig, seed: int, clock: Clock, perception: Perception) -> None:
+def reset_detections(mask: wp.array, p: PerceptionParams, seed: int, clock: Clock, perception: Perception) -> None:
     wp.launch(reset_perception, dim=mask.shape[0], device=mask.device,
-              inputs=[seed, clock.counter, mask, ball_period_steps(cfg)], outputs=[perception.ball_next_update])
+              inputs=[seed, clock.counter, mask, p.ball_period_steps], outputs=[perception.ball_next_update])
 
 
-def visibility(cfg: StageConfig, ball: Ball, camera: Camera, perception: Perception) -> None:
+def visibility(p: PerceptionParams, ball: Ball, camera: Camera, perception: Perception) -> None:
     """Whether the true ball is in view now (the head-tracking reward's input)."""
     wp.launch(ball_visibility, dim=ball.ball_pos.shape[0], device=ball.ball_pos.device, inputs=[
-        ball.ball_pos, camera.camera_pos, camera.camera_rot, *_fov(cfg),
+        ball.ball_pos, camera.camera_pos, camera.camera_rot, *p.fov,
     ], outputs=[perception.ball_in_fov])
 
 
-def sense(cfg: StageConfig, seed: int, clock: Clock, goal_pos: wp.vec2, robot: Robot, ball: Ball, camera: Camera,
+def sense(p: PerceptionParams, seed: int, clock: Clock, goal_pos: wp.vec2, robot: Robot, ball: Ball, camera: Camera,
           perception: Perception) -> None:
     """This step's noisy, delayed ball and goal observations."""
-    p = cfg.perception
     wp.launch(perceive, dim=ball.ball_pos.shape[0], device=ball.ball_pos.device, inputs=[
         seed, clock.counter, clock.episode_step, ball.ball_pos, ball.ball_vel, goal_pos, robot.base_pos,
         robot.base_quat, camera.camera_pos, camera.camera_rot, camera.camera_lin_vel, camera.camera_ang_vel, p.c_vel,
-        p.c_min, *_fov(cfg), ball_period_steps(cfg), p.ball_period_jitter,
+        p.c_min, *p.fov, p.ball_period_steps, p.ball_period_jitter,
     ], outputs=[perception.ball_next_update, perception.ball_in_fov, perception.ball_obs_base,
                 perception.goal_obs_base])

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -30,8 +31,6 @@ from warpkick.kernels.types import NUM_JOINTS, Actuation, Clock, Pushes, RobotMo
 
 if TYPE_CHECKING:
     import mujoco
-
-    from warpkick.config import StageConfig
 
 BODY_DRAWS = 4  # mass scale + 3 CoM offsets per body
 DOF_DRAW_BASE = 1 << 12
@@ -212,20 +211,23 @@ def apply_push(
 _vec5 = wp.types.vector(length=5, dtype=float)
 
 
+@dataclasses.dataclass(frozen=True)
+class PushParams:
+    """The trunk pushes' schedule and size."""
+
+    interval_steps: int
+    """A push starts every this many control steps, per world phase-shifted (0: no pushes)."""
+    duration_steps: int
+    force_std: float
+    """[N], per horizontal axis."""
+    torque_std: float
+    """[N m], per axis."""
+
+
 def randomize_worlds(mjm: mujoco.MjModel, m: RobotModel, foot_pairs: np.ndarray, ball_pairs: np.ndarray,
-                     model: ModelFields, cfg: StageConfig, seed: int, world: WorldParams) -> None:
+                     model: ModelFields, ranges: ModelRanges, seed: int, world: WorldParams) -> None:
     """Writes every world's randomized model fields from the nominal `mjm` into `model`'s (nworld, ...)
     arrays (the caller then recomputes the derived constants)."""
-    r = cfg.randomization
-    ranges = ModelRanges()
-    ranges.trunk_mass_scale = wp.vec2(*r.trunk_mass_scale)
-    ranges.link_mass_scale = wp.vec2(*r.link_mass_scale)
-    ranges.trunk_com_offset = wp.vec2(*r.trunk_com_offset)
-    ranges.link_com_offset = wp.vec2(*r.link_com_offset)
-    ranges.joint_friction = wp.vec2(*r.joint_friction)
-    ranges.foot_friction_scale = wp.vec2(*r.foot_friction_scale)
-    ranges.ball_mass_scale = wp.vec2(*r.ball_mass_scale)
-    ranges.ball_friction_scale = wp.vec2(*r.ball_friction_scale)
     device = world.ball_mass.device
     with wp.ScopedDevice(device):
         wp.launch(randomize_model, dim=world.ball_mass.shape[0], inputs=[
@@ -238,24 +240,16 @@ def randomize_worlds(mjm: mujoco.MjModel, m: RobotModel, foot_pairs: np.ndarray,
         ])
 
 
-def sample_episode_actuation(m: RobotModel, mask: wp.array, cfg: StageConfig, seed: int, clock: Clock,
-                             a: Actuation, pushes: Pushes) -> None:
-    r = cfg.randomization
-    ranges = ActuationRanges()
-    ranges.kp_scale = wp.vec2(*r.kp_scale)
-    ranges.kd_scale = wp.vec2(*r.kd_scale)
-    ranges.delay_substeps = wp.vec2i(*cfg.control.delay_substeps)
-    ranges.push_interval_steps = cfg.sim.steps(r.push_interval_s)
+def sample_episode_actuation(m: RobotModel, mask: wp.array, ranges: ActuationRanges, randomize: bool, seed: int,
+                             clock: Clock, a: Actuation, pushes: Pushes) -> None:
     wp.launch(sample_actuation, dim=a.kp.shape[0], device=a.kp.device, inputs=[
-        m.kp, m.kd, seed, clock.counter, mask, ranges, int(r.enabled),
+        m.kp, m.kd, seed, clock.counter, mask, ranges, int(randomize),
     ], outputs=[a.kp, a.kd, a.delay_substeps, pushes.push_phase])
 
 
-def push_trunk(cfg: StageConfig, seed: int, clock: Clock, pushes: Pushes) -> None:
+def push_trunk(p: PushParams, seed: int, clock: Clock, pushes: Pushes) -> None:
     """This step's trunk push, into `pushes` (the physics backend applies it)."""
-    r = cfg.randomization
-    interval = cfg.sim.steps(r.push_interval_s) if r.enabled else 0
     wp.launch(apply_push, dim=pushes.push_phase.shape[0], device=pushes.push_phase.device, inputs=[
-        seed, clock.counter, clock.episode_step, pushes.push_phase, interval,
-        cfg.sim.steps(r.push_duration_s), r.push_force_std, r.push_torque_std,
+        seed, clock.counter, clock.episode_step, pushes.push_phase, p.interval_steps, p.duration_steps, p.force_std,
+        p.torque_std,
     ], outputs=[pushes.push_force, pushes.push_torque])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import dataclasses
 
 import warp as wp
 
@@ -10,9 +10,6 @@ from warpkick.kernels.ball import place_ball_at_rest
 from warpkick.kernels.geometry import quat_from_yaw
 from warpkick.kernels.random import STREAM_INIT_STATE, normal, rng_key
 from warpkick.kernels.types import NUM_JOINTS, Clock, PhysicsView, Placement, RobotModel, vecj
-
-if TYPE_CHECKING:
-    from warpkick.config import StageConfig
 
 
 @wp.kernel
@@ -74,15 +71,24 @@ def copy_masked_rows(mask: wp.array(dtype=bool), src: wp.array2d(dtype=float), d
 # --- launchers --------------------------------------------------------------------------------------
 
 
-def write_start_state(m: RobotModel, view: PhysicsView, mask: wp.array, cfg: StageConfig, seed: int, clock: Clock,
+@dataclasses.dataclass(frozen=True)
+class StartParams:
+    """How far a new episode's state is from the default pose at rest."""
+
+    ball_radius: float
+    joint_pos_std: float
+    """[rad] per joint (0: exactly the default pose)."""
+    base_lin_vel_std: float
+    """[m/s] per horizontal axis."""
+
+
+def write_start_state(m: RobotModel, view: PhysicsView, mask: wp.array, p: StartParams, seed: int, clock: Clock,
                       placement: Placement, ball_origin: wp.array) -> None:
     """qpos / qvel of the masked worlds at their placement (`write_reset_state`)."""
-    r = cfg.randomization
     wp.launch(write_reset_state, dim=mask.shape[0], device=mask.device, inputs=[
         m.joint_qposadr, m.joint_dofadr, m.ball_qposadr, m.ball_dofadr, m.default_joint_pos, m.joint_lower,
-        m.joint_upper, m.standing_height, cfg.scene.ball_radius, seed, clock.counter, mask, placement.robot_xy,
-        placement.robot_yaw, ball_origin, r.init_joint_pos_std if r.enabled else 0.0,
-        r.init_base_lin_vel_std if r.enabled else 0.0,
+        m.joint_upper, m.standing_height, p.ball_radius, seed, clock.counter, mask, placement.robot_xy,
+        placement.robot_yaw, ball_origin, p.joint_pos_std, p.base_lin_vel_std,
     ], outputs=[view.qpos, view.qvel])
 
 

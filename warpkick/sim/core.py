@@ -29,6 +29,7 @@ from warpkick.config import StageConfig
 from warpkick.kernels import contacts, control, health, randomization, reset
 from warpkick.kernels.types import NQ, NUM_JOINTS, NV, RobotModel, vecj
 from warpkick.sim import physics, scene, t1
+from warpkick.sim.params import actuation_ranges, model_ranges, push_params
 from warpkick.sim.state import CoreState, allocate
 
 MAX_ABS_QVEL = 200.0
@@ -155,6 +156,8 @@ class SimCore:
         self.nworld = cfg.sim.nworld
         self.seed = cfg.runner.seed if seed is None else seed
         self.backend = physics.resolve_backend(cfg.sim.backend, self.device)
+        self.randomized = cfg.randomization.enabled
+        self.actuation_ranges, self.push_params = actuation_ranges(cfg), push_params(cfg)
         spec = scene.soccer_spec(cfg.scene, cfg.sim)
         self.mjm = spec.copy().compile()
         if (self.mjm.nq, self.mjm.nv) != (NQ, NV):
@@ -184,9 +187,9 @@ class SimCore:
         a.kd.assign(np.tile(t1.KD, (n, 1)))
         world.ball_mass.fill_(float(self.mjm.body_mass[ix.ball_body]))
         world.ball_friction.fill_(float(self.mjm.pair_friction[ix.ball_pairs[0], 0]))
-        if cfg.randomization.enabled:
+        if self.randomized:
             randomization.randomize_worlds(self.mjm, self.m, ix.foot_pairs, ix.ball_pairs, self.physics.model_fields,
-                                           cfg, self.seed, world)
+                                           model_ranges(cfg), self.seed, world)
             with wp.ScopedDevice(self.device):
                 self.physics.set_const()
 
@@ -195,7 +198,7 @@ class SimCore:
     def control_step(self) -> None:
         """Pushes, targets from the actions, `substeps` x (PD + physics) with contacts, health, the clock."""
         cfg, m, s = self.cfg, self.m, self.state
-        randomization.push_trunk(cfg, self.seed, s.clock, s.pushes)
+        randomization.push_trunk(self.push_params, self.seed, s.clock, s.pushes)
         control.targets_from_actions(m, s.actuation, cfg.control.action_scale, cfg.control.action_clip)
         self.physics.step(s.actuation, s.pushes, s.contacts)
         health.check(self.view, self.physics.overflow_bits, s.health, MAX_ABS_QVEL)
@@ -210,7 +213,8 @@ class SimCore:
         s = self.state
         self.physics.restart(mask)
         control.hold_default_pose(self.m, mask, s.actuation, s.clock, s.pushes)
-        randomization.sample_episode_actuation(self.m, mask, self.cfg, self.seed, s.clock, s.actuation, s.pushes)
+        randomization.sample_episode_actuation(self.m, mask, self.actuation_ranges, self.randomized, self.seed, s.clock,
+                                               s.actuation, s.pushes)
         write_state(mask)
         self.physics.settle(mask, s.actuation)
 

@@ -24,8 +24,7 @@ from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels import ball, commands, episode, observations, perception, rewards, state
 from warpkick.kernels import reset as reset_kernels
-from warpkick.kernels.types import vecj
-from warpkick.sim import t1
+from warpkick.sim import params
 from warpkick.sim.core import SimCore
 from warpkick.sim.state import ScorerState, TaskState, allocate
 
@@ -35,6 +34,9 @@ class StrikerTask:
         self.core = core
         self.cfg = cfg
         self.goal_pos = wp.vec2(cfg.scene.goal_x, 0.0)
+        self.ball_params, self.command_ranges = params.ball_params(cfg), params.command_ranges(cfg)
+        self.episode_params, self.perception_params = params.episode_params(cfg), params.perception_params(cfg)
+        self.start_params = params.start_params(cfg)
         self.state = allocate(TaskState, core.nworld, core.device)
         self.scorer = RewardScorer(self, cfg)
         self.other_scorers: list[RewardScorer] = []
@@ -51,7 +53,7 @@ class StrikerTask:
     def set_reward_weights(self, weights: dict[str, float]) -> None:
         """Change reward weights (per second) in place; a captured graph sees the new values."""
         merged = {**self.cfg.task.reward_weights, **weights}
-        self.scorer.set_step_weights(step_weights(self.cfg, merged))
+        self.scorer.set_step_weights(stages.step_weights(self.cfg, merged))
         self.cfg.task.reward_weights = merged
 
     def add_scorer(self, cfg: StageConfig) -> RewardScorer:
@@ -69,30 +71,31 @@ class StrikerTask:
 
     def ball_events(self) -> None:
         core, s = self.core, self.state
-        ball.events(core.m, core.view, self.cfg, core.seed, core.state.clock, core.state.contacts, s.robot, s.ball)
+        ball.events(core.m, core.view, self.ball_params, core.seed, core.state.clock, core.state.contacts, s.robot,
+                    s.ball)
 
     def score(self) -> None:
         s = self.state
         rewards.gait(self.cfg.sim.control_dt, s.commands)
-        perception.visibility(self.cfg, s.ball, s.camera, s.perception)
+        perception.visibility(self.perception_params, s.ball, s.camera, s.perception)
         self.scorer.score()
         for other in self.other_scorers:
             other.score()
 
     def record_episodes(self) -> None:
         c, s = self.core.state, self.state
-        episode.record(self.cfg, c.clock, c.health, c.contacts, s.robot, s.ball, self.scorer.scores.terms,
+        episode.record(self.episode_params, c.clock, c.health, c.contacts, s.robot, s.ball, self.scorer.scores.terms,
                        self.scorer.step_weight, s.episode)
 
     def start_episodes(self, mask: wp.array) -> None:
         """Place ball and robot, write their state and start a new episode in the masked worlds."""
-        core, cfg, s = self.core, self.cfg, self.state
+        core, s = self.core, self.state
         clock = core.state.clock
-        ball.place(mask, cfg, core.seed, clock, s.placement, s.ball)
-        reset_kernels.write_start_state(core.m, core.view, mask, cfg, core.seed, clock, s.placement,
+        ball.place(mask, self.ball_params, core.seed, clock, s.placement, s.ball)
+        reset_kernels.write_start_state(core.m, core.view, mask, self.start_params, core.seed, clock, s.placement,
                                         s.ball.ball_origin)
-        commands.sample(mask, cfg, core.seed, clock, s.commands)
-        perception.reset_detections(mask, cfg, core.seed, clock, s.perception)
+        commands.sample(mask, self.command_ranges, core.seed, clock, s.commands)
+        perception.reset_detections(mask, self.perception_params, core.seed, clock, s.perception)
         observations.clear(mask, s.observations)
         episode.clear(mask, s.episode, s.ball)
 
@@ -100,7 +103,8 @@ class StrikerTask:
         """State of the new and continuing episodes -> perception -> observation groups; then prev <- now."""
         core, s, c = self.core, self.state, self.core.state
         self.read_state()
-        perception.sense(self.cfg, core.seed, c.clock, self.goal_pos, s.robot, s.ball, s.camera, s.perception)
+        perception.sense(self.perception_params, core.seed, c.clock, self.goal_pos, s.robot, s.ball, s.camera,
+                         s.perception)
         observations.observe(core.m, self.goal_pos, s.robot, s.commands, c.actuation, c.world, c.pushes, s.ball,
                              s.perception, s.observations)
         episode.remember(s.robot, c.actuation, s.ball)
@@ -120,34 +124,6 @@ class StrikerTask:
         return out
 
 
-def step_weights(cfg: StageConfig, overrides: dict[str, float]) -> np.ndarray:
-    """Per-step weights of a stage config: its stage's column of the reward table, with `overrides`."""
-    column = stages.stage(cfg.stage).scored_column(cfg.dagger.teacher_stage)
-    return rewards.step_weights(column, cfg.sim.control_dt, overrides)
-
-
-def reward_params(cfg: StageConfig) -> rewards.RewardParams:
-    """The reward kernel's parameters from a stage config."""
-    p = rewards.RewardParams()
-    p.control_dt = cfg.sim.control_dt
-    p.tracking_sigma = cfg.task.tracking_sigma
-    p.base_height_target = cfg.task.base_height_target
-    p.swing_period = cfg.task.swing_period
-    p.feet_distance_ref = cfg.task.feet_distance_ref
-    p.max_ball_speed_reward = 6.0
-    p.min_ball_speed_reward = -1.0e30 if cfg.task.ball_velocity_min is None else cfg.task.ball_velocity_min
-    p.ball_credit_steps = cfg.sim.steps(cfg.task.ball_velocity_window_s)
-    p.default_joint_pos = vecj(*t1.DEFAULT_JOINT_POS.tolist())
-    p.joint_lower = vecj(*t1.JOINT_RANGE[:, 0].tolist())
-    p.joint_upper = vecj(*t1.JOINT_RANGE[:, 1].tolist())
-    p.effort_limit = vecj(*t1.EFFORT_LIMIT.tolist())
-    p.upper_body_mask = vecj(*[float(n in t1.UPPER_BODY_JOINTS) for n in t1.JOINT_NAMES])
-    p.left_shoulder_pitch = t1.JOINT_NAMES.index(t1.SHOULDER_PITCH[0])
-    p.right_shoulder_pitch = t1.JOINT_NAMES.index(t1.SHOULDER_PITCH[1])
-    p.goal_pos = wp.vec2(cfg.scene.goal_x, 0.0)
-    return p
-
-
 class RewardScorer:
     """One reward design (the reward side of a stage config: weights, clip, ball-velocity bound and
     window, command target) scoring the task's current state into its own arrays. The task owns the
@@ -158,9 +134,10 @@ class RewardScorer:
         self.task = task
         self.cfg = cfg
         n = task.core.nworld
-        self.params = reward_params(cfg)
+        self.params = params.reward_params(cfg)
         self.params.goal_pos = task.goal_pos  # the scene's goal, whatever the design's config says
-        self.step_weight_np = step_weights(cfg, cfg.task.reward_weights)
+        self.approach = params.approach_params(cfg)
+        self.step_weight_np = stages.step_weights(cfg)
         scored = allocate(ScorerState, n, task.core.device)
         self.target, self.scores = scored.target, scored.scores
         self.step_weight = wp.array(self.step_weight_np, dtype=float, device=task.core.device)
@@ -177,5 +154,5 @@ class RewardScorer:
         """The chase commands and every reward term of the current state (after the task's gait and
         visibility updates)."""
         s = self.task.state
-        commands.chase(self.cfg.task, self.task.goal_pos, s.robot, s.ball, s.commands, self.target)
+        commands.chase(self.approach, self.task.goal_pos, s.robot, s.ball, s.commands, self.target)
         rewards.score(self.inputs, self.params, self.step_weight, self.cfg.task.only_positive_rewards, self.scores)

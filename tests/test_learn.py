@@ -12,7 +12,7 @@ import pytest
 import torch
 from torch.distributions import Normal, kl_divergence
 
-from warpkick.config import CPU_MINUTES, CPU_WORLDS, PPOConfig, stage_config
+from warpkick.config import CPU_MINUTES, CPU_WORLDS, PPOConfig
 from warpkick.eval.__main__ import main as eval_main
 from warpkick.eval.protocol import eval_flags
 from warpkick.learn.__main__ import main as cli_main
@@ -25,6 +25,7 @@ from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_che
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
 from warpkick.learn.runner import Runner, seconds_per_iteration
 from warpkick.learn.storage import RolloutStorage, gae
+from warpkick.stages import default_config
 
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 
@@ -111,9 +112,9 @@ def test_update_improves_the_surrogate_on_a_fixed_batch():
         ppo.process_env_step(env_step(-(actions ** 2).sum(-1), never, never))
     ppo.compute_returns({"teacher": torch.randn(16, 4)})
     obs = ppo.storage["teacher"].flatten(0, 1)
-    before = -(policy.act_inference(obs) ** 2).sum(-1).mean()
+    before = -(policy.actor(obs) ** 2).sum(-1).mean()
     stats = ppo.update()
-    after = -(policy.act_inference(obs) ** 2).sum(-1).mean()
+    after = -(policy.actor(obs) ** 2).sum(-1).mean()
     assert after > before and stats.kl > 0 and ppo.storage.step == 0
 
 
@@ -145,7 +146,7 @@ def test_the_kl_rule_runs_after_every_minibatch_and_the_optimizer_uses_its_rate(
 # --- runs, checkpoints ----------------------------------------------------------------------------
 
 def tiny(stage, tmp_path, name, **runner):
-    cfg = stage_config(stage, "cpu", smoke=True)
+    cfg = default_config(stage, "cpu", smoke=True)
     cfg.sim.nworld, cfg.sim.device = 4, "cpu"
     cfg.runner.steps_per_env, cfg.runner.iterations, cfg.runner.save_interval = 8, 2, 1
     cfg.runner.log_dir, cfg.runner.run_name = str(tmp_path), name
@@ -264,7 +265,7 @@ def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path)
         Runner(tiny("chase", tmp_path, "x", resume=str(kick_path)))
     # a checkpoint with another observation layout
     bad = load_checkpoint(path)
-    bad["shapes"]["num_obs"] = 99
+    bad["networks"]["actor"]["input_shape"] = [99]
     bad_path = tmp_path / "bad.pt"
     save_checkpoint(bad_path, {k: v for k, v in bad.items() if k != "format"})
     with pytest.raises(CheckpointError, match="num_obs = 99"):
@@ -345,11 +346,11 @@ def test_the_stage_resolves_its_algorithm_and_ppo_through_the_interface_makes_th
     from warpkick import stages
     from warpkick.learn import algorithms
 
-    assert algorithms.resolve(stages.stage("kick")) is PPO
-    assert algorithms.resolve(stages.stage("adapt")) is NP3O
+    assert algorithms.algorithm_class(stages.stage("kick")) is PPO
+    assert algorithms.algorithm_class(stages.stage("adapt")) is NP3O
     with pytest.raises(ValueError, match="trains with 'sac', which is not implemented yet"):
-        algorithms.resolve(dataclasses.replace(stages.stage("adapt"), algorithm="sac"))
-    cfg = stage_config("chase", "cpu", smoke=True)
+        algorithms.algorithm_class(dataclasses.replace(stages.stage("adapt"), algorithm="sac"))
+    cfg = default_config("chase", "cpu", smoke=True)
     cfg.ppo = PPOConfig(actor_hidden=(32,), critic_hidden=(32,), init_noise_std=0.5, num_mini_batches=2,
                         num_learning_epochs=4, normalize_observations=False)
     cfg.runner.steps_per_env = 8
@@ -390,7 +391,7 @@ def test_storage_keeps_named_fields_and_refuses_a_partial_step():
 def test_checkpoints_record_every_network_and_the_format_1_ones_still_load(chase_run, tmp_path):
     _, path = chase_run
     ckpt = load_checkpoint(path)
-    assert ckpt["format"] == "warpkick-checkpoint/2"
+    assert ckpt["format"] == "warpkick-checkpoint/3" and "shapes" not in ckpt  # format 1's sizes: the networks'
     actor, critic = ckpt["networks"]["actor"], ckpt["networks"]["critic"]
     assert actor == {"input": "teacher", "input_shape": [101], "hidden": [32, 32], "output_shape": [23]}
     assert critic == {"input": "teacher", "input_shape": [101], "hidden": [32, 32], "output_shape": [1]}
@@ -398,7 +399,10 @@ def test_checkpoints_record_every_network_and_the_format_1_ones_still_load(chase
     weights = ckpt["policy"]
     assert weights["actor.0.weight"].shape == (32, 101) and weights["actor.4.weight"].shape == (23, 32)
     assert weights["critic.4.weight"].shape == (1, 32) and ckpt["normalizer"]["mean"].shape == (101,)
-    assert ckpt["shapes"] == {"num_obs": 101, "num_critic_obs": 101, "num_actions": 23}  # format 1's, kept
+    format2 = tmp_path / "format2.pt"  # format 2 kept format 1's sizes beside the networks
+    torch.save({**ckpt, "format": "warpkick-checkpoint/2", "shapes": {"num_obs": 101, "num_critic_obs": 101,
+                                                                      "num_actions": 23}}, format2)
+    assert load_checkpoint(format2)["networks"] == ckpt["networks"] and "shapes" not in load_checkpoint(format2)
     for shipped in ("chase", "kick-paper"):
         old = load_checkpoint(CHECKPOINTS / shipped / "checkpoint.pt")
         assert old["format"] == "warpkick-checkpoint/1" and old["networks"]["actor"]["hidden"] == [512, 256, 128]

@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from warpkick.config import NP3OConfig, PPOConfig, stage_config
+from warpkick.config import NP3OConfig, PPOConfig
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.np3o import (
     NP3O,
@@ -23,6 +23,7 @@ from warpkick.learn.algorithms.np3o import (
 from warpkick.learn.algorithms.ppo import PPO
 from warpkick.learn.modules import ActorCritic
 from warpkick.learn.storage import RolloutStorage, gae
+from warpkick.stages import default_config
 
 CLIP = 0.2
 # four samples of one cost channel: normalized cost advantages and the new/old probability ratios
@@ -92,7 +93,7 @@ def test_the_objective_takes_survival_and_the_cost_is_the_regularization_penalti
 
 
 def test_survival_is_out_of_the_cost_and_its_weights():
-    cfg = stage_config("adapt", "cpu", smoke=True)
+    cfg = default_config("adapt", "cpu", smoke=True)
     assert survival_per_step(cfg) == pytest.approx(1.0 * cfg.sim.control_dt)  # the table's weight, per step
     weights = cost_settings(cfg)["cost_step_weights"]
     assert "survival" not in weights and weights and all(w <= 0 for w in weights.values())
@@ -205,7 +206,7 @@ def first_action_drop(learner: NP3O | PPO, updates: int, steps: int, envs: int) 
     """How far `updates` updates lower the mean of action 0, whose every step costs 1 + a_0; the task
     reward is zero."""
     probe = torch.randn(256, 4, generator=torch.Generator().manual_seed(5))
-    before = learner.policy.act_inference(probe)[:, 0].mean().item()
+    before = learner.policy.actor(probe)[:, 0].mean().item()
     observations, no, zero = torch.Generator().manual_seed(7), torch.zeros(envs, dtype=torch.bool), torch.zeros(envs)
     torch.manual_seed(11)
     for _ in range(updates):
@@ -214,7 +215,7 @@ def first_action_drop(learner: NP3O | PPO, updates: int, steps: int, envs: int) 
             learner.process_env_step(EnvStep({}, zero, no, no, zero, -(1.0 + actions[:, 0])))
         learner.compute_returns({"teacher": torch.randn(envs, 4, generator=observations)})
         assert learner.update().finite
-    return before - learner.policy.act_inference(probe)[:, 0].mean().item()
+    return before - learner.policy.actor(probe)[:, 0].mean().item()
 
 
 def test_an_active_constraint_lowers_the_costly_action_and_ppo_does_not():

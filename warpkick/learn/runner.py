@@ -1,8 +1,10 @@
 """The on-policy runner: rollouts on the device, updates, logs, checkpoints, resume, time budget.
 
 The stage (`warpkick.stages`) names the algorithm (`warpkick.learn.algorithms`: PPO for the teachers,
-DAgger for the student) and what its networks read; the runner drives it through the algorithm
-interface. A taught stage's teacher (`learn.teacher`) is checked with the other inputs. One iteration =
+DAgger for the student, N-P3O to adapt it) and what its networks read; the runner drives it through the
+algorithm interface (`algorithms/interface.py`) and knows nothing else of it: it logs the rollout reward,
+the update's fields and its summary, notes a learning rate at its rule's floor and ends with the
+algorithm's closing note. A taught stage's teacher (`learn.teacher`) is checked with the other inputs. One iteration =
 `steps_per_env` env steps of every world (no host copies inside), one update, then one small read of
 the episode statistics. Logs go to `metrics.jsonl` in the run folder and to the loggers
 (`learn.loggers`: TensorBoard, optionally W&B); with `video_interval` a clip of world 0 every that many
@@ -30,26 +32,25 @@ from pathlib import Path
 import torch
 
 from warpkick import stages
-from warpkick.config import CPU_MINUTES, CPU_WORLDS, StageConfig, stage_config, validate
+from warpkick.config import CPU_MINUTES, CPU_WORLDS, StageConfig
 from warpkick.kernels.rewards import TERM_NAMES
 from warpkick.learn import algorithms, distributed, loggers, run_folder, teacher
 from warpkick.learn.algorithms import EnvStep
-from warpkick.learn.algorithms.ppo import LR_MIN
 from warpkick.learn.checkpoint import (
     LATEST,
     CheckpointError,
     all_finite,
     check_compatible,
+    checkpoint_path,
     current_commit,
-    format1_shapes,
     git_state,
     hardware_name,
     history,
     history_name,
+    layout_sizes,
     link_checkpoint,
     load_checkpoint,
     remove_orphans,
-    resolve,
     save_checkpoint,
 )
 from warpkick.learn.resume import config_changes, continue_metrics, describe, lineage, resumed_run_name
@@ -109,10 +110,10 @@ def episodes_note(last: dict) -> str:
 
 def smoke_run_note(stage: str, iterations: int, nworld: int, steps_per_env: int, last: dict) -> list[str]:
     """What a smoke run showed, and what to run next: it is a check that everything runs, not training."""
-    gpu_worlds = stage_config(stage, "cuda").sim.nworld
+    gpu_worlds = stages.default_config(stage, "cuda").sim.nworld
     plural = "s" * (iterations != 1)
     return [(f"[{stage}] this was a smoke run ({iterations} iteration{plural} x {nworld} worlds x {steps_per_env} "
-             f"steps = {iterations * nworld * steps_per_env:,} env steps): it shows that simulation, PPO, logs and "
+             f"steps = {iterations * nworld * steps_per_env:,} env steps): it shows that simulation, learning, logs and "
              f"checkpoints work end to end, not a trained policy (last iteration: {episodes_note(last)}; a teacher "
              "needs tens of millions of steps)"),
             (f"[{stage}] next: train without --smoke (on a CPU a {CPU_MINUTES:g}-minute run of {CPU_WORLDS} worlds on C "
@@ -128,40 +129,6 @@ def cpu_run_note(stage: str, env_steps: int, wall_s: float, run_dir: Path, last:
             f"[{stage}] continue: python -m warpkick.learn --resume {run_dir} --max-minutes 60"]
 
 
-def student_note(cfg: StageConfig, path: Path) -> str:
-    """How to evaluate a student beside its teacher, on the same trials."""
-    protocol = "--protocol chase --episode-s 10 --trials 256" if cfg.dagger.teacher_stage == "chase" else \
-        "--protocol grid --trials 50"
-    return (f"[{cfg.stage}] next: evaluate the student under noisy perception beside its teacher on the same trials: "
-            f"python -m warpkick.eval --checkpoint {path} {protocol} --noisy-perception --compare {cfg.dagger.teacher}")
-
-
-ABLATION_ROWS = {None: "--np3o", 1.0: "--ppo-1-0", 1.5: "--ppo-1-5"}
-"""The ablation command's option for an adapt run of each method (np3o.cost_coefficient)."""
-
-
-def adapted_note(cfg: StageConfig, path: Path) -> str:
-    """Where an adapted student goes next: the paper's ablation tables, beside the student it started from."""
-    option = ABLATION_ROWS.get(cfg.np3o.cost_coefficient)
-    if option is None:
-        return (f"[{cfg.stage}] np3o.cost_coefficient {cfg.np3o.cost_coefficient:g} is none of the paper's ablations "
-                "(N-P3O, PPO-1.0, PPO-1.5): evaluate it with python -m warpkick.eval --noisy-perception")
-    return (f"[{cfg.stage}] next: the paper's ablation tables, python -m warpkick.eval.ablation {option} {path} "
-            f"--before {cfg.runner.init or '<the distilled student>'} (with the other methods' runs and --teacher "
-            "<the kick teacher>)")
-
-
-def cost_summary(row: dict) -> str:
-    """An N-P3O update's cost: measured per step, the constraint's estimate of it, the limit and whether
-    the constraint pushes, the mean cost advantage (part of the violation; about 0 once the cost critic
-    fits); and whether the update trained the critics alone."""
-    line = f" | cost {row['cost/per_step']:.4f} est {row['cost/estimate']:.4f}"
-    if "cost/limit" in row:
-        line += f" h {row['cost/limit']:.4f} {'active' if row['cost/active'] else 'inactive'}"
-    line += f" mu {row['cost/advantage_mean']:+.3f}"
-    return line + (" | critic warm-up" if row["train/critic_warmup"] else "")
-
-
 def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int) -> float:
     """A session's time per iteration for the ETA and the budget, leaving out its first iteration once
     there are others: that one compiles kernels and captures graphs (over a minute on a cold GPU host),
@@ -171,7 +138,7 @@ def seconds_per_iteration(elapsed_s: float, first_iteration_s: float, done: int)
 
 def print_config(cfg: StageConfig, device: str) -> None:
     """The fields of `cfg` that differ from its stage's defaults on `device` (config.json has all of them)."""
-    defaults = stage_config(cfg.stage, device, cfg.runner.smoke)
+    defaults = stages.default_config(cfg.stage, device, cfg.runner.smoke)
     changes = {k: v for k, v in config_changes(defaults.to_dict(), cfg.to_dict()).items() if k != "runner.dry_run"}
     lines = [f"  {k}: {old!r} -> {new!r}" for k, (old, new) in changes.items()] or ["  (none)"]
     kind = "smoke" if cfg.runner.smoke else "cuda" if device.startswith("cuda") else "cpu"
@@ -185,8 +152,7 @@ class Plan:
     cfg: StageConfig
     stage: stages.Stage
     networks: dict
-    """What checkpoints record and loads check: every network, and format 1's teacher `shapes`."""
-    shapes: dict
+    """What checkpoints record and loads check: every network."""
     run_dir: Path
     parent: dict | None
     warm: dict | None
@@ -197,28 +163,27 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
     """Every refusal (config, checkpoints, run folder, device, logger, renderer), before an env is built
     (seconds on a CPU) and before anything is written; prints the config. `runner.resume` and
     `runner.init` may name a run folder or `<run folder>@<iteration>`; they are set to the file they name."""
-    validate(cfg, for_training=True)
+    stages.validate(cfg)
     r = cfg.runner
     if r.resume and r.init:
         raise ValueError("give either --runner.resume (continue a run) or --runner.init (warm start), not both")
-    stage = stages.trainable(cfg.stage)
+    stage = stages.stage(cfg.stage)
     algorithms.check(cfg, stage)
     networks = algorithms.networks_for(cfg, stage, StrikerEnv.observation_shapes, StrikerEnv.num_actions)
-    shapes = format1_shapes(networks)
 
     def load(path: str, from_stages: tuple[str, ...], purpose: str, fresh: tuple[str, ...] | None = None) -> dict:
         ckpt = load_checkpoint(path)
-        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=shapes, networks=networks,
-                         fresh=fresh)
+        check_compatible(ckpt, path, stages=from_stages, purpose=purpose, shapes=layout_sizes(networks),
+                         networks=networks, fresh=fresh)
         if not all_finite([ckpt["policy"], ckpt["normalizer"]]):
             raise CheckpointError(f"{path} holds inf/NaN weights (a run that diverged); {purpose} needs an earlier "
                                   "checkpoint")
         return ckpt
 
-    r.resume, r.init = (str(resolve(spec)) if spec else "" for spec in (r.resume, r.init))
+    r.resume, r.init = (str(checkpoint_path(spec)) if spec else "" for spec in (r.resume, r.init))
     parent = load(r.resume, (cfg.stage,), f"resuming {cfg.stage!r}") if r.resume else None
     warm = load(r.init, stage.warm_starts, f"warm-starting {cfg.stage!r}",
-                fresh=algorithms.resolve(stage).fresh_on_warm_start) if r.init else None
+                fresh=algorithms.algorithm_class(stage).fresh_on_warm_start) if r.init else None
     if warm:
         algorithms.check_warm_start(cfg, stage, warm)
     if stage.teachers:  # refused here if it does not fit; its algorithm loads it
@@ -243,7 +208,7 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
         backend.offscreen()
     if distributed.is_main():
         print_config(cfg, device)
-    return Plan(cfg, stage, networks, shapes, run_dir, parent, warm, lineage(r.resume, parent, cfg) if parent else None)
+    return Plan(cfg, stage, networks, run_dir, parent, warm, lineage(r.resume, parent, cfg) if parent else None)
 
 
 class Runner:
@@ -252,7 +217,7 @@ class Runner:
         self.cfg, self.clock = cfg, clock
         self.stop_reason = ""
         """Why `learn` stopped: 'iterations' (all done), 'budget' (max_minutes) or 'signal' (Ctrl-C, SIGTERM)."""
-        self.stage, self.networks, self.shapes = checked.stage, checked.networks, checked.shapes
+        self.stage, self.networks = checked.stage, checked.networks
         self.run_dir, self.lineage, parent = checked.run_dir, checked.lineage, checked.parent
         r = cfg.runner
         if self.lineage:
@@ -295,7 +260,6 @@ class Runner:
             "commit": current_commit(),
             "device": hardware_name(self.device),
             "ranks": distributed.world_size(),
-            "shapes": self.shapes,
             "networks": self.networks,
             # the weights per second it trained with: the config names only overrides of the table
             "reward_weights": dict(zip(TERM_NAMES, (self.env.scorer.step_weight_np / self.cfg.sim.control_dt).tolist())),
@@ -400,13 +364,13 @@ class Runner:
             path = self.save()
         say(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}, {self.env_steps} env steps, "
               f"{format_duration(self.wall_time_s)})", flush=True)
+        floor = self.algorithm.learning_rate_floor
         if self.lr_floor_updates:
-            say(f"[{cfg.stage}] the learning rate sat at the KL rule's floor ({LR_MIN:g}) after "
-                  f"{self.lr_floor_updates} of this session's updates", flush=True)
-        if self.stage.teachers:
-            say(student_note(cfg, path), flush=True)
-        elif self.stage.algorithm == "np3o":
-            say(adapted_note(cfg, path), flush=True)
+            say(f"[{cfg.stage}] the learning rate sat at {floor.rule}'s floor ({floor.rate:g}) after "
+                f"{self.lr_floor_updates} of this session's updates", flush=True)
+        note = self.algorithm.closing_note(cfg, path)
+        if note:
+            say(note, flush=True)
         elif cfg.runner.smoke:
             for line in smoke_run_note(cfg.stage, self.iteration - start_iteration,
                                        self.env.nworld * distributed.world_size(),
@@ -438,7 +402,7 @@ class Runner:
                     self._start_clip()
                     t0 = self.clock()
                     self.rollout()
-                    mean_reward = float(distributed.mean(self.algorithm.storage["rewards"].mean()))
+                    mean_reward = float(distributed.mean(self.algorithm.rollout_reward()))
                     self._sync()
                     t1 = self.clock()
                     update = self.algorithm.update()
@@ -455,7 +419,7 @@ class Runner:
                            "perf/env_steps_per_s": steps_per_iteration / (t2 - t0),
                            "perf/rollout_steps_per_s": steps_per_iteration / (t1 - t0), "perf/rollout_s": t1 - t0,
                            "perf/update_s": t2 - t1, "train/mean_step_reward": mean_reward, **update.logged(), **stats}
-                    self._note_learning_rate(row)
+                    self._note_learning_rate()
                     if metrics_file is not None:
                         self._log(row, metrics_file)
                     elapsed = self.clock() - session_start
@@ -467,7 +431,7 @@ class Runner:
                     if budget_s > 0:
                         eta = min(eta, budget_s - elapsed)
                     if self.iteration % cfg.runner.log_interval == 0 or self.iteration == cfg.runner.iterations:
-                        say(self._progress_line(row, eta), flush=True)
+                        say(self._progress_line(row, update.summary(), eta), flush=True)
                     if self.iteration % cfg.runner.save_interval == 0 and metrics_file is not None:
                         self.save()
                     self._finish_clip()
@@ -490,24 +454,22 @@ class Runner:
                 say(f"[{cfg.stage}] {why} at iteration {self.iteration}; saving", flush=True)
         return row
 
-    def _note_learning_rate(self, row: dict) -> None:
-        """Count the updates that end at the floor of PPO's KL rule, and say so the first time."""
-        lr = row.get("policy/learning_rate")
-        if self.stage.algorithm not in ("ppo", "np3o") or self.cfg.ppo.schedule != "adaptive" or lr is None or lr > LR_MIN * 1.001:
+    def _note_learning_rate(self) -> None:
+        """Count the updates that end at the floor of the algorithm's learning-rate rule, and say so the first time."""
+        floor = self.algorithm.learning_rate_floor
+        if floor is None or self.algorithm.learning_rate > floor.rate * 1.001:
             return
         self.lr_floor_updates += 1
         if self.lr_floor_updates == 1:
-            say(f"[{self.cfg.stage}] it {self.iteration}: the learning rate is at the KL rule's floor {LR_MIN:g} "
-                f"(KL {row['policy/kl']:.3g}, target {self.cfg.ppo.desired_kl:g}; the rule lowers it while the KL "
-                "exceeds twice the target): even the smallest steps move the policy about as far as the target "
-                "allows", flush=True)
+            say(f"[{self.cfg.stage}] it {self.iteration}: the learning rate is at {floor.rule}'s floor {floor.rate:g} "
+                f"({floor.why})", flush=True)
 
     def _log(self, row: dict, metrics_file) -> None:
         self.logger.scalars(row, self.iteration)
         metrics_file.write(json.dumps(row) + "\n")
         metrics_file.flush()
 
-    def _progress_line(self, row: dict, eta_s: float) -> str:
+    def _progress_line(self, row: dict, summary: str, eta_s: float) -> str:
         ep = (f"ep return {sum(v for k, v in row.items() if k.startswith('reward/')):.2f} "
               f"len {row.get('episode/length_s', float('nan')):.1f}s fell {row.get('episode/fell', float('nan')):.2f} "
               f"reach10s {row.get('episode/reached_ball_10s', float('nan')):.2f} "
@@ -515,9 +477,6 @@ class Runner:
         bad = row.get("health/bad_world_steps", 0)
         return (f"[{self.cfg.stage}] it {self.iteration}/{self.cfg.runner.iterations} "
                 f"| {row['perf/env_steps_per_s'] / 1e3:.1f}k steps/s (update {row['perf/update_s']:.2f}s) "
-                f"| r/step {row['train/mean_step_reward']:.3f} | {ep} | std {row['policy/action_std']:.2f} "
-                f"lr {row['policy/learning_rate']:.1e}"
-                + (f" | imitation {row['loss/imitation']:.4f} beta {row['dagger/beta']:.2f}" if "dagger/beta" in row
-                   else "") + (cost_summary(row) if "cost/per_step" in row else "")
+                f"| r/step {row['train/mean_step_reward']:.3f} | {ep} | {summary}"
                 + (f" | {bad} bad world-steps" if bad else "")
                 + f" | ETA {format_duration(eta_s)}")

@@ -20,25 +20,25 @@ error on the rollout's states, measured when it acted (before the update learns 
 from __future__ import annotations
 
 import dataclasses
+import shlex
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
+from pathlib import Path
 
 import torch
 from torch import nn
 
+from warpkick import stages
 from warpkick.config import DAggerConfig, StageConfig
 from warpkick.learn import distributed
 from warpkick.learn import teacher as teachers
-from warpkick.learn.algorithms.ppo import gradient_step
+from warpkick.learn.algorithms.interface import EnvStep
+from warpkick.learn.algorithms.ppo import gradient_step, policy_summary
 from warpkick.learn.checkpoint import load_checkpoint
 from warpkick.learn.modules import EmpiricalNormalization, Student, build_student
 from warpkick.learn.policy import action_std
 from warpkick.learn.storage import AggregationBuffer, RolloutStorage
 from warpkick.sim import t1
 from warpkick.stages import Stage
-
-if TYPE_CHECKING:
-    from warpkick.learn.algorithms import EnvStep
 
 JOINT_GROUPS = {
     "legs": tuple(n for n in t1.JOINT_NAMES if "Hip" in n or "Knee" in n or "Ankle" in n),
@@ -92,6 +92,9 @@ class UpdateStats:
                 "dagger/teacher_fraction": self.teacher_fraction, "dagger/buffer_samples": self.buffer_samples,
                 **{f"dagger/action_mse/{group}": v for group, v in self.action_mse.items()}}
 
+    def summary(self) -> str:
+        return f"{policy_summary(self.action_std, self.learning_rate)} | imitation {self.imitation:.4f} beta {self.beta:.2f}"
+
 
 class DAgger:
     def __init__(self, student: Student, normalizer: nn.Module, teacher: nn.Module, teacher_identity: dict,
@@ -120,6 +123,34 @@ class DAgger:
             raise ValueError(f"DAgger needs an `actor` (student) and a `teacher` observation group; stage "
                              f"{stage.name!r} gives {stage.observations}")
         return student, teacher
+
+    @staticmethod
+    def config_problems(cfg: StageConfig) -> list[str]:
+        """What DAgger cannot train with: no teacher, a beta that is not a probability, a buffer that does not
+        hold an iteration's samples, minibatches it cannot draw, a student whose layers do not fit."""
+        d, problems = cfg.dagger, []
+        if not d.teacher:
+            problems.append("dagger.teacher is not set: give --teacher CKPT (a chase or kick teacher checkpoint)")
+        if not (0.0 <= d.beta_end <= 1.0 and 0.0 <= d.beta_start <= 1.0):
+            problems.append(f"dagger.beta_start and dagger.beta_end must be probabilities, got {d.beta_start} and "
+                            f"{d.beta_end}")
+        if d.beta_anneal_iterations < 0:
+            problems.append(f"dagger.beta_anneal_iterations must be >= 0, got {d.beta_anneal_iterations}")
+        rollout = cfg.sim.nworld * cfg.runner.steps_per_env
+        if d.buffer_size < rollout:
+            problems.append(f"dagger.buffer_size = {d.buffer_size} must hold at least one iteration's samples "
+                            f"(nworld * steps_per_env = {rollout})")
+        if not 1 <= d.mini_batch_size <= d.buffer_size or d.num_mini_batches < 1:
+            problems.append(f"dagger.mini_batch_size must be in [1, buffer_size] and dagger.num_mini_batches >= 1, got "
+                            f"{d.mini_batch_size} and {d.num_mini_batches}")
+        if d.learning_rate <= 0 or d.max_grad_norm <= 0:
+            problems.append("dagger.learning_rate and dagger.max_grad_norm must be > 0")
+        s = cfg.student
+        if not len(s.conv_channels) == len(s.conv_kernels) == len(s.conv_strides) >= 1:
+            problems.append("student.conv_channels, conv_kernels and conv_strides must name the same layers (>= 1)")
+        if s.init_noise_std <= 0:
+            problems.append(f"student.init_noise_std must be > 0, got {s.init_noise_std}")
+        return problems
 
     @classmethod
     def networks_for(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]],
@@ -153,6 +184,9 @@ class DAgger:
     def learning_rate(self) -> float:
         return self.cfg.learning_rate
 
+    learning_rate_floor = None
+    """Adam's rate is fixed."""
+
     @torch.no_grad()
     def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
         history = observations[self.student_group]
@@ -175,6 +209,9 @@ class DAgger:
     def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:
         """Nothing to bootstrap: DAgger learns from the teacher's actions, not from returns."""
 
+    def rollout_reward(self) -> torch.Tensor:
+        return self.storage["rewards"].mean()
+
     def update(self) -> UpdateStats:
         cfg = self.cfg
         total = torch.zeros((), device=self.device)
@@ -195,6 +232,13 @@ class DAgger:
         self.storage.clear()
         self.updates += 1
         return stats
+
+    def closing_note(self, cfg: StageConfig, checkpoint: Path) -> str:
+        """How to evaluate the student beside its teacher, on the same trials of its task's evaluation."""
+        task = stages.stage(cfg.stage).scoring_stage(cfg.dagger.teacher_stage)
+        return (f"[{cfg.stage}] next: evaluate the student under noisy perception beside its teacher on the same "
+                f"trials: python -m warpkick.eval --checkpoint {checkpoint} {shlex.join(task.evaluation)} "
+                f"--noisy-perception --compare {cfg.dagger.teacher}")
 
     def state_dict(self) -> dict:
         return {"policy": self.student.state_dict(), "normalizer": self.normalizer.state_dict(),

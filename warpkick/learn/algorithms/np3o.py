@@ -62,16 +62,16 @@ the cost it lived to pay, so its estimate stays below its per-step cost. The fra
 as distillation left it (the student's weights were fitted to those statistics, and the perception
 that feeds it is the same); the critics' normalizer learns during rollouts.
 
-As in `ppo.py`: actions are sampled in rollouts, the student's learning rate follows the KL rule on
-the device, and an update reads the host once, with a flag that every loss and gradient norm stayed
-finite.
+As in `ppo.py`, whose minibatch loop, clipped surrogate and rate it shares: actions are sampled in
+rollouts, the student's learning rate follows the KL rule on the device, and an update reads the host
+once, with a flag that every loss and gradient norm stayed finite.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
@@ -82,12 +82,13 @@ from warpkick.config import COST_LIMIT_RECORD, NP3OConfig, PPOConfig, StageConfi
 from warpkick.kernels import rewards
 from warpkick.learn import distributed
 from warpkick.learn.algorithms.dagger import student_networks
+from warpkick.learn.algorithms.interface import EnvStep, RateFloor
 from warpkick.learn.algorithms.ppo import (
-    adapt_learning_rate,
-    gaussian_kl,
-    gradient_step,
+    KLRate,
+    minibatch_epochs,
     network,
-    surrogate_loss,
+    policy_summary,
+    policy_surrogate,
     value_loss,
 )
 from warpkick.learn.modules import EmpiricalNormalization, StudentActorCritic, build_student, mlp
@@ -95,9 +96,8 @@ from warpkick.learn.policy import action_std
 from warpkick.learn.storage import RolloutStorage
 from warpkick.stages import Stage
 
-if TYPE_CHECKING:
-    from warpkick.learn.algorithms import EnvStep
-
+ABLATION_OPTIONS = {None: "--np3o", 1.0: "--ppo-1-0", 1.5: "--ppo-1-5"}
+"""The ablation command's option for a run of each method (np3o.cost_coefficient)."""
 NUM_COSTS = 1
 """Cost channels of the `adapt` stage: the aggregated regularization penalty."""
 SURVIVAL = "survival"
@@ -112,8 +112,7 @@ def objective_and_cost(task_reward: torch.Tensor, regularization_reward: torch.T
 
 
 def _step_weights(cfg: StageConfig) -> dict[str, float]:
-    column = stages.stage(cfg.stage).reward_column
-    weights = rewards.step_weights(column, cfg.sim.control_dt, cfg.task.reward_weights)
+    weights = stages.step_weights(cfg)
     return {t.name: float(w) for t, w in zip(rewards.REWARD_TABLE, weights) if t.group == "regularization"}
 
 
@@ -228,6 +227,17 @@ class UpdateStats:
                         "cost/active": float(self.active)})
         return out
 
+    def summary(self) -> str:
+        """The rate and std; the cost measured per step, the constraint's estimate of it, the limit and
+        whether the constraint pushes, the mean cost advantage (part of the violation; about 0 once the
+        cost critic fits); and whether the update trained the critics alone."""
+        line = f"{policy_summary(self.action_std, self.learning_rate)} | cost {self.cost_per_step:.4f} est " \
+               f"{self.cost_estimate:.4f}"
+        if self.limit is not None:
+            line += f" h {self.limit:.4f} {'active' if self.active else 'inactive'}"
+        line += f" mu {self.cost_advantage_mean:+.3f}"
+        return line + (" | critic warm-up" if self.critic_warmup else "")
+
 
 class NP3O:
     def __init__(self, policy: nn.Module, cost_critic: nn.Module, cfg: NP3OConfig, ppo: PPOConfig,
@@ -251,12 +261,12 @@ class NP3O:
         self.updates = 0
         """Policy updates so far (the kappa warm-up's position); the critic warm-up's are not counted."""
         self.critic_warmup_left = cfg.critic_warmup_iterations
-        self._lr = torch.tensor(ppo.learning_rate, device=device)
+        self.rate = KLRate(ppo, device)
         self._critic_lr = torch.tensor(cfg.critic_learning_rate, device=device)
         critics = [*policy.critic.parameters(), *cost_critic.parameters()]
         actor = [p for p in policy.parameters() if all(p is not q for q in critics)]
-        self.optimizer = torch.optim.Adam([{"params": actor, "lr": self._lr}, {"params": critics, "lr": self._critic_lr}],
-                                          lr=self._lr, fused=True)
+        self.optimizer = torch.optim.Adam([{"params": actor, "lr": self.rate.tensor},
+                                           {"params": critics, "lr": self._critic_lr}], lr=self.rate.tensor, fused=True)
         self._violation = torch.zeros(NUM_COSTS, device=device)
         self._cost_advantage_mean = torch.zeros(NUM_COSTS, device=device)
         self._cost_sum = torch.zeros(NUM_COSTS, device=device)
@@ -336,9 +346,9 @@ class NP3O:
     def warm_start_problems(cfg: StageConfig, ckpt: dict) -> list[str]:
         """What a warm start cannot be adapted with: a distilled student whose actions are sampled at
         another std than the measured limit's gait was (exploration noise alone changes the per-step
-        cost). A warm start from `adapt` keeps the std it learned under the limit."""
+        cost). A warm start from the stage itself keeps the std it learned under the limit."""
         record = _measured_record(cfg)
-        if record is None or ckpt["stage"] != "distill":
+        if record is None or ckpt["stage"] == cfg.stage:
             return []
         std = action_std(ckpt)
         measured = torch.tensor(record["settings"]["action_std"], dtype=std.dtype)
@@ -380,14 +390,18 @@ class NP3O:
 
     @property
     def learning_rate(self) -> float:
-        return float(self._lr)
+        return float(self.rate.tensor)
+
+    @property
+    def learning_rate_floor(self) -> RateFloor | None:
+        return self.rate.floor
 
     def set_learning_rate(self, value: float) -> None:
         """The student's rate (the KL rule's; the critics keep `critic_learning_rate`), also after loading an
         optimizer state, which brings the saved groups' rates."""
-        self._lr.fill_(value)
+        self.rate.tensor.fill_(value)
         actor, critics = self.optimizer.param_groups
-        actor["lr"], critics["lr"] = self._lr, self._critic_lr
+        actor["lr"], critics["lr"] = self.rate.tensor, self._critic_lr
 
     @property
     def constrained(self) -> bool:
@@ -436,17 +450,14 @@ class NP3O:
             storage["cost_advantages"], storage["cost_returns"], self.limits, gamma)
         self._violation = distributed.mean(violation)  # one constraint for every rank, as for the KL
 
+    def rollout_reward(self) -> torch.Tensor:
+        return self.storage["rewards"].mean()
+
     def _policy_loss(self, batch: dict[str, torch.Tensor], kappa: float) -> tuple[torch.Tensor, torch.Tensor]:
         """A minibatch's policy loss (clipped surrogate + constraint penalty - entropy) and its logged
         parts (surrogate, penalty, entropy, KL); the KL rule sets the learning rate."""
         ppo = self.ppo
-        dist = self.policy.distribution(batch[self.actor_group])
-        log_prob = dist.log_prob(batch["actions"]).sum(-1)
-        entropy = dist.entropy().sum(-1).mean()
-        kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
-        if ppo.schedule == "adaptive":
-            self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), ppo.desired_kl))
-        surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], ppo.clip_param)
+        surrogate, entropy, kl, log_prob = policy_surrogate(self.policy, batch[self.actor_group], batch, ppo, self.rate)
         penalty = constraint_penalty(
             cost_surrogate(batch["cost_advantages"], log_prob, batch["log_prob"], ppo.clip_param),
             self._violation, kappa)
@@ -461,13 +472,8 @@ class NP3O:
         warmup = self.critic_warmup_left > 0
         kappa = kappa_at(self.updates, cfg) if self.constrained and not warmup else 0.0
         clipped = ppo.use_clipped_value_loss and not warmup
-        totals = torch.zeros(6, device=self.storage.device)
-        finite = torch.ones((), dtype=torch.bool, device=totals.device)
-        n = 0
-        observed = tuple(dict.fromkeys((self.actor_group, self.critic_group)))
-        names = (*observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages", "cost_values",
-                 "cost_returns", "cost_advantages")
-        for batch in self.storage.minibatches(names, ppo.num_mini_batches, ppo.num_learning_epochs):
+
+        def loss_of(batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
             critic_obs = batch[self.critic_group]
             v_loss = value_loss(self.policy.evaluate(critic_obs), batch["values"], batch["returns"], ppo.clip_param,
                                 clipped)
@@ -475,14 +481,18 @@ class NP3O:
             c_loss = value_loss(self.cost_critic(critic_obs), unit * batch["cost_values"], unit * batch["cost_returns"],
                                 unit * ppo.clip_param, clipped)
             loss = ppo.value_loss_coef * v_loss + cfg.cost_value_loss_coef * c_loss
-            policy_parts = torch.zeros(4, device=totals.device)
+            policy_parts = torch.zeros(4, device=v_loss.device)
             if not warmup:
                 policy_loss, policy_parts = self._policy_loss(batch, kappa)
                 loss = loss + policy_loss
-            finite &= gradient_step(self.optimizer, loss, (self.policy, self.cost_critic), ppo.max_grad_norm)
             surrogate, penalty, entropy, kl = policy_parts
-            totals += torch.stack([surrogate, v_loss.detach(), c_loss.detach(), penalty, entropy, kl])
-            n += 1
+            return loss, torch.stack([surrogate, v_loss.detach(), c_loss.detach(), penalty, entropy, kl])
+
+        observed = tuple(dict.fromkeys((self.actor_group, self.critic_group)))
+        names = (*observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages", "cost_values",
+                 "cost_returns", "cost_advantages")
+        means, finite = minibatch_epochs(self.storage, names, ppo, self.optimizer, (self.policy, self.cost_critic),
+                                         loss_of, 6)
         storage = self.storage
         per_step = torch.stack([self._cost_sum / (storage.num_steps * storage.num_envs),
                                 (1.0 - ppo.gamma) * storage["cost_returns"].flatten(0, 1).mean(0),
@@ -493,7 +503,7 @@ class NP3O:
             self.critic_warmup_left -= 1
         else:
             self.updates += 1
-        logged = distributed.mean(torch.cat([totals / n, self._lr.reshape(1),
+        logged = distributed.mean(torch.cat([means, self.rate.tensor.reshape(1),
                                              self.policy.action_std.detach().mean().reshape(1), per_step,
                                              self._cost_advantage_mean[:1], (self._violation[:1] > 0).float(),
                                              finite.reshape(1).float()]))
@@ -501,6 +511,16 @@ class NP3O:
         limit = self.cfg.cost_limit if self.constrained else None
         return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, estimate, critic, mu, active == 1.0, limit, warmup,
                            finite=ok == 1.0)
+
+    def closing_note(self, cfg: StageConfig, checkpoint: Path) -> str:
+        """Where an adapted student goes next: the paper's ablation tables, beside the student it started from."""
+        option = ABLATION_OPTIONS.get(cfg.np3o.cost_coefficient)
+        if option is None:
+            return (f"[{cfg.stage}] np3o.cost_coefficient {cfg.np3o.cost_coefficient:g} is none of the paper's "
+                    "ablations (N-P3O, PPO-1.0, PPO-1.5): evaluate it with python -m warpkick.eval --noisy-perception")
+        return (f"[{cfg.stage}] next: the paper's ablation tables, python -m warpkick.eval.ablation {option} "
+                f"{checkpoint} --before {cfg.runner.init or '<the distilled student>'} (with the other methods' runs "
+                "and --teacher <the kick teacher>)")
 
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "cost_critic": self.cost_critic.state_dict(),
@@ -516,7 +536,7 @@ class NP3O:
         once done; a checkpoint from before the warm-up has trained critics), and keeps the learning
         rate it reached (as PPO's)."""
         self.normalizers[0].load_state_dict(state["normalizer"])
-        if state["stage"] == "distill":
+        if "cost_critic" not in state:  # a distilled student: the critics are new
             self.policy.student.load_state_dict(state["policy"])
             return
         self.policy.load_state_dict(state["policy"])

@@ -7,9 +7,10 @@ Time-outs are bootstrapped (r += gamma * V(s) on a time-out, rsl_rl's approximat
 normalized, the surrogate and the value loss are clipped, the learning rate follows the KL between the
 old and new policy, gradients are clipped by norm.
 
-The learning rate lives on the device as a 0-d tensor that the fused Adam step reads: the KL rule runs
-after every minibatch (as in rsl_rl) without a host read, so an update does not wait for the GPU 20
-times. The logged losses, rate and action std are read once per update, with a flag that every
+The learning rate lives on the device as a 0-d tensor that the fused Adam step reads (`KLRate`): the KL
+rule runs after every minibatch (as in rsl_rl) without a host read, so an update does not wait for the
+GPU 20 times. N-P3O (`np3o.py`) shares this module's minibatch loop (`minibatch_epochs`), clipped
+surrogate (`policy_surrogate`) and rate. The logged losses, rate and action std are read once per update, with a flag that every
 minibatch's loss and gradient norm were finite (a non-finite one has already reached the parameters:
 the caller must not keep them). Under torchrun (`warpkick.learn.distributed`) the gradients are the
 ranks' mean before each step, the KL rule reads the ranks' mean KL, and the logged values are the
@@ -19,20 +20,18 @@ ranks' means (the finite flag is 1 only when every rank's was).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Mapping
+from pathlib import Path
 
 import torch
 from torch import nn
 
 from warpkick.config import PPOConfig, StageConfig
 from warpkick.learn import distributed
+from warpkick.learn.algorithms.interface import EnvStep, RateFloor
 from warpkick.learn.modules import ActorCritic, build_policy
 from warpkick.learn.storage import RolloutStorage
 from warpkick.stages import Stage
-
-if TYPE_CHECKING:
-    from warpkick.learn.algorithms import EnvStep
 
 
 def gaussian_kl(mu_old: torch.Tensor, std_old: torch.Tensor, mu: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
@@ -49,6 +48,27 @@ def adapt_learning_rate(lr: torch.Tensor, kl: torch.Tensor, desired_kl: float) -
     lowered = torch.clamp(lr / 1.5, min=LR_MIN)
     raised = torch.clamp(lr * 1.5, max=LR_MAX)
     return torch.where(kl > 2.0 * desired_kl, lowered, torch.where((kl > 0.0) & (kl < 0.5 * desired_kl), raised, lr))
+
+
+class KLRate:
+    """The policy's learning rate on the device (a 0-d tensor that a fused Adam step reads) and, with the
+    adaptive schedule, rsl_rl's KL rule moving it after every minibatch without a host read."""
+
+    def __init__(self, cfg: PPOConfig, device: torch.device):
+        self.tensor = torch.tensor(cfg.learning_rate, device=device)
+        self.adaptive, self.desired_kl = cfg.schedule == "adaptive", cfg.desired_kl
+
+    def follow(self, kl: torch.Tensor) -> None:
+        if self.adaptive:
+            self.tensor.copy_(adapt_learning_rate(self.tensor, kl, self.desired_kl))
+
+    @property
+    def floor(self) -> RateFloor | None:
+        if not self.adaptive:
+            return None
+        return RateFloor(LR_MIN, "the KL rule", f"target KL {self.desired_kl:g}; the rule lowers the rate while "
+                         "the KL exceeds twice the target: even the smallest steps move the policy about as far as "
+                         "the target allows")
 
 
 def surrogate_loss(advantages, log_prob, old_log_prob, clip: float) -> torch.Tensor:
@@ -78,6 +98,40 @@ def gradient_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, modules:
     return finite
 
 
+def policy_surrogate(policy: nn.Module, obs: torch.Tensor, batch: dict[str, torch.Tensor], cfg: PPOConfig,
+                     rate: KLRate) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A minibatch's clipped surrogate, entropy, KL from the rollout's policy (the ranks' mean, which the KL
+    rule follows) and log-probabilities of the rollout's actions."""
+    dist = policy.distribution(obs)
+    log_prob = dist.log_prob(batch["actions"]).sum(-1)
+    entropy = dist.entropy().sum(-1).mean()
+    kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
+    rate.follow(kl.detach())
+    return surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], cfg.clip_param), entropy, kl, log_prob
+
+
+def minibatch_epochs(storage: RolloutStorage, names: tuple[str, ...], cfg: PPOConfig, optimizer: torch.optim.Optimizer,
+                     modules: tuple[nn.Module, ...],
+                     loss_of: Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]],
+                     parts: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """PPO's update loop: `num_learning_epochs` passes over the rollout in `num_mini_batches` minibatches of
+    `names`, a gradient step on each minibatch's `loss_of(batch)` -> (loss, its `parts` logged parts).
+    Returns the parts' means and whether every loss and gradient norm was finite (device tensors)."""
+    totals = torch.zeros(parts, device=storage.device)
+    finite = torch.ones((), dtype=torch.bool, device=storage.device)
+    n = 0
+    for batch in storage.minibatches(names, cfg.num_mini_batches, cfg.num_learning_epochs):
+        loss, logged = loss_of(batch)
+        finite &= gradient_step(optimizer, loss, modules, cfg.max_grad_norm)
+        totals += logged
+        n += 1
+    return totals / n, finite
+
+
+def policy_summary(action_std: float, learning_rate: float) -> str:
+    return f"std {action_std:.2f} lr {learning_rate:.1e}"
+
+
 @dataclasses.dataclass
 class UpdateStats:
     surrogate: float
@@ -92,6 +146,9 @@ class UpdateStats:
         return {"loss/surrogate": self.surrogate, "loss/value": self.value, "loss/entropy": self.entropy,
                 "policy/kl": self.kl, "policy/learning_rate": self.learning_rate, "policy/action_std": self.action_std}
 
+    def summary(self) -> str:
+        return policy_summary(self.action_std, self.learning_rate)
+
 
 def network(group: str, input_shape: tuple[int, ...], hidden: tuple[int, ...], outputs: int) -> dict:
     return {"input": group, "input_shape": list(input_shape), "hidden": list(hidden), "output_shape": [outputs]}
@@ -105,8 +162,8 @@ class PPO:
         self.storage = storage
         self.normalizer = nn.Identity() if normalizer is None else normalizer
         self.group = group
-        self._lr = torch.tensor(cfg.learning_rate, device=storage.device)
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self._lr, fused=True)
+        self.rate = KLRate(cfg, storage.device)
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.rate.tensor, fused=True)
         self._pending: tuple | None = None
 
     # --- built for a stage ---------------------------------------------------------------------------
@@ -152,13 +209,17 @@ class PPO:
 
     @property
     def learning_rate(self) -> float:
-        return float(self._lr)
+        return float(self.rate.tensor)
+
+    @property
+    def learning_rate_floor(self) -> RateFloor | None:
+        return self.rate.floor
 
     def set_learning_rate(self, value: float) -> None:
         """Set the rate, e.g. after loading an optimizer state (which brings the saved group's lr)."""
-        self._lr.fill_(value)
+        self.rate.tensor.fill_(value)
         for group in self.optimizer.param_groups:
-            group["lr"] = self._lr
+            group["lr"] = self.rate.tensor
 
     @torch.no_grad()
     def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
@@ -185,32 +246,31 @@ class PPO:
         last_values = self.policy.evaluate(last)
         self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam, self.cfg.normalize_advantage)
 
+    def rollout_reward(self) -> torch.Tensor:
+        return self.storage["rewards"].mean()
+
     def update(self) -> UpdateStats:
         cfg = self.cfg
-        totals = torch.zeros(4, device=self.storage.device)
-        finite = torch.ones((), dtype=torch.bool, device=totals.device)
-        n = 0
-        names = (self.group, "actions", "log_prob", "mean", "std", "values", "returns", "advantages")
-        for batch in self.storage.minibatches(names, cfg.num_mini_batches, cfg.num_learning_epochs):
+
+        def loss_of(batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
             obs = batch[self.group]
-            dist = self.policy.distribution(obs)
-            log_prob = dist.log_prob(batch["actions"]).sum(-1)
-            values = self.policy.evaluate(obs)
-            entropy = dist.entropy().sum(-1).mean()
-            kl = distributed.mean(gaussian_kl(batch["mean"], batch["std"], dist.mean, dist.stddev).mean())
-            if cfg.schedule == "adaptive":
-                self._lr.copy_(adapt_learning_rate(self._lr, kl.detach(), cfg.desired_kl))
-            surrogate = surrogate_loss(batch["advantages"], log_prob, batch["log_prob"], cfg.clip_param)
-            v_loss = value_loss(values, batch["values"], batch["returns"], cfg.clip_param, cfg.use_clipped_value_loss)
+            surrogate, entropy, kl, _ = policy_surrogate(self.policy, obs, batch, cfg, self.rate)
+            v_loss = value_loss(self.policy.evaluate(obs), batch["values"], batch["returns"], cfg.clip_param,
+                                cfg.use_clipped_value_loss)
             loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
-            finite &= gradient_step(self.optimizer, loss, (self.policy,), cfg.max_grad_norm)
-            totals += torch.stack([surrogate.detach(), v_loss.detach(), entropy.detach(), kl.detach()])
-            n += 1
+            return loss, torch.stack([surrogate, v_loss, entropy, kl]).detach()
+
+        names = (self.group, "actions", "log_prob", "mean", "std", "values", "returns", "advantages")
+        means, finite = minibatch_epochs(self.storage, names, cfg, self.optimizer, (self.policy,), loss_of, 4)
         self.storage.clear()
-        logged = distributed.mean(torch.cat([totals / n, self._lr.reshape(1),
+        logged = distributed.mean(torch.cat([means, self.rate.tensor.reshape(1),
                                              self.policy.action_std.detach().mean().reshape(1), finite.reshape(1)]))
         s, v, e, k, lr, std, ok = logged.tolist()  # the update's one host read
         return UpdateStats(s, v, e, k, lr, std, finite=ok == 1.0)
+
+    def closing_note(self, cfg: StageConfig, checkpoint: Path) -> str:
+        """None of its own: a teacher's run ends with the runner's note on how far it trained."""
+        return ""
 
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "normalizer": self.normalizer.state_dict(),

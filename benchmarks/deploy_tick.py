@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from warpkick.deploy.backends.mujoco_sim import MujocoBackend, robot_state
-from warpkick.deploy.exported import load_policy
+from warpkick.deploy.exported import load_exported
 from warpkick.deploy.odometry.model import load_odometry
 from warpkick.deploy.odometry.tracker import GoalTracker
 from warpkick.deploy.perception import BallObserver
@@ -91,16 +91,16 @@ def main() -> None:
     results: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         paths = policy_export.export(policy_export.load_policy(args.checkpoint), tmp)
-        policies = {"onnx": load_policy(paths["onnx"]), "torchscript": load_policy(paths["torchscript"])}
+        policies = {"onnx": load_exported(paths["onnx"]), "torchscript": load_exported(paths["torchscript"])}
         meta = policies["onnx"].metadata
         clock = ManualClock()
-        sim = MujocoBackend(meta.stage_config(), clock)
+        sim = MujocoBackend(meta.training_config(), clock)
         sim.reset((0.0, 0.0, 0.0), (2.0, 0.0))
         odometries = {"onnx": load_odometry(args.odometry),
                       "torchscript": load_odometry(Path(args.odometry).with_suffix(".pt"))}
         replay = StateReplay(sim, clock)
         for fmt in ("onnx", "torchscript"):
-            tracker = GoalTracker(odometries[fmt], (meta.stage_config().scene.goal_x, 0.0))
+            tracker = GoalTracker(odometries[fmt], (meta.training_config().scene.goal_x, 0.0))
             runtime = Runtime(policies[fmt], replay, clock, Command.middle(meta), goal_input=tracker)
 
             def tick(runtime=runtime):
@@ -119,7 +119,7 @@ def main() -> None:
         no_goal = Runtime(policies["onnx"], replay, clock, Command.middle(meta))
         results["observation"] = timings_ms(
             lambda: no_goal.builder.build(no_goal.observation_parts(state, clock.now())), args.repeats)
-        observer = BallObserver(sim.camera, meta.stage_config().perception, meta.control_dt)
+        observer = BallObserver(sim.camera, meta.training_config().perception, meta.control_dt)
         detection = BallDetection(0.0, 640.0, 400.0, 2.0)
         results["perception_transform"] = timings_ms(lambda: observer.ball_in_base(detection, state.joint_pos),
                                                      args.repeats // 5)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from warpkick.deploy.exported import ExportError
 from warpkick.deploy.frames import quat_rotate_inv
 from warpkick.deploy.odometry import se2
 from warpkick.deploy.odometry.model import (
@@ -21,7 +22,6 @@ from warpkick.deploy.odometry.model import (
     se2_error,
 )
 from warpkick.deploy.odometry.tracker import GoalTracker, heading_to_base
-from warpkick.learn.policy import ExportError
 
 DT = 0.02
 

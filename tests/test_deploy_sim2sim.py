@@ -12,9 +12,10 @@ import torch
 from deploy_recording import CHASE
 
 from warpkick.deploy import sim2sim
+from warpkick.deploy.exported import ObservationField
 from warpkick.deploy.odometry.model import FEATURE_DIM, WINDOW
 from warpkick.kernels import observations
-from warpkick.learn.policy import ObservationField, load_policy
+from warpkick.learn.policy import load_policy
 
 
 class TorchPolicy:

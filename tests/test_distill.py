@@ -12,11 +12,13 @@ import pytest
 import torch
 from deploy_recording import CHASE
 
-from warpkick.config import StageConfig, StudentConfig, stage_config
-from warpkick.deploy.exported import load_policy as load_exported
+from warpkick.config import StageConfig, StudentConfig
+from warpkick.deploy import exported
+from warpkick.deploy.exported import load_exported
 from warpkick.eval.__main__ import main as eval_main
 from warpkick.kernels import observations
 from warpkick.learn import algorithms, teacher
+from warpkick.learn.inherit import inherit
 from warpkick.learn import policy as policies
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
@@ -28,7 +30,7 @@ from warpkick.learn.modules import Student, conv_receptive_fields
 from warpkick.learn.runner import Runner
 from warpkick.learn.storage import AggregationBuffer
 from warpkick.sim.env import StrikerEnv
-from warpkick.stages import stage
+from warpkick.stages import default_config, stage
 
 H, F = observations.HISTORY_LENGTH, observations.STUDENT_DIM
 
@@ -71,7 +73,7 @@ def test_conv_layers_that_leave_frames_out_are_refused():
 # --- DAgger's pieces --------------------------------------------------------------------------------
 
 def test_beta_anneals_linearly_then_stays():
-    cfg = stage_config("distill", "cuda").dagger
+    cfg = default_config("distill", "cuda").dagger
     cfg.beta_start, cfg.beta_end, cfg.beta_anneal_iterations = 1.0, 0.2, 4
     assert [beta_at(cfg, u) for u in range(6)] == pytest.approx([1.0, 0.8, 0.6, 0.4, 0.2, 0.2])
     cfg.beta_anneal_iterations = 0
@@ -103,7 +105,7 @@ def test_the_buffer_keeps_the_newest_samples_and_draws_each_once_per_pass():
 
 def student_config(nworld: int = 4, **dagger) -> StageConfig:
     """A distill run's config with the shipped chase teacher, as `--teacher` makes it, on nominal dynamics."""
-    cfg = teacher.inherit(stage_config("distill", "cpu", smoke=True), CHASE, load_checkpoint(CHASE))
+    cfg = inherit(default_config("distill", "cpu", smoke=True), CHASE, load_checkpoint(CHASE))
     cfg.sim.nworld, cfg.sim.device = nworld, "cpu"
     cfg.randomization.enabled = False
     cfg.runner.steps_per_env = 8
@@ -178,11 +180,12 @@ def test_a_teacher_of_the_wrong_stage_shape_or_control_is_refused(tmp_path):
     ckpt = load_checkpoint(CHASE)
     save_checkpoint(tmp_path / "distill.pt", {**ckpt, "stage": "distill"})
     with pytest.raises(CheckpointError, match="'distill' checkpoint; the distill stage's teacher is a 'chase' or 'kick'"):
-        teacher.inherit(stage_config("distill", "cpu", smoke=True), tmp_path / "distill.pt", load_checkpoint(tmp_path / "distill.pt"))
+        inherit(default_config("distill", "cpu", smoke=True), tmp_path / "distill.pt", load_checkpoint(tmp_path / "distill.pt"))
     cfg.dagger.teacher = str(tmp_path / "distill.pt")
     with pytest.raises(CheckpointError, match="needs one from stage 'chase' or 'kick'"):
         teacher.load(cfg, stage("distill"))
-    save_checkpoint(tmp_path / "shape.pt", {**ckpt, "shapes": {**ckpt["shapes"], "num_obs": 91}})
+    ckpt["networks"]["actor"]["input_shape"] = [91]
+    save_checkpoint(tmp_path / "shape.pt", ckpt)
     cfg.dagger.teacher = str(tmp_path / "shape.pt")
     with pytest.raises(CheckpointError, match="has num_obs = 91, but the distill stage's teacher needs 101"):
         teacher.load(cfg, stage("distill"))
@@ -240,7 +243,7 @@ def test_a_short_distill_run_writes_a_checkpoint_and_logs(distill_run):
     ckpt = load_checkpoint(path)
     assert ckpt["stage"] == "distill" and ckpt["iteration"] == 2 and ckpt["dagger_updates"] == 2
     assert ckpt["networks"]["actor"]["input"] == "history" and ckpt["networks"]["actor"]["input_shape"] == [H, F]
-    assert ckpt["shapes"] == {"num_obs": F, "num_actions": 23} and ckpt["normalizer"]["mean"].shape == (F,)
+    assert "shapes" not in ckpt and ckpt["normalizer"]["mean"].shape == (F,)
     assert ckpt["teacher"]["stage"] == "chase" and ckpt["teacher"]["sha256"] == policies.file_sha256(CHASE)
     assert ckpt["config"]["sim"]["substeps"] == 4  # the teacher's control
     rows = [json.loads(line) for line in (tmp / "student" / "metrics.jsonl").read_text().splitlines()]
@@ -298,7 +301,7 @@ def test_the_student_exports_to_torchscript_and_onnx_that_equal_torch(distill_ru
     histories = torch.randn(16, H, F)
     with torch.no_grad():
         expected = policy.module(histories).numpy()
-    scripted, _ = policies.load_torchscript(paths["torchscript"], ())
+    scripted, _ = exported.load_torchscript(paths["torchscript"], ())
     session = onnxruntime.InferenceSession(str(paths["onnx"]), providers=["CPUExecutionProvider"])
     with torch.no_grad():
         np.testing.assert_allclose(scripted(histories).numpy(), expected, atol=1e-5)

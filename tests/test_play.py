@@ -11,7 +11,8 @@ import pytest
 
 from warpkick import play
 from warpkick.eval.__main__ import main as eval_main
-from warpkick.eval.protocol import REAL_WORLD_BALLS, protocol_stage_config
+from warpkick.eval.protocol import protocol_stage_config
+from warpkick.eval.real_world import REAL_WORLD_BALLS
 from warpkick.learn.checkpoint import load_checkpoint
 from warpkick.render import backend, clip
 from warpkick.render.frames import Renderer

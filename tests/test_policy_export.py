@@ -4,6 +4,9 @@ TorchScript and ONNX that equal torch on recorded observations and carry their m
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import onnxruntime
@@ -12,11 +15,12 @@ import torch
 from deploy_recording import CHASE, record_chase_teacher
 
 from warpkick.config import StageConfig
-from warpkick.deploy.exported import load_policy as load_exported
+from warpkick.deploy import exported as exported_files
+from warpkick.deploy.exported import ExportError, load_exported, read_metadata
 from warpkick.kernels import observations
 from warpkick.learn import policy as policy_module
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from warpkick.learn.policy import ExportError, export, file_sha256, load_policy, read_metadata
+from warpkick.learn.policy import export, file_sha256, load_policy
 from warpkick.sim import t1
 
 
@@ -39,9 +43,9 @@ def test_exports_equal_torch_on_1000_recorded_observations(exported):
         actor_critic, normalizer = build_policy(StageConfig.from_dict(ckpt["config"]), 101, 23)
         actor_critic.load_state_dict(ckpt["policy"])
         normalizer.load_state_dict(ckpt["normalizer"])
-        training = actor_critic.eval().act_inference(normalizer.eval()(torch.from_numpy(obs))).numpy()
+        training = actor_critic.eval().actor(normalizer.eval()(torch.from_numpy(obs))).numpy()
     np.testing.assert_allclose(expected, training, atol=1e-6)
-    scripted, _ = policy_module.load_torchscript(paths["torchscript"], ())
+    scripted, _ = exported_files.load_torchscript(paths["torchscript"], ())
     with torch.no_grad():
         ts = scripted(torch.from_numpy(obs)).numpy()
     session = onnxruntime.InferenceSession(str(paths["onnx"]), providers=["CPUExecutionProvider"])
@@ -74,14 +78,14 @@ def test_metadata_round_trips_through_both_files(exported):
     assert (meta.action_scale, meta.action_clip) == (1.0, 1.0)
     assert meta.stage == "chase" and meta.source_sha256 == file_sha256(CHASE)
     assert meta.train_commit == load_checkpoint(CHASE)["commit"] and meta.export_commit
-    assert meta.stage_config().sim.dt == 0.005
-    assert json.loads(paths["metadata"].read_text())["format"] == policy_module.FORMAT
+    assert meta.training_config().sim.dt == 0.005
+    assert json.loads(paths["metadata"].read_text())["format"] == exported_files.FORMAT
 
 
 def test_bad_checkpoints_and_exports_are_refused_with_what_to_do(exported, tmp_path):
     _, paths = exported
     ckpt = load_checkpoint(CHASE)
-    ckpt["shapes"] = {**ckpt["shapes"], "num_obs": 91}
+    ckpt["networks"]["actor"]["input_shape"] = [91]
     save_checkpoint(tmp_path / "shapes.pt", ckpt)
     with pytest.raises(CheckpointError, match="num_obs = 91.*different observation/action layout"):
         load_policy(tmp_path / "shapes.pt")
@@ -98,6 +102,37 @@ def test_bad_checkpoints_and_exports_are_refused_with_what_to_do(exported, tmp_p
         read_metadata(tmp_path / "old.json")
     with pytest.raises(ValueError, match=r"takes observation of shape \(101,\)"):
         load_exported(paths["onnx"])(np.zeros(91, np.float32))
+
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN_EXPORTED = """
+import sys
+import numpy as np
+from warpkick.deploy.exported import load_exported
+policy = load_exported(sys.argv[1])
+assert policy(np.zeros(policy.metadata.input_shape, np.float32)).shape == (23,)
+"""
+
+
+def imported_modules(args: list[str]) -> set[str]:
+    """The modules a fresh interpreter imports to run `args`, by `-X importtime`'s report."""
+    out = subprocess.run([sys.executable, "-X", "importtime", *args], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return {line.rpartition("|")[2].strip() for line in out.stderr.splitlines() if line.startswith("import time:")}
+
+
+def test_the_deploy_path_imports_neither_warp_nor_mujoco_warp(exported):
+    """A robot's computer runs an exported policy with NumPy and onnxruntime or torch (C MuJoCo only for the
+    simulated backend): neither the deploy command nor loading and running an export imports Warp."""
+    _, paths = exported
+    command = imported_modules(["-m", "warpkick.deploy", "sim", "--help"])
+    assert {"warpkick.deploy.exported", "warpkick.deploy.runtime", "warpkick.deploy.sim2sim"} <= command
+    running = imported_modules(["-c", RUN_EXPORTED, str(paths["onnx"])])
+    assert "onnxruntime" in running
+    for modules in (command, running):
+        assert not {m for m in modules if m.split(".")[0] in ("warp", "mujoco_warp")}
+    assert not {m for m in running if m.split(".")[0] == "mujoco"}  # the policy itself needs no simulator
 
 
 def test_export_cli(tmp_path, capsys):

@@ -32,12 +32,12 @@ from warpkick import quiet_warp
 from warpkick.eval.protocol import (
     EvalConfig,
     eval_stage_config,
+    evaluated_policy,
     grid_points,
-    load_policy,
     make_trials,
     protocol_stage_config,
 )
-from warpkick.learn.checkpoint import CheckpointError, resolve
+from warpkick.learn.checkpoint import CheckpointError, checkpoint_path
 from warpkick.render import backend, clip, video
 from warpkick.render.frames import FollowCamera
 from warpkick.render.record import Recorder, Recording
@@ -155,9 +155,9 @@ def prepare(cfg: PlayConfig) -> Session:
     ecfg = protocol_of(cfg)
     checked_device(cfg.device)
     viewer = use_viewer(cfg)
-    path = resolve(cfg.checkpoint)
+    path = checkpoint_path(cfg.checkpoint)
     device = torch.device(resolve_device(cfg.device))
-    ckpt, policy, group = load_policy(str(path), ecfg, device)
+    ckpt, policy, group = evaluated_policy(str(path), device)
     base = protocol_stage_config(ecfg, ckpt)
     start = placements(cfg, ecfg, base)
     out = None

@@ -20,8 +20,7 @@ import tyro
 
 from warpkick.deploy import robot as robot_cli
 from warpkick.deploy import sim2sim
-from warpkick.deploy.exported import load_policy
-from warpkick.learn.policy import ExportError
+from warpkick.deploy.exported import ExportError, load_exported
 
 
 def sim(cfg: sim2sim.Sim2SimConfig) -> int:
@@ -30,7 +29,7 @@ def sim(cfg: sim2sim.Sim2SimConfig) -> int:
         print(f"error: {out}/metrics.json exists; choose another --out or pass --overwrite", file=sys.stderr)
         return 2
     cfg.out = str(out)
-    policy = load_policy(cfg.policy)
+    policy = load_exported(cfg.policy)
     odometry = None
     if cfg.odometry:
         from warpkick.deploy.odometry.model import load_odometry

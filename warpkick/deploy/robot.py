@@ -19,7 +19,7 @@ import threading
 import time
 from pathlib import Path
 
-from warpkick.deploy.exported import load_policy
+from warpkick.deploy.exported import load_exported
 from warpkick.deploy.perception import BallObserver, CameraIntrinsics
 from warpkick.deploy.runtime import Command, MonotonicClock, Runtime, SafetyLimits
 
@@ -62,7 +62,7 @@ def run(cfg: RobotConfig) -> int:
     from warpkick.deploy.odometry.model import load_odometry
     from warpkick.deploy.odometry.tracker import GoalTracker
 
-    policy = load_policy(cfg.policy)
+    policy = load_exported(cfg.policy)
     meta = policy.metadata
     if meta.input_name != "history":
         raise ValueError(f"{cfg.policy} is a {meta.stage!r} teacher: it needs privileged state that the robot "
@@ -75,7 +75,7 @@ def run(cfg: RobotConfig) -> int:
     middle = Command.middle(meta)
     command = Command(cfg.lin_speed or middle.lin_speed, cfg.yaw_rate or middle.yaw_rate,
                       cfg.gait_frequency or middle.gait_frequency)
-    stage_cfg = meta.stage_config()
+    stage_cfg = meta.training_config()
     clock = MonotonicClock()
     backend = BoosterBackend(clock, cfg.network_interface)
     ball = BallObserver(CameraIntrinsics(c.fx, c.fy, c.cx, c.cy, c.width, c.height), stage_cfg.perception,

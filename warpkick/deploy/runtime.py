@@ -24,11 +24,10 @@ from typing import Protocol
 
 import numpy as np
 
-from warpkick.deploy.exported import ExportedPolicy
+from warpkick.deploy.exported import ExportedPolicy, PolicyMetadata
 from warpkick.deploy.frames import roll_pitch_from_gravity
 from warpkick.deploy.observation import GaitClock, History, ObservationBuilder, observed_command
 from warpkick.deploy.types import RobotState
-from warpkick.learn.policy import PolicyMetadata
 
 PROPRIOCEPTION = ("commands", "gait_cycle", "gravity", "angular_velocity", "joint_position", "joint_velocity",
                   "previous_action")

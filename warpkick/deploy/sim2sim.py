@@ -30,7 +30,7 @@ import numpy as np
 from warpkick.deploy.backends.mujoco_sim import MujocoBackend
 from warpkick.deploy.exported import ExportedPolicy
 from warpkick.deploy.runtime import Command, ManualClock, Runtime
-from warpkick.eval.protocol import REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
+from warpkick.eval.real_world import REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
 from warpkick.learn.checkpoint import current_commit
 
 REACH_DISTANCE = 0.5
@@ -71,7 +71,7 @@ class TrialSetup:
 
 
 def chase_trials(n: int, metadata, delay: tuple[int, int], seed: int) -> list[TrialSetup]:
-    task = metadata.stage_config().task
+    task = metadata.training_config().task
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
@@ -84,7 +84,7 @@ def chase_trials(n: int, metadata, delay: tuple[int, int], seed: int) -> list[Tr
 
 
 def real_trials(metadata, delay: tuple[int, int], seed: int) -> list[TrialSetup]:
-    goal_x = metadata.stage_config().scene.goal_x
+    goal_x = metadata.training_config().scene.goal_x
     rng = np.random.default_rng(seed)
     robot = (goal_x - REAL_WORLD_ROBOT_DISTANCE, 0.0, 0.0)
     return [TrialSetup(robot, (goal_x - d, y), sample_command(rng, metadata), int(rng.integers(delay[0], delay[1] + 1)),
@@ -178,7 +178,7 @@ def summarize(trials: list[dict], protocol: str, control_dt: float) -> dict:
 
 def run(cfg: Sim2SimConfig, policy: ExportedPolicy, odometry=None, progress=print) -> dict:
     meta = policy.metadata
-    stage_cfg = meta.stage_config()
+    stage_cfg = meta.training_config()
     delay = tuple(cfg.delay_substeps or meta.delay_substeps)
     if not 0 <= delay[0] <= delay[1] < meta.substeps:
         raise ValueError(f"delay_substeps {delay} must satisfy 0 <= lo <= hi < substeps = {meta.substeps}")

@@ -30,6 +30,7 @@ import warp as wp
 
 from warpkick import stages
 from warpkick.config import StageConfig
+from warpkick.eval.real_world import KID_SIZE_FIELD, REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
 from warpkick.kernels import evaluation
 from warpkick.learn import policy as policies
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint
@@ -37,11 +38,6 @@ from warpkick.render.record import Recorder
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
-# the paper's Table "real-world experiments": (distance in front of the goal centre, lateral offset)
-REAL_WORLD_BALLS = ((4.5, 0.0), (3.5, 1.8), (3.5, -1.8), (6.0, 2.5), (6.0, -2.5))
-REAL_WORLD_ROBOT_DISTANCE = 6.5
-# RoboCup Humanoid League Kid-Size field (the paper's real-world tests): 9 x 6 m, goal 2.6 m wide, 1.2 m high
-KID_SIZE_FIELD = {"field_length": 9.0, "field_width": 6.0, "goal_width": 2.6, "goal_height": 1.2}
 
 
 @dataclasses.dataclass
@@ -177,17 +173,17 @@ def check_perception(cfg: EvalConfig, checkpoint_stages: dict[str, str]) -> None
                               "without it")
 
 
-def load_policy(path: str, cfg: EvalConfig, device: torch.device) -> tuple[dict, torch.nn.Module, str]:
+def evaluated_policy(path: str, device: torch.device) -> tuple[dict, torch.nn.Module, str]:
     """The checkpoint, its deterministic policy on `device` and the observation group it reads."""
     ckpt = load_checkpoint(path)
-    policy = policies.load_policy(path, stages=stages.evaluable(), purpose="the evaluation")
+    policy = policies.load_policy(path, stages=tuple(stages.STAGES), purpose="the evaluation")
     return ckpt, policy.module.to(device), stages.stage(ckpt["stage"]).observations["actor"]
 
 
 def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     """Evaluate one checkpoint; returns the per-trial record and what is needed to report it."""
     device = torch.device(resolve_device(cfg.device))
-    ckpt, policy, group = load_policy(path, cfg, device)
+    ckpt, policy, group = evaluated_policy(path, device)
     base = protocol_stage_config(cfg, ckpt)
     trials = make_trials(cfg, base)
     n = len(trials.position)
@@ -206,8 +202,9 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     with torch.no_grad():
         for step in range(1, horizon + 1):
             env.step(policy(env.observations[group]))
-            evaluation.accumulate(env.state, goal, step, stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window,
-                                  cfg.near_distance, record)
+            core, task = env.state.core, env.state.task
+            evaluation.accumulate(task.robot, task.ball, core.actuation, core.contacts, task.episode, goal, step,
+                                  stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window, cfg.near_distance, record)
             if recorder:
                 recorder.capture()
             if step % 50 == 0:

@@ -23,12 +23,10 @@ import numpy as np
 import torch
 import tyro
 
-from warpkick.deploy.exported import ExportedPolicy, load_policy
+from warpkick.deploy.exported import ExportedPolicy, ExportError, load_exported
 from warpkick.deploy.odometry import data as odometry_data
 from warpkick.deploy.odometry import train as odometry_train
-from warpkick.learn import policy as policy_export
 from warpkick.learn.checkpoint import CheckpointError, current_commit
-from warpkick.learn.policy import ExportError
 
 
 @dataclasses.dataclass
@@ -75,9 +73,11 @@ class Evaluate(Rollouts):
 
 def rollout_policy(args: Rollouts, workdir: Path) -> ExportedPolicy:
     if args.policy:
-        return load_policy(args.policy)
-    paths = policy_export.export(policy_export.load_policy(args.checkpoint, purpose="odometry rollouts"), workdir)
-    return load_policy(paths["onnx"])
+        return load_exported(args.policy)
+    from warpkick.learn.policy import export, load_policy  # a training checkpoint: the training side's code
+
+    paths = export(load_policy(args.checkpoint, purpose="odometry rollouts"), workdir)
+    return load_exported(paths["onnx"])
 
 
 def cached_recording(args: Rollouts, policy: ExportedPolicy, trajectories: int, seed: int, name: str) -> dict:

@@ -34,7 +34,7 @@ def record(policy: ExportedPolicy, trajectories: int, cycles: int, seed: int, cy
     each trajectory in them, and the number of cycles each completed."""
     meta = policy.metadata
     clock = ManualClock()
-    backend = MujocoBackend(meta.stage_config(), clock)
+    backend = MujocoBackend(meta.training_config(), clock)
     runtime = Runtime(policy, backend, clock, sample_command(np.random.default_rng(seed), meta))
     rng = np.random.default_rng(seed)
     frames, poses, offsets, completed, dropped = [], [], [0], [], 0

@@ -33,10 +33,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from warpkick.deploy.exported import ExportedModel
+from warpkick.deploy.exported import (
+    ExportedModel,
+    ExportError,
+    load_torchscript,
+    onnx_metadata,
+    save_onnx,
+    save_torchscript,
+)
 from warpkick.deploy.odometry import se2
-from warpkick.learn import policy as export_tools
-from warpkick.learn.policy import ExportError
 from warpkick.sim import t1
 
 WINDOW = 50
@@ -150,8 +155,8 @@ def export_odometry(net: OdometryNet, out_dir: Path, metadata: dict) -> dict[str
                        **metadata}, indent=1)
     example = torch.zeros(1, WINDOW, FEATURE_DIM)
     paths = {"onnx": out_dir / "odometry.onnx", "torchscript": out_dir / "odometry.pt"}
-    export_tools.save_onnx(net, example, "history", "pose_change", paths["onnx"], {METADATA_KEY: meta})
-    export_tools.save_torchscript(net, paths["torchscript"], {METADATA_FILE: meta})
+    save_onnx(net, example, "history", "pose_change", paths["onnx"], {METADATA_KEY: meta})
+    save_torchscript(net, paths["torchscript"], {METADATA_FILE: meta})
     return paths
 
 
@@ -164,9 +169,9 @@ class ExportedOdometry(ExportedModel):
             raise ExportError(f"odometry {path} does not exist; train one with `python -m warpkick.deploy.odometry "
                               "train` or use checkpoints/odometry/odometry.onnx")
         if path.suffix == ".onnx":
-            text = export_tools.onnx_metadata(path).get(METADATA_KEY, "")
+            text = onnx_metadata(path).get(METADATA_KEY, "")
         elif path.suffix == ".pt":
-            text = export_tools.load_torchscript(path, (METADATA_FILE,))[1][METADATA_FILE]
+            text = load_torchscript(path, (METADATA_FILE,))[1][METADATA_FILE]
         else:
             raise ExportError(f"{path}: an exported odometry is a .onnx or .pt file")
         if not text:

@@ -1,9 +1,10 @@
 """Checkpoints: written atomically, checked on load against the stage and shapes that will use them.
 
-Format 2 records every network of the stage's algorithm (`networks`: its input group, input shape,
-hidden sizes and output shape, from `learn.algorithms`) beside the `shapes` of format 1 (`num_obs`,
-`num_actions` and, with a critic, `num_critic_obs`), which it keeps for the readers of those. A format-1
-checkpoint (a PPO teacher) loads with its networks reconstructed from its shapes and config.
+Format 3 records every network of the stage's algorithm (`networks`: its input group, input shape,
+hidden sizes and output shape, from `learn.algorithms`). Format 2 also kept format 1's `shapes`
+(`num_obs`, `num_actions` and, with a critic, `num_critic_obs`) beside them, which loading drops; a
+format-1 checkpoint (a PPO teacher, as the shipped ones) loads with its networks reconstructed from its
+shapes and config.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from pathlib import Path
 
 import torch
 
-FORMAT = "warpkick-checkpoint/2"
-READABLE_FORMATS = ("warpkick-checkpoint/1", FORMAT)
+FORMAT = "warpkick-checkpoint/3"
+READABLE_FORMATS = ("warpkick-checkpoint/1", "warpkick-checkpoint/2", FORMAT)
 LATEST = "checkpoint.pt"
 """A run folder's latest checkpoint; `model_<iteration>.pt` beside it are the earlier saves (its history)."""
 HISTORY_PREFIX, HISTORY_SUFFIX = "model_", ".pt"
@@ -145,7 +146,7 @@ def history(folder: str | Path) -> dict[int, Path]:
     return dict(sorted(found.items()))
 
 
-def resolve(spec: str | Path) -> Path:
+def checkpoint_path(spec: str | Path) -> Path:
     """The checkpoint file a command-line argument names: a file; a run folder (its latest checkpoint,
     `checkpoint.pt`); or `<run folder>@<iteration>` (its `model_<iteration>.pt`)."""
     text = str(spec)
@@ -202,6 +203,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise CheckpointError(f"{path} is not a warpkick checkpoint (expected format {FORMAT!r})")
     if "networks" not in ckpt:
         ckpt["networks"] = teacher_networks(ckpt)
+    ckpt.pop("shapes", None)
     return ckpt
 
 
@@ -217,9 +219,9 @@ def teacher_networks(ckpt: dict) -> dict:
     return out
 
 
-def format1_shapes(networks: dict) -> dict[str, int]:
-    """Format 1's `shapes` of a stage's networks: the actor's observation size (a frame's, for a history),
-    its actions and, where there is a critic, the critic's observation size."""
+def layout_sizes(networks: dict) -> dict[str, int]:
+    """What a stage's networks read and write, by format 1's names: the actor's observation size (a
+    frame's, for a history), its actions and, where there is a critic, the critic's observation size."""
     shapes = {"num_obs": networks["actor"]["input_shape"][-1], "num_actions": networks["actor"]["output_shape"][0]}
     if "critic" in networks:
         shapes["num_critic_obs"] = networks["critic"]["input_shape"][0]
@@ -228,20 +230,20 @@ def format1_shapes(networks: dict) -> dict[str, int]:
 
 def check_compatible(ckpt: dict, path: str | Path, *, stages: tuple[str, ...], purpose: str,
                      shapes: dict[str, int], networks: dict | None = None, fresh: tuple[str, ...] | None = None) -> None:
-    """Refuse a checkpoint from another stage, with other observation/action sizes or, given `networks`,
-    with other networks (input group, shapes, hidden sizes). With `fresh` (a warm start) only the
-    networks in `networks` are compared, and those named in `fresh` may be missing from the checkpoint
-    (with their format-1 sizes, e.g. a distilled student's `num_critic_obs`)."""
+    """Refuse a checkpoint from another stage, with other observation/action sizes (`shapes`, by
+    `layout_sizes`' names) or, given `networks`, with other networks (input group, shapes, hidden sizes).
+    With `fresh` (a warm start) only the networks in `networks` are compared, and those named in `fresh`
+    may be missing from the checkpoint (with their sizes, e.g. a distilled student's `num_critic_obs`)."""
     if ckpt["stage"] not in stages:
         raise CheckpointError(
             f"{path} is a {ckpt['stage']!r} checkpoint; {purpose} needs one from stage {' or '.join(map(repr, stages))}")
+    sizes = layout_sizes(ckpt["networks"])
     for key, expected in shapes.items():
-        if fresh is not None and key not in ckpt["shapes"]:  # the size of a network the warm start lacks
+        if fresh is not None and key not in sizes:  # the size of a network the warm start lacks
             continue
-        got = ckpt["shapes"].get(key)
-        if got != expected:
-            raise CheckpointError(f"{path} has {key} = {got}, but {purpose} needs {expected}: it was trained with a "
-                                  "different observation/action layout and cannot be loaded")
+        if sizes.get(key) != expected:
+            raise CheckpointError(f"{path} has {key} = {sizes.get(key)}, but {purpose} needs {expected}: it was trained "
+                                  "with a different observation/action layout and cannot be loaded")
     if networks is None:
         return
     names = set(networks) | set(ckpt["networks"])

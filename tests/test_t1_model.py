@@ -76,7 +76,6 @@ def test_masses_and_inertials_match_urdf(model, urdf):
         np.testing.assert_allclose(rot @ np.diag(b.inertia) @ rot.T, tensor, atol=1e-8, err_msg=name)
     assert model.body(t1.TRUNK).mass[0] == pytest.approx(11.7)
     assert model.body_mass.sum() == pytest.approx(total, rel=1e-9)
-    assert t1.total_mass() == pytest.approx(total, rel=1e-9)
 
 
 def reference_fk(reference_dir, q: np.ndarray) -> dict[str, np.ndarray]:

@@ -69,9 +69,6 @@ class ActorCritic(nn.Module):
         # per update by PPO instead of by an exception in the middle of it
         return Normal(mean, self.log_std.exp().expand_as(mean), validate_args=False)
 
-    def act_inference(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.actor(obs)
-
     def evaluate(self, critic_obs: torch.Tensor) -> torch.Tensor:
         return self.critic(critic_obs).squeeze(-1)
 

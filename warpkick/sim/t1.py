@@ -18,7 +18,6 @@ generated twice.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import mujoco
 import numpy as np
@@ -331,7 +330,3 @@ def _capsule_bottom(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> fl
     radius, half_length = geom.size[0], geom.size[1]
     axis_z = data.geom_xmat[geom.id].reshape(3, 3)[2, 2]
     return float(data.geom_xpos[geom.id][2] - abs(axis_z) * half_length - radius)
-
-
-def total_mass() -> float:
-    return math.fsum(link.inertial.mass for link in LINKS)

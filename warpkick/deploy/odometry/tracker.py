@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from warpkick.config import TaskConfig
-from warpkick.deploy.frames import quat_rotate_inv, roll_pitch_from_gravity, yaw_of
+from warpkick.deploy.frames import quat_rotate_inv, roll_pitch_from_gravity
 from warpkick.deploy.observation import History
 from warpkick.deploy.odometry import se2
 from warpkick.deploy.odometry.model import FEATURE_DIM, WINDOW, ExportedOdometry, features
@@ -67,9 +67,3 @@ class GoalTracker:
         """|estimated - true| goal position in the base frame [m], the true one as training computes it."""
         true = quat_rotate_inv(base_quat, np.array([self.goal_xy[0], self.goal_xy[1], 0.0]) - base_pos)[:2]
         return float(np.linalg.norm(self.goal_base - true))
-
-    def position_error(self, base_pos: np.ndarray, base_quat: np.ndarray) -> tuple[float, float]:
-        """(|dp| [m], |dyaw| [rad]) of the integrated pose against the true trunk pose."""
-        true = np.array([base_pos[0], base_pos[1], yaw_of(base_quat)])
-        e = se2.relative(true, self.pose)
-        return float(np.hypot(e[0], e[1])), float(abs(e[2]))

@@ -73,7 +73,6 @@ def bench(backend: str, nworld: int, steps: int, iterations: int) -> dict:
     row["ppo_env_steps_per_s"] = iterations * per_iteration / (rollout_s + update_s)
     row["rollout_s_per_iteration"] = rollout_s / iterations
     row["update_s_per_iteration"] = update_s / iterations
-    row["policy_s_per_step"] = row["rollout_s_per_iteration"] / runner.cfg.runner.steps_per_env - row["env_s"]
     return row
 
 

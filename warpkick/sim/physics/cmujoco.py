@@ -138,7 +138,7 @@ class CMujocoPhysics:
     def __init__(self, spec: mujoco.MjSpec, mjd: mujoco.MjData, m: RobotModel, sim: SimConfig, nworld: int):
         variant = pd_sensor_spec(spec).compile()
         self.layout = sensor_layout(variant)
-        self.trunk_body, self.substeps = m.trunk_body, sim.substeps
+        self.substeps = sim.substeps
         self.models = [copy.copy(variant) for _ in range(nworld)]
         self.datas = [mujoco.MjData(model) for model in self.models]
         # each world's arrays as NumPy views of its MjData, made once: a view costs more than its copy
@@ -225,9 +225,6 @@ class CMujocoPhysics:
     def _refresh_frames(self) -> None:
         m = self.m
         physics.frames(m.trunk_body, m.foot_bodies, m.head_body, m.camera_site, self.kinematics, self.view)
-
-    def close(self) -> None:
-        self.pool.shutdown(wait=False)
 
 
 def _kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:

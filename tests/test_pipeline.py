@@ -161,6 +161,16 @@ def test_pack_and_unpack_carry_what_continuing_needs(uninterrupted, tmp_path):
     assert run.next_step(state, ()).name == "chase-student"
 
 
+def test_a_job_continues_a_packed_state_and_packs_it_again(uninterrupted, tmp_path):
+    parts = pack.pack(uninterrupted, tmp_path / "in" / "state.tgz", part_mb=15.0)
+    out = tmp_path / "out"
+    assert pipeline_main(["job", "--state", str(tmp_path / "job"), "--parts", *map(str, parts), "--out", str(out),
+                          "--budget-minutes", "5", "--only", "chase-student"]) == 0
+    moved = pack.unpack(sorted(out.glob("state.tgz.*")), tmp_path / "back")
+    assert moved.steps["chase-student"].status == "done" and moved.steps["kick-teacher"].legs  # the old work kept
+    assert "| chase-student | done |" in (out / "status.md").read_text()
+
+
 def test_ship_writes_cards_and_never_over_a_card(uninterrupted, tmp_path):
     cards = pack.ship(uninterrupted, tmp_path / "checkpoints")
     assert {c.parent.name for c in cards} == {"kick", "kick-student"}

@@ -5,6 +5,11 @@
     python -m warpkick.pipeline pack --state runs/pipeline --out /tmp/pipeline.tgz --part-mb 15
     python -m warpkick.pipeline unpack --parts /tmp/pipeline.tgz.* --state runs/pipeline-copy
     python -m warpkick.pipeline ship --state runs/pipeline
+    python -m warpkick.pipeline job --state /tmp/p --parts state.tgz.* --budget-minutes 8 --out $OUT
+
+`job` is one batch job on a machine that comes and goes (a GPU lent for minutes): it unpacks the
+given parts if the state folder is new, runs for the budget and packs the state into --out, with the
+status table beside it.
 
 `run` does the next work within the budget and stops cleanly (Ctrl-C, SIGTERM too); run it again to
 continue, on this machine or another (`pack` / `unpack`). The first `run` of a state folder starts it
@@ -70,6 +75,20 @@ class Unpack:
 
 
 @dataclasses.dataclass
+class Job:
+    state: str
+    out: str
+    """Folder for the packed state (state.tgz.000, ...) and status.md."""
+    parts: tuple[str, ...] = ()
+    """A packed state to continue when --state holds none (none: a new pipeline)."""
+    budget_minutes: float = 8.0
+    preset: Literal["gpu", "cpu", "tiny"] | None = None
+    only: tuple[str, ...] = ()
+    device: str = "auto"
+    part_mb: float = 15.0
+
+
+@dataclasses.dataclass
 class Ship:
     state: str
     out: str = str(run.REPO / "checkpoints")
@@ -100,11 +119,26 @@ def start_or_update(cmd: Run) -> State:
     return state
 
 
+def job(cmd: Job) -> int:
+    root, out = Path(cmd.state), Path(cmd.out)
+    if cmd.parts and not (root / FILE).exists():
+        pack.unpack([Path(p) for p in cmd.parts], root)
+    state = start_or_update(Run(cmd.state, cmd.budget_minutes, cmd.preset, only=cmd.only, device=cmd.device))
+    why = run.run(state.root, cmd.budget_minutes, cmd.only)
+    parts = pack.pack(root, out / "state.tgz", cmd.part_mb)
+    table = pack.status_table(State.load(root))
+    (out / "status.md").write_text(table)
+    print(table + f"packed into {len(parts)} parts in {out}")
+    return 130 if why == "signal" else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     quiet_warp()
     cmd = tyro.extras.subcommand_cli_from_dict({"run": Run, "status": Status, "pack": Pack, "unpack": Unpack,
-                                                "ship": Ship}, args=argv, description=__doc__)
+                                                "ship": Ship, "job": Job}, args=argv, description=__doc__)
     try:
+        if isinstance(cmd, Job):
+            return job(cmd)
         if isinstance(cmd, Run):
             state = start_or_update(cmd)
             why = run.run(state.root, cmd.budget_minutes, cmd.only)

@@ -400,7 +400,7 @@ class RunnerConfig:
 @dataclasses.dataclass
 class StageConfig:
     stage: str = "chase"
-    """A stage of `warpkick.stages.STAGES`: chase, kick, distill, adapt."""
+    """A stage of `warpkick.stages.STAGES` (an unknown name is refused with their list)."""
     sim: SimConfig = dataclasses.field(default_factory=SimConfig)
     scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
     control: ControlConfig = dataclasses.field(default_factory=ControlConfig)

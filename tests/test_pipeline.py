@@ -189,4 +189,4 @@ def test_the_whole_tiny_pipeline_runs_to_the_end(tmp_path):
     ablation = (root / "ablation" / "ablation.md").read_text()
     assert "N-P3O" in ablation and "PPO-1.5" in ablation
     deploy = json.loads((root / "deploy" / "sim2sim-real" / "metrics.json").read_text())
-    assert deploy["overall"]["trials"] == 15
+    assert deploy["summary"]["trials"] == 15

@@ -190,6 +190,23 @@ def checkpoint(tmp_path_factory):
     return tmp
 
 
+def test_start_bearing_is_measured_from_the_trunk_heading_and_binned():
+    yaw = np.radians([0.0, 90.0, 90.0, 180.0, -90.0])
+    quat = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+    base = np.array([[0, 0, 0.6], [1, 1, 0.6], [0, 0, 0.6], [0, 0, 0.6], [2, 0, 0.6]], float)
+    ball = np.array([[3, 0, 0.1], [1, 3, 0.1], [-1, 0, 0.1], [1, 1, 0.1], [2, 4, 0.1]], float)
+    start = metrics.start_geometry(base, quat, ball)
+    np.testing.assert_allclose(start["start_ball_distance_m"], [3, 2, 1, math.sqrt(2), 4], atol=1e-9)
+    np.testing.assert_allclose(start["start_ball_bearing_deg"], [0, 0, 90, 135, 180], atol=1e-9)
+    t = {"success": np.zeros(5, bool), "kicked": np.zeros(5, bool), "kick_cos": np.full(5, np.nan),
+         "max_ball_speed": np.zeros(5), "max_ang_speed": np.zeros(5), "energy_j_per_s": np.full(5, np.nan),
+         "fell": np.array([0, 0, 1, 0, 1], bool), "reach_time_s": np.array([1.0, 2.0, np.nan, 12.0, 5.0]), **start}
+    rows = metrics.by_start_bearing(t)
+    assert [(r["bearing_deg"], r["trials"]) for r in rows] == [([0.0, 55.0], 2), ([55.0, 120.0], 1), ([120.0, 180.0], 2)]
+    assert [r["reach_10s"] for r in rows] == [1.0, 0.0, 0.5] and [r["fall_rate"] for r in rows] == [0.0, 1.0, 0.5]
+    assert rows[0]["mean_start_distance_m"] == pytest.approx(2.5)
+
+
 def test_small_grid_writes_metrics_heatmaps_and_summary_reproducibly(checkpoint, tmp_path):
     args = ["--checkpoint", str(checkpoint / "kick.pt"), "--grid-step", "4", "--trials", "2", "--episode-s", "1",
             "--device", "cpu"]
@@ -204,6 +221,9 @@ def test_small_grid_writes_metrics_heatmaps_and_summary_reproducibly(checkpoint,
     assert (tmp_path / "a" / "heatmaps.png").stat().st_size > 10_000
     summary = (tmp_path / "a" / "summary.md").read_text()
     assert summary.count("/kick.pt (kick)") == 2 and "paper: teacher (w/o sensor noise) | 81.1 %" in summary
+    bins = a["by_start_bearing"]  # where the trials started, read after the reset placed them 0.5-2 m from the ball
+    assert sum(b["trials"] for b in bins) == 18 and all(0.5 <= b["mean_start_distance_m"] <= 2.0 for b in bins)
+    assert "By the ball's bearing from the trunk's heading" in summary
 
 
 def test_refuses_wrong_stages_and_bad_grids(checkpoint, tmp_path, capsys):

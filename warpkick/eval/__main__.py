@@ -1,6 +1,7 @@
 """Evaluate checkpoints: `python -m warpkick.eval --checkpoint runs/kick/checkpoint.pt [--compare B.pt ...]`.
 
-Writes metrics.json (per position and overall, with the checkpoint, its config and commit),
+Writes metrics.json (per position, by the ball's bearing from the robot at the start, and overall, with the
+checkpoint, its config and commit),
 heatmaps.png (grid protocol), summary.md (side by side with the paper's tables) and, with --video N,
 trials.mp4: the first N trials with the follow camera and overlay of `python -m warpkick.play`.
 Small runs for a CPU: `--grid-step 4 --trials 2`. A student (distill) is evaluated with
@@ -37,7 +38,7 @@ VIDEO = "trials.mp4"
 def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, dict]:
     raw = run_trials(path, cfg, record_worlds)
     trials, stage_cfg = raw["trials"], raw["stage_cfg"]
-    per_trial = metrics.per_trial(raw["record"], stage_cfg.sim.control_dt)
+    per_trial = {**metrics.per_trial(raw["record"], stage_cfg.sim.control_dt), **raw["start"]}
     positions = metrics.by_position(per_trial, trials.position, len(trials.positions))
     for p, xy in zip(positions, trials.positions):
         p["ball"] = [float(xy[0]), float(xy[1])]
@@ -49,6 +50,7 @@ def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, 
         "checkpoint_env_steps": ckpt.get("env_steps"), "eval_commit": current_commit(), "device": raw["device"],
         "hardware": hardware_name(raw["device"]),
         "config": dataclasses.asdict(cfg), "stage_config": stage_cfg.to_dict(), "overall": metrics.summarize(per_trial),
+        "by_start_bearing": metrics.by_start_bearing(per_trial),
         "positions": positions, "grid_shape": trials.grid_shape, "simulated_steps": raw["steps"],
         "wall_time_s": raw["wall_time_s"], "bad_world_steps": raw["bad_world_steps"],
     }

@@ -87,5 +87,34 @@ def summarize(t: dict[str, np.ndarray]) -> dict[str, float]:
     }
 
 
+BEARING_BINS_DEG = (0.0, 55.0, 120.0, 180.0)
+"""Where a trial's ball starts, by its bearing from the trunk's heading [deg]: within the head camera's
+half field of view with the head centred (110 deg wide), beside the robot, behind it."""
+
+
+def start_geometry(base_pos: np.ndarray, base_quat: np.ndarray, ball_pos: np.ndarray) -> dict[str, np.ndarray]:
+    """The ball's distance [m] and absolute bearing [deg] from the trunk's heading at each trial's start,
+    from the (n, 3) trunk positions, (n, 4) orientations (w, x, y, z) and (n, 3) ball positions."""
+    w, x, y, z = base_quat.T
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    to_ball = ball_pos[:, :2] - base_pos[:, :2]
+    bearing = np.arctan2(to_ball[:, 1], to_ball[:, 0]) - yaw
+    return {"start_ball_distance_m": np.linalg.norm(to_ball, axis=1),
+            "start_ball_bearing_deg": np.abs(np.degrees(np.angle(np.exp(1j * bearing))))}
+
+
+def by_start_bearing(t: dict[str, np.ndarray]) -> list[dict[str, float]]:
+    """`summarize` over the trials whose ball started in each bin of `BEARING_BINS_DEG` (empty bins left out),
+    with their mean start distance."""
+    bearing = t["start_ball_bearing_deg"]
+    rows = []
+    for lo, hi in zip(BEARING_BINS_DEG[:-1], BEARING_BINS_DEG[1:]):
+        inside = (bearing >= lo) & (bearing <= hi if hi == BEARING_BINS_DEG[-1] else bearing < hi)
+        if inside.any():
+            rows.append({"bearing_deg": [lo, hi], "mean_start_distance_m": float(t["start_ball_distance_m"][inside].mean()),
+                         **summarize({k: v[inside] for k, v in t.items()})})
+    return rows
+
+
 def by_position(t: dict[str, np.ndarray], position: np.ndarray, npos: int) -> list[dict[str, float]]:
     return [summarize({k: v[position == p] for k, v in t.items()}) for p in range(npos)]

@@ -30,6 +30,7 @@ import warp as wp
 
 from warpkick import stages
 from warpkick.config import StageConfig
+from warpkick.eval import metrics
 from warpkick.eval.real_world import KID_SIZE_FIELD, REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
 from warpkick.kernels import evaluation
 from warpkick.learn import policy as policies
@@ -193,6 +194,8 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
         env.fix_placements(trials.ball_xy, trials.robot_pose)
     recorder = Recorder(env, record_worlds) if record_worlds else None
     env.reset()
+    robot, ball = env.state.task.robot, env.state.task.ball
+    start = metrics.start_geometry(robot.base_pos.numpy(), robot.base_quat.numpy(), ball.ball_pos.numpy())
     if recorder:
         recorder.capture()
     record = evaluation.start(n, env.device)
@@ -216,6 +219,6 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
                     break
     wall = time.time() - t0
     health, _ = env.read_health()
-    return {"record": record.numpy().copy(), "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,
+    return {"record": record.numpy().copy(), "start": start, "trials": trials, "ckpt": ckpt, "stage_cfg": stage_cfg,
             "steps": step, "wall_time_s": wall, "bad_world_steps": health,
             "recording": recorder.recording() if recorder else None, "mjm": env.mjm, "device": str(device)}

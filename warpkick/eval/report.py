@@ -68,6 +68,21 @@ def policy_labels(paths: list[str]) -> list[str]:
     return ["/".join(p) for p in parts]
 
 
+def bearing_table(results: list[dict]) -> list[str]:
+    """Success, reach within 10 s and falls by where the ball started (`metrics.by_start_bearing`)."""
+    if "by_start_bearing" not in results[0]:  # written before the evaluation recorded where trials start
+        return []
+    bins = sorted({tuple(b["bearing_deg"]) for r in results for b in r.get("by_start_bearing", [])})
+    lines = ["By the ball's bearing from the trunk's heading at the start (trials; success / reach in 10 s / falls):", "",
+             "| Policy | " + " | ".join(f"{lo:.0f}-{hi:.0f} deg" for lo, hi in bins) + " |", "|---" * (len(bins) + 1) + "|"]
+    for r, label in zip(results, policy_labels([r["checkpoint"] for r in results])):
+        cells = {tuple(b["bearing_deg"]): b for b in r.get("by_start_bearing", [])}
+        lines.append(f"| {label} | " + " | ".join(
+            f"{b['trials']}: {100 * b['success_rate']:.1f} / {100 * b['reach_10s']:.1f} / {100 * b['fall_rate']:.1f} %"
+            if (b := cells.get(k)) else "-" for k in bins) + " |")
+    return lines
+
+
 def summary_markdown(results: list[dict]) -> str:
     cols = [("success_rate", "Succ."), ("kick_accuracy", "Kick acc."), ("kick_rate", "Kick rate"),
             ("kick_accuracy_all", "Kick acc. (all trials)"), ("max_ball_velocity", "Max ball vel. [m/s]"),
@@ -92,6 +107,7 @@ def summary_markdown(results: list[dict]) -> str:
         for name, row in PAPER_ROWS.items():
             lines.append(f"| {name} | " + " | ".join(cell(k, row.get(k)) for k, _ in cols) + " |")
     trials = head["overall"]["trials"]
+    lines += ["", *bearing_table(results)]
     perception = ("on" if all(noisy) else "off" if not any(noisy) else
                   "on for the students, off for the teachers (which read the true state)")
     device = head["device"] + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "")

@@ -2,7 +2,7 @@
 
     python -m warpkick.pipeline run --state runs/pipeline --preset cpu --budget-minutes 60
     python -m warpkick.pipeline status --state runs/pipeline
-    python -m warpkick.pipeline pack --state runs/pipeline --out /tmp/pipeline.tgz --part-mb 15
+    python -m warpkick.pipeline pack --state runs/pipeline --out /tmp/pipeline.tgz --part-mb 7
     python -m warpkick.pipeline unpack --parts /tmp/pipeline.tgz.* --state runs/pipeline-copy
     python -m warpkick.pipeline ship --state runs/pipeline
     python -m warpkick.pipeline job --state /tmp/p --parts state.tgz.* --budget-minutes 8 --out $OUT
@@ -64,7 +64,8 @@ class Pack:
     state: str
     out: str
     """Parts are written as <out>.000, <out>.001, ..."""
-    part_mb: float = 15.0
+    part_mb: float = 7.0
+    """Small enough to commit (the repository takes files under 8 MB) and to send through a size-limited transfer."""
 
 
 @dataclasses.dataclass
@@ -85,7 +86,7 @@ class Job:
     preset: Literal["gpu", "cpu", "tiny"] | None = None
     only: tuple[str, ...] = ()
     device: str = "auto"
-    part_mb: float = 15.0
+    part_mb: float = 7.0
 
 
 @dataclasses.dataclass

@@ -202,7 +202,7 @@ def test_the_ablation_refuses_a_row_of_the_wrong_stage_or_method(checkpoints, tm
 
 
 SMALL = ["--sim.device", "cpu", "--smoke", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",
-         "--ppo.num-learning-epochs", "1", "--np3o.critic-warmup-iterations", "1"]
+         "--ppo.num-learning-epochs", "1", "--warm-start.critic-warmup-iterations", "1"]
 
 
 @pytest.fixture(scope="module")

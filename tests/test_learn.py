@@ -365,7 +365,7 @@ def test_the_stage_resolves_its_algorithm_and_ppo_through_the_interface_makes_th
     assert stats.finite and stats.logged() == pytest.approx({
         "loss/surrogate": -0.013088003732264042, "loss/value": 2.310710906982422, "loss/entropy": 1.4471726417541504,
         "policy/kl": 0.008440151810646057, "policy/learning_rate": 0.0014999998966231942,
-        "policy/action_std": 0.49632418155670166}, rel=1e-5)
+        "policy/action_std": 0.49632418155670166, "train/critic_warmup": 0.0}, rel=1e-5)
     sums = {k: float(v.double().sum()) for k, v in algorithm.state_dict()["policy"].items()}
     assert sums == pytest.approx({
         "log_std": -1.4010521173477173, "actor.0.weight": -2.6058665034361184, "actor.0.bias": -1.3082720478996634,

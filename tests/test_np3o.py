@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from warpkick.config import NP3OConfig, PPOConfig
+from warpkick.config import NP3OConfig, PPOConfig, WarmStartConfig
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.np3o import (
     NP3O,
@@ -150,7 +150,7 @@ def test_cost_returns_bootstrap_time_outs_through_the_cost_critic_and_stop_at_fa
 
 def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalty_off():
     for beta in (1.0, 1.5):
-        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta, critic_warmup_iterations=0), PPOConfig(num_mini_batches=2))
+        algo = make_np3o(1, 4, NP3OConfig(cost_coefficient=beta), PPOConfig(num_mini_batches=2))
         assert not algo.constrained
         algo.act({"teacher": torch.randn(4, 4)})
         task, regularization = torch.tensor([0.3, 0.1, 0.0, 0.2]), torch.tensor([-0.03, 0.01, 0.02, -0.1])
@@ -168,7 +168,7 @@ def test_a_fixed_coefficient_folds_the_cost_into_the_reward_and_turns_the_penalt
 def test_a_satisfied_constraint_leaves_the_policy_step_of_ppo():
     """With the constraint far from active the penalty is zero, and the policy moves exactly as PPO's."""
     ppo_cfg = PPOConfig(num_learning_epochs=2, num_mini_batches=2, schedule="fixed")
-    algo = make_np3o(4, 8, NP3OConfig(cost_limit=1e6, critic_warmup_iterations=0), ppo_cfg)
+    algo = make_np3o(4, 8, NP3OConfig(cost_limit=1e6), ppo_cfg)
     torch.manual_seed(1)
     obs, rewards = torch.randn(5, 8, 4), torch.randn(4, 8)
     ppo = PPO(ActorCritic(4, 4, 2, (8,), (8,), 0.5), ppo_cfg, RolloutStorage(4, 8, PPO.fields("teacher", (4,), 2),
@@ -198,7 +198,7 @@ def toy_learners(limit: float | None, steps: int, envs: int) -> NP3O | PPO:
     if limit is None:
         return PPO(policy, ppo_cfg, RolloutStorage(steps, envs, PPO.fields("teacher", (4,), 2), torch.device("cpu")))
     storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2), torch.device("cpu"))
-    cfg = NP3OConfig(cost_limit=limit, kappa=1.0, kappa_initial=1.0, kappa_warmup_iterations=0, critic_warmup_iterations=0)
+    cfg = NP3OConfig(cost_limit=limit, kappa=1.0, kappa_initial=1.0, kappa_warmup_iterations=0)
     return NP3O(policy, new_cost_critic(4, (16,)), cfg, ppo_cfg, storage)
 
 
@@ -237,8 +237,8 @@ def test_the_critic_warm_up_fits_the_critics_alone_until_the_cost_estimate_meets
     torch.manual_seed(0)
     storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2), torch.device("cpu"))
     algo = NP3O(ActorCritic(4, 4, 2, (16,), (16,), 0.5), new_cost_critic(4, (16,)),
-                NP3OConfig(cost_limit=1.0, critic_warmup_iterations=6), PPOConfig(gamma=0.9, learning_rate=1e-4),
-                storage)
+                NP3OConfig(cost_limit=1.0), PPOConfig(gamma=0.9, learning_rate=1e-4, critic_learning_rate=1e-3),
+                storage, warm_start=WarmStartConfig(critic_warmup_iterations=6))
     actor = {k: v.clone() for k, v in algo.policy.actor.state_dict().items()}
     critics = [p.clone() for p in (*algo.policy.critic.parameters(), *algo.cost_critic.parameters())]
     observations, no, task = torch.Generator().manual_seed(1), torch.zeros(envs, dtype=torch.bool), torch.full((envs,), 0.1)

@@ -19,6 +19,8 @@ from typing import Annotated, Literal
 
 import tyro
 
+from warpkick.sim.t1 import JOINT_GROUPS
+
 
 def short(flag: str):
     """A field's short command-line form, besides its `--section.field` name."""
@@ -227,6 +229,14 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     normalize_advantage: bool = True
     normalize_observations: bool = True
+    learning_rate_bounds: tuple[float, float] = (1e-5, 1e-2)
+    """The range the adaptive schedule keeps the policy's rate in (rsl_rl's)."""
+    critic_learning_rate: float = 0.0
+    """Adam's rate of the critics, fixed; 0: the policy's (rsl_rl's one optimizer, whose KL rule then sets the
+    critic's rate as well). The KL rule measures how far the policy moves: a warm-started teacher's rate
+    is near its floor (the chase teacher ends at 1e-5), where a critic fitted to the previous stage's
+    reward would take hundreds of updates to learn the new one, and N-P3O's new critics likewise.
+    adapt and kick: 1e-3, the teachers' initial rate."""
 
 
 @dataclasses.dataclass
@@ -297,6 +307,30 @@ class DAggerConfig:
 
 
 @dataclasses.dataclass
+class WarmStartConfig:
+    """What a run that starts from another stage's checkpoint (`--init`: kick from the chase teacher, adapt
+    from a distilled student) does with what it takes: its critics, its action std and its learning rate.
+    Applied once, when the run starts; a resumed run continues as it was. A converged teacher samples
+    at a small std (the chase teacher's legs 0.05-0.07 rad) and, under the KL rule, at a rate near its
+    floor: its KL for a given change of the mean grows as 1 / std^2, so it keeps the rate low, and it
+    explores no further from its gait than that std."""
+
+    critic_warmup_iterations: int = 0
+    """Updates at the start that train the critics alone on the run's rollouts, the policy (mean and std)
+    and its rate held, with unclipped value losses (counted in runner.iterations): a critic fitted to the
+    previous stage's reward, or a new one, gives advantages that are mostly its own error (kick from
+    chase: the first update's KL is 0.037 at the floor rate). adapt: 50, the new cost critic's estimate
+    closing about a tenth of its gap per rollout (CPU: 20; smoke runs 5)."""
+    std_scale: dict[str, float] = dataclasses.field(default_factory=dict)
+    """PPO: joint group (`sim.t1.JOINT_GROUPS`: legs, waist, arms, head) -> factor on the inherited action
+    std of its joints; a group not named keeps its std."""
+    std_min: float = 0.0
+    """PPO: every joint's inherited std (after `std_scale`) raised to at least this [rad]; 0: no floor."""
+    learning_rate: float = 0.0
+    """PPO: the policy's rate at the start; 0: the one the checkpoint's KL rule reached."""
+
+
+@dataclasses.dataclass
 class NP3OConfig:
     """N-P3O's own knobs (the `adapt` stage); the PPO ones it shares (clip, epochs, minibatches, learning
     rate and its KL rule, gamma, lambda, entropy, networks) are `ppo`'s."""
@@ -324,19 +358,6 @@ class NP3OConfig:
     compounding schedule reaches its cap after about 107)."""
     cost_value_loss_coef: float = 1.0
     cost_critic_hidden: tuple[int, ...] = (512, 256, 128)
-    critic_warmup_iterations: int = 50
-    """Updates at the start of a run from `distill` (whose critics are new) that train the value and cost
-    critics alone on the student's rollouts, the student unchanged and kappa's warm-up not started
-    (counted in runner.iterations): a new cost critic bootstraps each 24-step rollout with zero, so the
-    constraint's cost estimate (1 - gamma) J_C starts far below the cost. The cost critic, in per-step
-    units, fits each rollout's lambda-returns in an update, but those carry the bootstrap only 24 steps
-    further into the ~100-step discounted horizon: the estimate closes about a tenth of its remaining
-    gap per rollout. 50 updates, about 15 s of a GPU; CPU: 5 (a smoke run's; 15 for an estimate near
-    convergence)."""
-    critic_learning_rate: float = 1e-3
-    """Adam's rate of the value and cost critics, fixed (the teachers' initial rate); the student's is
-    `ppo.learning_rate`, moved by the KL rule, which measures the policy's change and would hold new
-    critics at the student's 1e-5-1e-4."""
 
 
 MEASURED = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
@@ -411,6 +432,7 @@ class StageConfig:
     student: StudentConfig = dataclasses.field(default_factory=StudentConfig)
     dagger: DAggerConfig = dataclasses.field(default_factory=DAggerConfig)
     np3o: NP3OConfig = dataclasses.field(default_factory=NP3OConfig)
+    warm_start: WarmStartConfig = dataclasses.field(default_factory=WarmStartConfig)
     runner: RunnerConfig = dataclasses.field(default_factory=RunnerConfig)
 
     def to_dict(self) -> dict:
@@ -483,7 +505,7 @@ def sized(cfg: StageConfig, device: str, smoke: bool) -> StageConfig:
         cfg.dagger.mini_batch_size = 512
         cfg.dagger.num_mini_batches = 8
         cfg.dagger.beta_anneal_iterations = 5
-        cfg.np3o.critic_warmup_iterations = 5
+        cfg.warm_start.critic_warmup_iterations = min(cfg.warm_start.critic_warmup_iterations, 5)
     elif not device.startswith("cuda"):
         cfg.sim.nworld = CPU_WORLDS
         cfg.runner.max_minutes = CPU_MINUTES
@@ -492,7 +514,7 @@ def sized(cfg: StageConfig, device: str, smoke: bool) -> StageConfig:
         cfg.dagger.buffer_size = 8 * cfg.sim.nworld * cfg.runner.steps_per_env
         cfg.dagger.mini_batch_size = 2048
         cfg.dagger.num_mini_batches = 8
-        cfg.np3o.critic_warmup_iterations = 20
+        cfg.warm_start.critic_warmup_iterations = min(cfg.warm_start.critic_warmup_iterations, 20)
     return cfg
 
 
@@ -562,6 +584,21 @@ def field_problems(cfg: StageConfig) -> list[str]:
     for value, name in ((ppo.learning_rate, "learning_rate"), (ppo.init_noise_std, "init_noise_std")):
         if not math.isfinite(value) or value <= 0:
             problems.append(f"ppo.{name} must be a positive number, got {value}")
+    low, high = ppo.learning_rate_bounds
+    if not 0 < low <= high:
+        problems.append(f"ppo.learning_rate_bounds {ppo.learning_rate_bounds} must satisfy 0 < min <= max")
+    if ppo.critic_learning_rate < 0:
+        problems.append(f"ppo.critic_learning_rate must be >= 0 (0: the policy's rate), got {ppo.critic_learning_rate}")
+    w = cfg.warm_start
+    if w.critic_warmup_iterations < 0 or w.std_min < 0 or w.learning_rate < 0:
+        problems.append("warm_start.critic_warmup_iterations, warm_start.std_min and warm_start.learning_rate must be "
+                        f">= 0, got {w.critic_warmup_iterations}, {w.std_min}, {w.learning_rate}")
+    unknown = sorted(set(w.std_scale) - set(JOINT_GROUPS))
+    if unknown:
+        problems.append(f"warm_start.std_scale names unknown joint groups {unknown}; groups: {', '.join(JOINT_GROUPS)}")
+    bad = {g: f for g, f in w.std_scale.items() if not f > 0}
+    if bad:
+        problems.append(f"warm_start.std_scale factors must be > 0, got {bad}")
     r = cfg.runner
     for name in ("iterations", "steps_per_env", "save_interval", "log_interval"):
         if getattr(r, name) < 1:

@@ -165,6 +165,15 @@ ADAPT_TASK_FIELDS = tuple(f"task.{name}" for name in (
 """The task fields that stay the adapt stage's when it takes its student's task: the layout of its
 episodes and its (smaller) ball pushes."""
 
+CRITIC_WARM_START = ("--warm-start.critic-warmup-iterations", "20", "--ppo.critic-learning-rate", "1e-3")
+WARM_START_ARMS = {
+    "critic": CRITIC_WARM_START,
+    "explore": (*CRITIC_WARM_START, "--warm-start.std-scale", "legs", "1.5", "--ppo.desired-kl", "0.02"),
+}
+"""The kick warm start's exploration and step-size designs (benchmarks/results/kick-exploration/): `critic`
+fits the inherited chase critic to the kick reward alone for 20 updates and then lets it learn at its own
+rate; `explore` also scales the legs' inherited std by 1.5 and doubles the KL target."""
+
 TEACHER = {"actor": "teacher", "critic": "teacher"}
 GRID = ("--protocol", "grid", "--trials", "50")
 
@@ -181,6 +190,7 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
               "unbounded": ("--task.ball-velocity-min", "None"),
               "no-window": ("--task.ball-velocity-window-s", "0"),
               "gamma-995": ("--ppo.gamma", "0.995"),
+              **WARM_START_ARMS,
           }),
     Stage("distill", "student (noisy perception, 50-frame history): imitate a chase or kick teacher", "dagger",
           {"actor": "history", "teacher": "teacher"}, None, {"runner.iterations": 1000}, teachers=("chase", "kick"),
@@ -196,6 +206,8 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
               # a fine-tune: Adam's first steps at the teachers' 1e-3 move the distilled student by a KL of
               # tens (its std is 0.135) before the KL rule can lower the rate
               "ppo.learning_rate": 1e-4,
+              # the critics are new: fitted alone first, then at their own rate beside the student's
+              "warm_start.critic_warmup_iterations": 50, "ppo.critic_learning_rate": 1e-3,
               "np3o.cost_limit": Measured(COST_LIMIT_RECORD, "limit"),
               "np3o.cost_limit_source": Measured(COST_LIMIT_RECORD, "source"),
           }, init_from="distill", evaluation=GRID,

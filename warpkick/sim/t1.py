@@ -196,6 +196,15 @@ BODY_GEOMS = ("torso_left", "torso_right", "head", "left_forearm", "right_forear
 UPPER_BODY_JOINTS = tuple(n for n in JOINT_NAMES if "Shoulder" in n or "Elbow" in n or n == "Waist")
 SHOULDER_PITCH = ("Left_Shoulder_Pitch", "Right_Shoulder_Pitch")
 HEAD_JOINTS = ("AAHead_yaw", "Head_pitch")
+JOINT_GROUPS = {
+    "legs": tuple(n for n in JOINT_NAMES if "Hip" in n or "Knee" in n or "Ankle" in n),
+    "waist": ("Waist",),
+    "arms": tuple(n for n in JOINT_NAMES if "Shoulder" in n or "Elbow" in n),
+    "head": HEAD_JOINTS,
+}
+"""The joints by limb, each joint in one group: what per-group options (a warm start's std scale) and logs
+(DAgger's action error) name."""
+assert sorted(n for g in JOINT_GROUPS.values() for n in g) == sorted(JOINT_NAMES)
 
 IMU_SITE = "imu"
 HEAD_CAMERA = "head_camera"

@@ -40,15 +40,6 @@ from warpkick.learn.storage import AggregationBuffer, RolloutStorage
 from warpkick.sim import t1
 from warpkick.stages import Stage
 
-JOINT_GROUPS = {
-    "legs": tuple(n for n in t1.JOINT_NAMES if "Hip" in n or "Knee" in n or "Ankle" in n),
-    "waist": ("Waist",),
-    "arms": tuple(n for n in t1.JOINT_NAMES if "Shoulder" in n or "Elbow" in n),
-    "head": t1.HEAD_JOINTS,
-}
-assert sorted(n for g in JOINT_GROUPS.values() for n in g) == sorted(t1.JOINT_NAMES)
-
-
 def beta_at(cfg: DAggerConfig, update: int) -> float:
     """beta for the rollout before update number `update` (0-based): linear, then constant."""
     if update >= cfg.beta_anneal_iterations:
@@ -110,7 +101,7 @@ class DAgger:
         self.optimizer = torch.optim.Adam(student.parameters(), lr=cfg.learning_rate, fused=True)
         self.updates = 0
         self.group_index = {g: torch.tensor([t1.JOINT_NAMES.index(n) for n in names], device=self.device)
-                            for g, names in JOINT_GROUPS.items()}
+                            for g, names in t1.JOINT_GROUPS.items()}
         self._pending: tuple | None = None
 
     # --- built for a stage ---------------------------------------------------------------------------

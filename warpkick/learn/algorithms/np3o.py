@@ -43,7 +43,7 @@ coefficient on the penalties, the paper's PPO-1.0 / PPO-1.5 ablations.
 In `adapt` the actor is the distilled student (`modules.Student` on its history of noisy frames) and
 the value and cost critics read the privileged state (`StudentActorCritic`). A warm start from a
 `distill` checkpoint takes its student and frame normalizer; the critics start untrained, so the
-first `critic_warmup_iterations` updates train them alone on the student's rollouts (the student
+first `warm_start.critic_warmup_iterations` updates train them alone on the student's rollouts (the student
 unchanged, kappa's warm-up not started). With 24-step rollouts a new cost critic bootstraps each
 rollout's cost return with zero, so (1 - gamma) J_C counts some 24 of the ~100 steps of the
 discounted horizon (the cost looks a fraction of what it is), while the cost advantages, returns
@@ -53,7 +53,7 @@ violated whatever the policy does. (The teacher's critic could seed the value cr
 another reward, the cost critic has no counterpart, and a distill checkpoint only names its
 teacher's file.) Unlike the value critic, whose level PPO never reads (it normalizes the
 advantages), the cost critic's level is read, so it predicts (1 - gamma) V_C, a per-step cost like
-h (`new_cost_critic`). The critics learn at their own fixed rate (`critic_learning_rate`), the
+h (`new_cost_critic`). The critics learn at their own fixed rate (`ppo.critic_learning_rate`), the
 student at the KL rule's: the rule measures the policy's change, and at the student's 1e-5-1e-4 new
 critics would take hundreds of updates to fit. The logs show the estimate (1 - gamma) J_C beside the
 rollout's measured cost per step, and mu: estimate and cost agree where episodes outlast the
@@ -78,13 +78,15 @@ import torch.nn.functional as F
 from torch import nn
 
 from warpkick import stages
-from warpkick.config import COST_LIMIT_RECORD, NP3OConfig, PPOConfig, StageConfig, measured_cost_limit
+from warpkick.config import COST_LIMIT_RECORD, NP3OConfig, PPOConfig, StageConfig, WarmStartConfig, measured_cost_limit
 from warpkick.kernels import rewards
 from warpkick.learn import distributed
 from warpkick.learn.algorithms.dagger import student_networks
 from warpkick.learn.algorithms.interface import EnvStep, RateFloor
 from warpkick.learn.algorithms.ppo import (
+    CriticWarmup,
     KLRate,
+    Learners,
     minibatch_epochs,
     network,
     policy_summary,
@@ -212,7 +214,7 @@ class UpdateStats:
     limit: float | None
     """h (channel 0); None where the cost is folded into the reward."""
     critic_warmup: bool
-    """This update trained the critics alone (`np3o.critic_warmup_iterations`)."""
+    """This update trained the critics alone (`warm_start.critic_warmup_iterations`)."""
     finite: bool
 
     def logged(self) -> dict[str, float]:
@@ -242,12 +244,14 @@ class UpdateStats:
 class NP3O:
     def __init__(self, policy: nn.Module, cost_critic: nn.Module, cfg: NP3OConfig, ppo: PPOConfig,
                  storage: RolloutStorage, groups: tuple[str, str] = ("teacher", "teacher"),
-                 normalizers: tuple[nn.Module, nn.Module] | None = None, survival_reward: float = 0.0):
+                 normalizers: tuple[nn.Module, nn.Module] | None = None, survival_reward: float = 0.0,
+                 warm_start: WarmStartConfig | None = None):
         """`policy`: distribution(actor observation), evaluate(critic observation) -> (B,), action_std;
         `cost_critic`: critic observation -> (B, K); `groups`: the actor's and the critics' observation
         groups; `normalizers`: theirs, the actor's frozen, the critics' learning during rollouts (where
         the groups are the same, the actor's normalizes both); `survival_reward`: survival's per-step
-        reward, moved from the env's regularization sum to the objective (`objective_and_cost`)."""
+        reward, moved from the env's regularization sum to the objective (`objective_and_cost`); `warm_start`:
+        how many updates train the critics alone first."""
         if cfg.cost_coefficient is None and cfg.cost_limit is None:
             raise ValueError("N-P3O needs a cost limit (np3o.cost_limit) or a fixed cost coefficient")
         self.policy, self.cost_critic = policy, cost_critic
@@ -260,13 +264,10 @@ class NP3O:
         self.limits = torch.full((NUM_COSTS,), 0.0 if cfg.cost_limit is None else cfg.cost_limit, device=device)
         self.updates = 0
         """Policy updates so far (the kappa warm-up's position); the critic warm-up's are not counted."""
-        self.critic_warmup_left = cfg.critic_warmup_iterations
+        self.critic_warmup = CriticWarmup((warm_start or WarmStartConfig()).critic_warmup_iterations)
         self.rate = KLRate(ppo, device)
-        self._critic_lr = torch.tensor(cfg.critic_learning_rate, device=device)
-        critics = [*policy.critic.parameters(), *cost_critic.parameters()]
-        actor = [p for p in policy.parameters() if all(p is not q for q in critics)]
-        self.optimizer = torch.optim.Adam([{"params": actor, "lr": self.rate.tensor},
-                                           {"params": critics, "lr": self._critic_lr}], lr=self.rate.tensor, fused=True)
+        self.learners = Learners((policy, cost_critic), (policy.critic, cost_critic), self.rate, ppo.critic_learning_rate)
+        self.optimizer = self.learners.optimizer
         self._violation = torch.zeros(NUM_COSTS, device=device)
         self._cost_advantage_mean = torch.zeros(NUM_COSTS, device=device)
         self._cost_sum = torch.zeros(NUM_COSTS, device=device)
@@ -318,9 +319,10 @@ class NP3O:
         if not cfg.ppo.gamma < 1:
             problems.append(f"N-P3O's per-step cost needs ppo.gamma < 1 (the limit is h / (1 - gamma) over the "
                             f"discounted horizon), got {cfg.ppo.gamma}")
-        if n.critic_warmup_iterations < 0 or not n.critic_learning_rate > 0:
-            problems.append(f"np3o.critic_warmup_iterations must be >= 0 and np3o.critic_learning_rate > 0, got "
-                            f"{n.critic_warmup_iterations} and {n.critic_learning_rate}")
+        w = cfg.warm_start
+        if w.std_scale or w.std_min or w.learning_rate:
+            problems.append("warm_start.std_scale, std_min and learning_rate are PPO's: N-P3O adapts a student at the "
+                            "std its cost limit was measured at, from ppo.learning_rate")
         if n.cost_coefficient is not None:
             if n.cost_coefficient < 0:
                 problems.append(f"np3o.cost_coefficient must be >= 0, got {n.cost_coefficient}")
@@ -380,7 +382,7 @@ class NP3O:
         shapes = {g: tuple(dims[g]) for g in groups}
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(groups, shapes, num_actions), device)
         return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer),
-                   survival_per_step(cfg))
+                   survival_per_step(cfg), cfg.warm_start)
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
@@ -397,11 +399,9 @@ class NP3O:
         return self.rate.floor
 
     def set_learning_rate(self, value: float) -> None:
-        """The student's rate (the KL rule's; the critics keep `critic_learning_rate`), also after loading an
-        optimizer state, which brings the saved groups' rates."""
+        """The student's rate (the KL rule's; the critics keep `ppo.critic_learning_rate` where it is set)."""
         self.rate.tensor.fill_(value)
-        actor, critics = self.optimizer.param_groups
-        actor["lr"], critics["lr"] = self.rate.tensor, self._critic_lr
+        self.learners.reset_rates()
 
     @property
     def constrained(self) -> bool:
@@ -469,7 +469,7 @@ class NP3O:
         losses (the clip holds a fitted critic near its old values, and new ones are far from the
         returns). The logged rate is the student's."""
         cfg, ppo = self.cfg, self.ppo
-        warmup = self.critic_warmup_left > 0
+        warmup = self.critic_warmup.active
         kappa = kappa_at(self.updates, cfg) if self.constrained and not warmup else 0.0
         clipped = ppo.use_clipped_value_loss and not warmup
 
@@ -499,10 +499,9 @@ class NP3O:
                                 (1.0 - ppo.gamma) * storage["cost_values"].flatten(0, 1).mean(0)])[:, 0]
         self._cost_sum.zero_()
         storage.clear()
-        if warmup:
-            self.critic_warmup_left -= 1
-        else:
+        if not warmup:
             self.updates += 1
+        self.critic_warmup.updated()
         logged = distributed.mean(torch.cat([means, self.rate.tensor.reshape(1),
                                              self.policy.action_std.detach().mean().reshape(1), per_step,
                                              self._cost_advantage_mean[:1], (self._violation[:1] > 0).float(),
@@ -526,7 +525,7 @@ class NP3O:
         return {"policy": self.policy.state_dict(), "cost_critic": self.cost_critic.state_dict(),
                 "normalizer": self.normalizers[0].state_dict(), "critic_normalizer": self.normalizers[1].state_dict(),
                 "optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate,
-                "np3o_updates": self.updates, "np3o_critic_warmup_left": self.critic_warmup_left}
+                "np3o_updates": self.updates, "np3o_critic_warmup_left": self.critic_warmup.left}
 
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
         """A checkpoint's networks; with `warm_start` False (a resumed run) also the optimizer and the
@@ -542,8 +541,8 @@ class NP3O:
         self.policy.load_state_dict(state["policy"])
         self.cost_critic.load_state_dict(state["cost_critic"])
         self.normalizers[1].load_state_dict(state["critic_normalizer"])
-        self.critic_warmup_left = state.get("np3o_critic_warmup_left", 0)
+        self.critic_warmup = CriticWarmup(state.get("np3o_critic_warmup_left", 0))
         if not warm_start:
-            self.optimizer.load_state_dict(state["optimizer"])
+            self.learners.load_state_dict(state["optimizer"])
             self.updates = state["np3o_updates"]
         self.set_learning_rate(state["learning_rate"])

@@ -26,11 +26,13 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from warpkick.config import PPOConfig, StageConfig
+from warpkick.config import PPOConfig, StageConfig, WarmStartConfig
 from warpkick.learn import distributed
 from warpkick.learn.algorithms.interface import EnvStep, RateFloor
+from warpkick.learn.checkpoint import CheckpointError
 from warpkick.learn.modules import ActorCritic, build_policy
 from warpkick.learn.storage import RolloutStorage
+from warpkick.sim.t1 import JOINT_GROUPS, JOINT_NAMES
 from warpkick.stages import Stage
 
 
@@ -40,13 +42,11 @@ def gaussian_kl(mu_old: torch.Tensor, std_old: torch.Tensor, mu: torch.Tensor, s
                      - 0.5, dim=-1)
 
 
-LR_MIN, LR_MAX = 1e-5, 1e-2
-
-
-def adapt_learning_rate(lr: torch.Tensor, kl: torch.Tensor, desired_kl: float) -> torch.Tensor:
-    """rsl_rl's rule: /1.5 when KL > 2 x target, x1.5 when KL < target / 2, kept in [LR_MIN, LR_MAX]."""
-    lowered = torch.clamp(lr / 1.5, min=LR_MIN)
-    raised = torch.clamp(lr * 1.5, max=LR_MAX)
+def adapt_learning_rate(lr: torch.Tensor, kl: torch.Tensor, desired_kl: float,
+                        bounds: tuple[float, float] = PPOConfig.learning_rate_bounds) -> torch.Tensor:
+    """rsl_rl's rule: /1.5 when KL > 2 x target, x1.5 when KL < target / 2, kept within `bounds`."""
+    lowered = torch.clamp(lr / 1.5, min=bounds[0])
+    raised = torch.clamp(lr * 1.5, max=bounds[1])
     return torch.where(kl > 2.0 * desired_kl, lowered, torch.where((kl > 0.0) & (kl < 0.5 * desired_kl), raised, lr))
 
 
@@ -56,19 +56,90 @@ class KLRate:
 
     def __init__(self, cfg: PPOConfig, device: torch.device):
         self.tensor = torch.tensor(cfg.learning_rate, device=device)
-        self.adaptive, self.desired_kl = cfg.schedule == "adaptive", cfg.desired_kl
+        self.adaptive, self.desired_kl, self.bounds = cfg.schedule == "adaptive", cfg.desired_kl, cfg.learning_rate_bounds
 
     def follow(self, kl: torch.Tensor) -> None:
         if self.adaptive:
-            self.tensor.copy_(adapt_learning_rate(self.tensor, kl, self.desired_kl))
+            self.tensor.copy_(adapt_learning_rate(self.tensor, kl, self.desired_kl, self.bounds))
 
     @property
     def floor(self) -> RateFloor | None:
         if not self.adaptive:
             return None
-        return RateFloor(LR_MIN, "the KL rule", f"target KL {self.desired_kl:g}; the rule lowers the rate while "
-                         "the KL exceeds twice the target: even the smallest steps move the policy about as far as "
-                         "the target allows")
+        return RateFloor(self.bounds[0], "the KL rule", f"target KL {self.desired_kl:g}; the rule lowers the rate "
+                         "while the KL exceeds twice the target: even the smallest steps move the policy about as far "
+                         "as the target allows")
+
+
+class Learners:
+    """Adam over a learner's networks: the policy at the KL rule's rate and the critics at their own fixed
+    rate (`ppo.critic_learning_rate` > 0, two parameter groups), or everything at the policy's rate in one
+    group (0: rsl_rl's optimizer)."""
+
+    def __init__(self, modules: tuple[nn.Module, ...], critics: tuple[nn.Module, ...], rate: KLRate,
+                 critic_learning_rate: float):
+        params = [p for module in modules for p in module.parameters()]
+        self.rate = rate
+        self.critic_rate = None if critic_learning_rate == 0 else torch.tensor(critic_learning_rate,
+                                                                              device=rate.tensor.device)
+        if self.critic_rate is None:
+            self.optimizer = torch.optim.Adam(params, lr=rate.tensor, fused=True)
+            return
+        critic_ids = {id(p) for critic in critics for p in critic.parameters()}
+        groups = [{"params": [p for p in params if id(p) not in critic_ids], "lr": rate.tensor},
+                  {"params": [p for p in params if id(p) in critic_ids], "lr": self.critic_rate}]
+        self.optimizer = torch.optim.Adam(groups, lr=rate.tensor, fused=True)
+
+    def reset_rates(self) -> None:
+        """Point the groups at the rate tensors again (a loaded optimizer state brings the saved rates)."""
+        rates = (self.rate.tensor,) if self.critic_rate is None else (self.rate.tensor, self.critic_rate)
+        for group, rate in zip(self.optimizer.param_groups, rates):
+            group["lr"] = rate
+
+    def load_state_dict(self, state: dict, path: str = "the checkpoint") -> None:
+        """The optimizer state of a resumed run; one of the other kind (a shared rate against the critics' own)
+        is refused with what to do."""
+        saved, here = len(state["param_groups"]), len(self.optimizer.param_groups)
+        if saved != here:
+            had = "its own critic rate" if saved == 2 else "one rate for policy and critic"
+            raise CheckpointError(f"{path} was trained with {had} (ppo.critic_learning_rate), this run with the other: "
+                                  "resume with the checkpoint's ppo.critic_learning_rate, or start a new run from it "
+                                  "with --init")
+        self.optimizer.load_state_dict(state)
+        self.reset_rates()
+
+
+def group_index(num_actions: int, device: torch.device) -> dict[str, torch.Tensor]:
+    """Joint group -> the indices of its joints' actions (none for a policy that does not drive the T1's joints)."""
+    if num_actions != len(JOINT_NAMES):
+        return {}
+    return {g: torch.tensor([JOINT_NAMES.index(n) for n in names], device=device) for g, names in JOINT_GROUPS.items()}
+
+
+def warm_start_log_std(log_std: torch.Tensor, cfg: WarmStartConfig) -> torch.Tensor:
+    """The log-std a warm start samples with: the inherited one, scaled per joint group, raised to the floor."""
+    scale = torch.ones_like(log_std)
+    index_of = group_index(len(log_std), log_std.device)
+    if cfg.std_scale and not index_of:
+        raise ValueError(f"warm_start.std_scale names joint groups, and this policy has {len(log_std)} actions, not "
+                         f"the T1's {len(JOINT_NAMES)} joints")
+    for group, index in index_of.items():
+        scale[index] = cfg.std_scale.get(group, 1.0)
+    return torch.log(torch.clamp(log_std.exp() * scale, min=cfg.std_min))
+
+
+class CriticWarmup:
+    """The updates that train the critics alone at a warm start (`warm_start.critic_warmup_iterations`)."""
+
+    def __init__(self, left: int = 0):
+        self.left = left
+
+    @property
+    def active(self) -> bool:
+        return self.left > 0
+
+    def updated(self) -> None:
+        self.left = max(0, self.left - 1)
 
 
 def surrogate_loss(advantages, log_prob, old_log_prob, clip: float) -> torch.Tensor:
@@ -140,14 +211,20 @@ class UpdateStats:
     kl: float
     learning_rate: float
     action_std: float
+    group_std: dict[str, float]
+    """The mean action std of each joint group (`sim.t1.JOINT_GROUPS`)."""
+    critic_warmup: bool
+    """This update trained the critic alone (`warm_start.critic_warmup_iterations`)."""
     finite: bool
 
     def logged(self) -> dict[str, float]:
         return {"loss/surrogate": self.surrogate, "loss/value": self.value, "loss/entropy": self.entropy,
-                "policy/kl": self.kl, "policy/learning_rate": self.learning_rate, "policy/action_std": self.action_std}
+                "policy/kl": self.kl, "policy/learning_rate": self.learning_rate, "policy/action_std": self.action_std,
+                **{f"policy/action_std/{g}": v for g, v in self.group_std.items()},
+                "train/critic_warmup": float(self.critic_warmup)}
 
     def summary(self) -> str:
-        return policy_summary(self.action_std, self.learning_rate)
+        return policy_summary(self.action_std, self.learning_rate) + (" | critic warm-up" if self.critic_warmup else "")
 
 
 def network(group: str, input_shape: tuple[int, ...], hidden: tuple[int, ...], outputs: int) -> dict:
@@ -156,14 +233,21 @@ def network(group: str, input_shape: tuple[int, ...], hidden: tuple[int, ...], o
 
 class PPO:
     def __init__(self, policy: ActorCritic, cfg: PPOConfig, storage: RolloutStorage,
-                 normalizer: nn.Module | None = None, group: str = "teacher"):
+                 normalizer: nn.Module | None = None, group: str = "teacher", stage: str = "",
+                 warm_start: WarmStartConfig | None = None):
+        """`stage`: the stage it trains, and `warm_start` what a warm start from another stage's checkpoint
+        does (`load_state_dict`)."""
         self.policy = policy
         self.cfg = cfg
         self.storage = storage
         self.normalizer = nn.Identity() if normalizer is None else normalizer
         self.group = group
+        self.stage, self.warm_start = stage, warm_start or WarmStartConfig()
         self.rate = KLRate(cfg, storage.device)
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.rate.tensor, fused=True)
+        self.learners = Learners((policy,), (policy.critic,), self.rate, cfg.critic_learning_rate)
+        self.optimizer = self.learners.optimizer
+        self.critic_warmup = CriticWarmup()
+        self.group_index = group_index(len(policy.log_std), storage.device)
         self._pending: tuple | None = None
 
     # --- built for a stage ---------------------------------------------------------------------------
@@ -203,7 +287,7 @@ class PPO:
         policy.to(device)
         normalizer.to(device)
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(group, (dim,), num_actions), device)
-        return cls(policy, cfg.ppo, storage, normalizer, group)
+        return cls(policy, cfg.ppo, storage, normalizer, group, cfg.stage, cfg.warm_start)
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
@@ -216,10 +300,9 @@ class PPO:
         return self.rate.floor
 
     def set_learning_rate(self, value: float) -> None:
-        """Set the rate, e.g. after loading an optimizer state (which brings the saved group's lr)."""
+        """Set the policy's rate (the critic's stays its own where it has one)."""
         self.rate.tensor.fill_(value)
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.rate.tensor
+        self.learners.reset_rates()
 
     @torch.no_grad()
     def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
@@ -250,23 +333,32 @@ class PPO:
         return self.storage["rewards"].mean()
 
     def update(self) -> UpdateStats:
+        """One PPO update; during the critic warm-up one of the critic alone, with the unclipped value loss
+        (the clip holds a fitted critic near its old values, and this one is far from the new returns)."""
         cfg = self.cfg
+        warmup = self.critic_warmup.active
 
         def loss_of(batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
             obs = batch[self.group]
-            surrogate, entropy, kl, _ = policy_surrogate(self.policy, obs, batch, cfg, self.rate)
             v_loss = value_loss(self.policy.evaluate(obs), batch["values"], batch["returns"], cfg.clip_param,
-                                cfg.use_clipped_value_loss)
+                                cfg.use_clipped_value_loss and not warmup)
+            if warmup:
+                none = torch.zeros((), device=v_loss.device)
+                return cfg.value_loss_coef * v_loss, torch.stack([none, v_loss.detach(), none, none])
+            surrogate, entropy, kl, _ = policy_surrogate(self.policy, obs, batch, cfg, self.rate)
             loss = surrogate + cfg.value_loss_coef * v_loss - cfg.entropy_coef * entropy
             return loss, torch.stack([surrogate, v_loss, entropy, kl]).detach()
 
         names = (self.group, "actions", "log_prob", "mean", "std", "values", "returns", "advantages")
         means, finite = minibatch_epochs(self.storage, names, cfg, self.optimizer, (self.policy,), loss_of, 4)
         self.storage.clear()
-        logged = distributed.mean(torch.cat([means, self.rate.tensor.reshape(1),
-                                             self.policy.action_std.detach().mean().reshape(1), finite.reshape(1)]))
-        s, v, e, k, lr, std, ok = logged.tolist()  # the update's one host read
-        return UpdateStats(s, v, e, k, lr, std, finite=ok == 1.0)
+        self.critic_warmup.updated()
+        std = self.policy.action_std.detach()
+        group_std = [std[index].mean().reshape(1) for index in self.group_index.values()]
+        logged = distributed.mean(torch.cat([means, self.rate.tensor.reshape(1), std.mean().reshape(1), *group_std,
+                                             finite.reshape(1)]))
+        s, v, e, k, lr, mean_std, *groups, ok = logged.tolist()  # the update's one host read
+        return UpdateStats(s, v, e, k, lr, mean_std, dict(zip(self.group_index, groups)), warmup, finite=ok == 1.0)
 
     def closing_note(self, cfg: StageConfig, checkpoint: Path) -> str:
         """None of its own: a teacher's run ends with the runner's note on how far it trained."""
@@ -274,14 +366,25 @@ class PPO:
 
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "normalizer": self.normalizer.state_dict(),
-                "optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate}
+                "optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate,
+                "critic_warmup_left": self.critic_warmup.left}
 
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
-        """A checkpoint's networks, and with `warm_start` False its optimizer too (a resumed run)."""
+        """A checkpoint's networks, and with `warm_start` False its optimizer too (a resumed run, which goes
+        on with the rest of its critic warm-up). A warm start continues from the rate the checkpoint's KL
+        rule reached (the default 1e-3 would take a few large steps before the rule brings it down, enough
+        to unlearn the gait that is being warm-started); from another stage's checkpoint it then does what
+        `warm_start` says: its std scaled and floored, its rate, the critic warm-up."""
         self.policy.load_state_dict(state["policy"])
         self.normalizer.load_state_dict(state["normalizer"])
+        rate = state["learning_rate"]
         if not warm_start:
-            self.optimizer.load_state_dict(state["optimizer"])
-        # a warm start continues from the adapted rate too: the default 1e-3 would take a few large steps
-        # before the KL rule brings it down, enough to unlearn the gait that is being warm-started
-        self.set_learning_rate(state["learning_rate"])
+            self.learners.load_state_dict(state["optimizer"])
+            self.critic_warmup = CriticWarmup(state.get("critic_warmup_left", 0))
+        elif state.get("stage") != self.stage:
+            w = self.warm_start
+            with torch.no_grad():
+                self.policy.log_std.copy_(warm_start_log_std(self.policy.log_std, w))
+            rate = w.learning_rate or rate
+            self.critic_warmup = CriticWarmup(w.critic_warmup_iterations)
+        self.set_learning_rate(rate)

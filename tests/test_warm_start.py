@@ -1,0 +1,129 @@
+"""A warm start from another stage's checkpoint: the inherited std scaled per joint group and floored, the
+starting rate, the critic warm-up (the policy held while the critic fits), the critics' own rate, and
+what a resumed run keeps of them."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from warpkick import stages
+from warpkick.config import PPOConfig, WarmStartConfig, field_problems
+from warpkick.learn.algorithms import EnvStep
+from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, warm_start_log_std
+from warpkick.learn.checkpoint import CheckpointError
+from warpkick.learn.modules import ActorCritic
+from warpkick.learn.storage import RolloutStorage
+from warpkick.sim.t1 import JOINT_GROUPS, JOINT_NAMES
+
+ACTIONS, OBS, STEPS, ENVS = len(JOINT_NAMES), 6, 8, 16
+
+
+def ppo(cfg: PPOConfig | None = None, warm_start: WarmStartConfig | None = None, stage: str = "kick") -> PPO:
+    torch.manual_seed(0)
+    policy = ActorCritic(OBS, OBS, ACTIONS, (16,), (16,), 0.1)
+    storage = RolloutStorage(STEPS, ENVS, PPO.fields("teacher", (OBS,), ACTIONS), torch.device("cpu"))
+    return PPO(policy, cfg or PPOConfig(num_mini_batches=2, num_learning_epochs=2), storage, stage=stage,
+               warm_start=warm_start)
+
+
+def chase_checkpoint(algorithm: PPO, log_std: torch.Tensor, learning_rate: float = 7.6e-5) -> dict:
+    """What a chase teacher's checkpoint gives a warm start: its networks, rate and stage."""
+    state = algorithm.state_dict()
+    state["policy"] = {**state["policy"], "log_std": log_std}
+    return {**state, "learning_rate": learning_rate, "stage": "chase"}
+
+
+def rollout_and_update(algorithm: PPO, seed: int):
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(STEPS):
+        algorithm.act({"teacher": torch.randn(ENVS, OBS, generator=g)})
+        no = torch.zeros(ENVS, dtype=torch.bool)
+        algorithm.process_env_step(EnvStep({}, torch.randn(ENVS, generator=g), no, no))
+    algorithm.compute_returns({"teacher": torch.randn(ENVS, OBS, generator=g)})
+    return algorithm.update()
+
+
+def index(group: str) -> list[int]:
+    return [JOINT_NAMES.index(n) for n in JOINT_GROUPS[group]]
+
+
+def test_the_inherited_std_is_scaled_per_joint_group_then_floored():
+    std = torch.linspace(0.04, 0.13, ACTIONS)
+    out = warm_start_log_std(std.log(), WarmStartConfig(std_scale={"legs": 1.5, "head": 0.5}, std_min=0.05)).exp()
+    legs, head, arms = index("legs"), index("head"), index("arms")
+    torch.testing.assert_close(out[legs], torch.clamp(std[legs] * 1.5, min=0.05))
+    torch.testing.assert_close(out[head], torch.clamp(std[head] * 0.5, min=0.05))
+    torch.testing.assert_close(out[arms], torch.clamp(std[arms], min=0.05))
+    torch.testing.assert_close(warm_start_log_std(std.log(), WarmStartConfig()).exp(), std)
+    with pytest.raises(ValueError, match="has 2 actions, not the T1's 23 joints"):
+        warm_start_log_std(torch.zeros(2), WarmStartConfig(std_scale={"legs": 1.5}))
+
+
+def test_a_warm_start_from_another_stage_applies_the_std_and_rate_a_resume_or_the_same_stage_does_not():
+    warm = WarmStartConfig(std_scale={"legs": 2.0}, learning_rate=3e-4, critic_warmup_iterations=2)
+    inherited = torch.full((ACTIONS,), 0.05).log()
+    algorithm = ppo(warm_start=warm)
+    algorithm.load_state_dict(chase_checkpoint(algorithm, inherited), warm_start=True)
+    std = algorithm.policy.action_std.detach()
+    torch.testing.assert_close(std[index("legs")], torch.full((len(index("legs")),), 0.1))
+    torch.testing.assert_close(std[index("arms")], torch.full((len(index("arms")),), 0.05))
+    assert algorithm.learning_rate == pytest.approx(3e-4) and algorithm.critic_warmup.left == 2
+    # a kick checkpoint warm-starting a kick run learned its std under the kick reward: kept, as its rate
+    same = ppo(warm_start=warm)
+    same.load_state_dict({**chase_checkpoint(same, inherited), "stage": "kick"}, warm_start=True)
+    torch.testing.assert_close(same.policy.action_std.detach(), torch.full((ACTIONS,), 0.05))
+    assert same.learning_rate == pytest.approx(7.6e-5) and same.critic_warmup.left == 0
+    # a resumed run continues with its own std and the rest of its warm-up
+    state = {**algorithm.state_dict(), "stage": "kick", "critic_warmup_left": 1}
+    resumed = ppo(warm_start=warm)
+    resumed.load_state_dict(state)
+    torch.testing.assert_close(resumed.policy.action_std.detach(), std)
+    assert resumed.critic_warmup.left == 1
+
+
+def test_the_critic_warm_up_holds_the_policy_and_its_rate_then_ppo_learns():
+    cfg = PPOConfig(num_mini_batches=2, num_learning_epochs=2, critic_learning_rate=1e-3)
+    algorithm = ppo(cfg, WarmStartConfig(critic_warmup_iterations=2))
+    algorithm.load_state_dict(chase_checkpoint(algorithm, torch.full((ACTIONS,), 0.05).log(), 1e-5), warm_start=True)
+    actor = [p.clone() for p in (*algorithm.policy.actor.parameters(), algorithm.policy.log_std)]
+    critic = [p.clone() for p in algorithm.policy.critic.parameters()]
+    held = [rollout_and_update(algorithm, seed) for seed in range(2)]
+    assert all(s.critic_warmup and s.kl == 0.0 and s.surrogate == 0.0 and s.logged()["train/critic_warmup"] == 1.0
+               for s in held)
+    assert all(torch.equal(p, q) for p, q in zip(actor, (*algorithm.policy.actor.parameters(), algorithm.policy.log_std)))
+    assert not any(torch.equal(p, q) for p, q in zip(critic, algorithm.policy.critic.parameters()))
+    assert algorithm.learning_rate == pytest.approx(1e-5)  # the KL rule did not move while nothing was learned
+    after = rollout_and_update(algorithm, 2)
+    assert not after.critic_warmup and after.kl > 0.0
+    assert not torch.equal(actor[0], algorithm.policy.actor[0].weight)
+
+
+def test_the_critic_learns_at_its_own_rate_while_the_kl_rule_moves_the_policys():
+    shared = ppo(PPOConfig(num_mini_batches=2, num_learning_epochs=2))
+    assert len(shared.optimizer.param_groups) == 1  # rsl_rl's optimizer: one rate
+    own = ppo(PPOConfig(num_mini_batches=2, num_learning_epochs=2, critic_learning_rate=2e-3, learning_rate=1e-4))
+    policy_group, critic_group = own.optimizer.param_groups
+    assert {id(p) for p in critic_group["params"]} == {id(p) for p in own.policy.critic.parameters()}
+    assert any(p is own.policy.log_std for p in policy_group["params"])
+    rollout_and_update(own, 0)
+    assert float(critic_group["lr"]) == pytest.approx(2e-3) and float(policy_group["lr"]) == own.learning_rate
+    own.set_learning_rate(5e-5)
+    assert float(own.optimizer.param_groups[1]["lr"]) == pytest.approx(2e-3)
+    with pytest.raises(CheckpointError, match="resume with the checkpoint's ppo.critic_learning_rate"):
+        shared.load_state_dict({**own.state_dict(), "stage": "kick"})
+
+
+def test_the_kl_rules_bounds_are_the_configs():
+    rule = adapt_learning_rate(torch.tensor(1e-5), torch.tensor(1.0), 0.01, (1e-6, 1e-3))
+    assert rule.item() == pytest.approx(1e-5 / 1.5)
+    assert adapt_learning_rate(torch.tensor(1e-5), torch.tensor(1.0), 0.01).item() == pytest.approx(1e-5)
+
+
+def test_bad_warm_start_options_are_refused_with_what_is_wrong():
+    cfg = stages.default_config("kick", "cpu")
+    cfg.warm_start = WarmStartConfig(std_scale={"tail": 2.0, "legs": 0.0}, std_min=-1.0)
+    cfg.ppo.learning_rate_bounds = (1e-3, 1e-5)
+    problems = "\n".join(field_problems(cfg))
+    assert "unknown joint groups ['tail']" in problems and "factors must be > 0, got {'legs': 0.0}" in problems
+    assert "warm_start.std_min" in problems and "learning_rate_bounds (0.001, 1e-05)" in problems

@@ -29,7 +29,7 @@ from typing import Literal
 
 import tyro
 
-from warpkick import quiet_warp
+from warpkick import quiet_warp, stages
 from warpkick.pipeline import pack, run
 from warpkick.pipeline.state import FILE, PipelineError, State
 from warpkick.pipeline.steps import PRESETS
@@ -48,6 +48,13 @@ class Run:
     """Gate thresholds by step, e.g. --gate kick-teacher 0.85 (a new pipeline, or to change a started one)."""
     budget: dict[str, float] = dataclasses.field(default_factory=dict)
     """Budgets of env steps by step, e.g. --budget kick-teacher 8e8 (likewise)."""
+    variant: dict[str, str] = dataclasses.field(default_factory=dict)
+    """The design a training step trains, a variant of its stage (`warpkick.stages`: the kick stage's
+    `critic`, `explore`, `paper`, ...), e.g. --variant kick-teacher explore; a started step changes its
+    variant only with --restart."""
+    restart: tuple[str, ...] = ()
+    """Training steps to start again from their source (with the stage's defaults and variant now), their
+    legs so far kept in the state's record of earlier attempts; every step after them is started again too."""
     only: tuple[str, ...] = ()
     """Work on these steps (and what they need) alone, e.g. --only chase-student-deploy."""
     device: str = "auto"
@@ -84,6 +91,8 @@ class Job:
     """A packed state to continue when --state holds none (none: a new pipeline)."""
     budget_minutes: float = 8.0
     preset: Literal["gpu", "cpu", "tiny"] | None = None
+    variant: dict[str, str] = dataclasses.field(default_factory=dict)
+    restart: tuple[str, ...] = ()
     only: tuple[str, ...] = ()
     device: str = "auto"
     part_mb: float = 7.0
@@ -97,26 +106,64 @@ class Ship:
     overwrite: bool = False
 
 
+def check_steps(cmd: Run) -> None:
+    """Refuse unknown steps and variants before anything is written."""
+    names, train = run.step_names(), {s.name: s for s in run.training_steps()}
+    unknown = sorted((set(cmd.gate) | set(cmd.budget)) - set(names))
+    if unknown:
+        raise PipelineError(f"--gate / --budget name unknown steps {unknown}; steps: {', '.join(names)}")
+    unknown = sorted((set(cmd.variant) | set(cmd.restart)) - set(train))
+    if unknown:
+        raise PipelineError(f"--variant / --restart name steps that do not train {unknown}; training steps: "
+                            f"{', '.join(train)}")
+    for name, variant in cmd.variant.items():
+        stages.stage(train[name].stage).variant(variant)  # an unknown variant: ValueError with the known ones
+
+
+def restart(state: State, names: tuple[str, ...], why: str) -> None:
+    """`names` and every step after them (their inputs change) start again; their attempts so far are kept."""
+    train = {s.name: s for s in run.training_steps()}
+    again = set(names) | {n for n in state.steps if state.steps[n].status != "waiting"
+                          and run.needs_closure([n]) & set(names)}
+    for name in run.step_names():
+        if name in again:
+            print(f"[pipeline] {name}: started again ({why}); its {len(state.steps[name].legs)} legs stay in its record"
+                  if name in train else f"[pipeline] {name}: to be done again ({why})")
+            state.steps[name].restart(why)
+    state.save()
+
+
 def start_or_update(cmd: Run) -> State:
     root = Path(cmd.state)
+    check_steps(cmd)
     if not (root / FILE).exists():
         from warpkick.sim.core import checked_device
 
+        if cmd.restart:
+            raise PipelineError(f"{root} holds no pipeline to restart steps of; leave out --restart")
         preset = cmd.preset or ("gpu" if checked_device(cmd.device).startswith("cuda") else "cpu")
-        options = {"gates": cmd.gate, "budgets": cmd.budget, "device": cmd.device}
-        unknown = sorted((set(cmd.gate) | set(cmd.budget)) - set(run.step_names()))
-        if unknown:
-            raise PipelineError(f"--gate / --budget name unknown steps {unknown}; steps: {', '.join(run.step_names())}")
+        options = {"gates": cmd.gate, "budgets": cmd.budget, "variants": cmd.variant, "device": cmd.device}
         print(f"[pipeline] a new pipeline in {root}: preset {preset} ({PRESETS[preset].summary})")
         return State.create(root, preset, options, run.step_names())
     state = State.load(root)
     if cmd.preset and cmd.preset != state.preset:
         raise PipelineError(f"{root} is a {state.preset!r} pipeline; leave --preset out to continue it, or start "
                             f"a {cmd.preset!r} one in another folder")
-    if cmd.gate or cmd.budget:
+    variants = state.options.get("variants", {})
+    changed = [n for n, v in cmd.variant.items() if variants.get(n, "default") != v and n not in cmd.restart
+               and state.steps[n].status != "waiting"]
+    if changed:
+        raise PipelineError(f"{', '.join(changed)} trained as variant "
+                            f"{', '.join(repr(variants.get(n, 'default')) for n in changed)} so far: add --restart "
+                            f"{' '.join(changed)} to train it again as {', '.join(repr(cmd.variant[n]) for n in changed)}")
+    if cmd.gate or cmd.budget or cmd.variant:
         state.options["gates"] = {**state.options.get("gates", {}), **cmd.gate}
         state.options["budgets"] = {**state.options.get("budgets", {}), **cmd.budget}
+        state.options["variants"] = {**variants, **cmd.variant}
         state.save()
+    if cmd.restart:
+        why = ", ".join(f"{n} as variant {state.options['variants'].get(n, 'default')!r}" for n in cmd.restart)
+        restart(state, cmd.restart, f"restarted by --restart: {why}")
     return state
 
 
@@ -124,7 +171,8 @@ def job(cmd: Job) -> int:
     root, out = Path(cmd.state), Path(cmd.out)
     if cmd.parts and not (root / FILE).exists():
         pack.unpack([Path(p) for p in cmd.parts], root)
-    state = start_or_update(Run(cmd.state, cmd.budget_minutes, cmd.preset, only=cmd.only, device=cmd.device))
+    state = start_or_update(Run(cmd.state, cmd.budget_minutes, cmd.preset, variant=cmd.variant, restart=cmd.restart,
+                                only=cmd.only, device=cmd.device))
     why = run.run(state.root, cmd.budget_minutes, cmd.only)
     parts = pack.pack(root, out / "state.tgz", cmd.part_mb)
     table = pack.status_table(State.load(root))

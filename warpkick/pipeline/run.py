@@ -62,18 +62,25 @@ def source_checkpoint(state: State, step: TrainStep) -> Path:
     return state.path(state.steps[step.source].best)
 
 
+def needs_closure(names: tuple[str, ...] | list[str]) -> set[str]:
+    """`names` and every step they need, directly or through others."""
+    train, evals = plan()
+    steps = {s.name: s for s in [*train, *evals]}
+    out, frontier = set(names), list(names)
+    while frontier:
+        for name in needs(steps[frontier.pop()]):
+            if name not in out:
+                out.add(name)
+                frontier.append(name)
+    return out
+
+
 def next_step(state: State, only: tuple[str, ...]) -> TrainStep | EvalStep | None:
     """The first step (in the declared order) that is not done and whose inputs are, among `only` and
     what they need (everything when `only` is empty)."""
     train, evals = plan()
     steps = {s.name: s for s in [*train, *evals]}
-    wanted = set(only or steps)
-    frontier = list(wanted)
-    while frontier:
-        for name in needs(steps[frontier.pop()]):
-            if name not in wanted:
-                wanted.add(name)
-                frontier.append(name)
+    wanted = needs_closure(list(only or steps))
     for step in steps.values():
         if step.name in wanted and state.steps[step.name].status != "done" and all(
                 state.steps[n].status == "done" for n in needs(step)):
@@ -85,6 +92,11 @@ def budget_of(state: State, step: TrainStep) -> float:
     preset = PRESETS[state.preset]
     return float(state.options.get("budgets", {}).get(step.name, preset.budgets.get(step.name,
                                                                                     preset.default_budget)))
+
+
+def variant_of(state: State, step: TrainStep) -> str:
+    """The design of its stage a step trains (`Stage.variants`; `default`: the stage as registered)."""
+    return state.options.get("variants", {}).get(step.name, "default")
 
 
 def gate_of(state: State, step: TrainStep):
@@ -111,8 +123,9 @@ def leg_argv(state: State, step: TrainStep, preset: Preset, number: int) -> list
     if COST_LIMIT in step.after:  # the constraint from the limit measured at this student's std
         record = json.loads(state.path(state.steps[COST_LIMIT].outputs[0]).read_text())
         limit = ["--np3o.cost-limit", repr(record["limit"]), "--np3o.cost-limit-source", record["source"]]
-    return [*preset.learn, "--stage", step.stage, flag, str(source_checkpoint(state, step)), *step.overrides, *limit,
-            *where]
+    variant = stages.stage(step.stage).variant(variant_of(state, step))
+    return [*preset.learn, *variant, "--stage", step.stage, flag, str(source_checkpoint(state, step)), *step.overrides,
+            *limit, *where]
 
 
 def forget_lost_legs(state: State, step: TrainStep) -> None:

@@ -68,11 +68,22 @@ class StepState:
     outputs: list[str] = dataclasses.field(default_factory=list)
     minutes: float = 0.0
     device: str = ""
+    earlier: list[dict] = dataclasses.field(default_factory=list)
+    """Earlier attempts at the step, newest last, each as it was when it was restarted (`restart`): its
+    legs, gates, best checkpoint, minutes and why it was restarted."""
 
     @classmethod
     def from_dict(cls, data: dict) -> StepState:
         return cls(**{**data, "legs": [Leg(**leg) for leg in data.get("legs", [])],
                       "gates": [GateResult(**g) for g in data.get("gates", [])]})
+
+    def restart(self, why: str) -> None:
+        """Start the step again from its source: what it did so far moves to `earlier` (its run folders stay)."""
+        attempt = {k: v for k, v in dataclasses.asdict(self).items() if k != "earlier"}
+        self.earlier.append({**attempt, "restarted_because": why})
+        fresh = StepState(earlier=self.earlier)
+        for field in dataclasses.fields(self):
+            setattr(self, field.name, getattr(fresh, field.name))
 
 
 @dataclasses.dataclass

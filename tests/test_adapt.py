@@ -12,19 +12,26 @@ import numpy as np
 import pytest
 import torch
 
-from warpkick.config import COST_LIMIT_RECORD, measured_cost_limit
+from warpkick import stages
 from warpkick.eval import ablation, credit
 from warpkick.eval.cost_limit import main as cost_limit_main
 from warpkick.eval.metrics import PAPER_TABLES
 from warpkick.learn.__main__ import main as cli_main
+from warpkick.kernels import rewards
 from warpkick.learn.algorithms.np3o import NP3O
-from warpkick.learn.checkpoint import load_checkpoint, save_checkpoint
+from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.policy import action_std, example_input, load_policy
 from warpkick.learn.inherit import inherit as inherit_student
 from warpkick.stages import default_config
 
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 CHASE, KICK_TEACHER = CHECKPOINTS / "chase" / "checkpoint.pt", CHECKPOINTS / "kick-paper" / "checkpoint.pt"
+CHASE_STUDENT = CHECKPOINTS / "chase-student" / "checkpoint.pt"
+
+
+def kick_limit() -> dict:
+    """The shipped record of the kick task's limit (the main line's student practises the kick task)."""
+    return json.loads(stages.COST_LIMIT_RECORDS["kick"].read_text())
 
 
 def run_cost_limit(args: list[str]) -> dict:
@@ -60,7 +67,7 @@ def test_the_limit_command_reproduces_its_number_from_its_record(tmp_path):
 
 @pytest.mark.slow
 def test_the_shipped_limit_reproduces_its_first_seed(tmp_path):
-    record = measured_cost_limit()
+    record = kick_limit()
     args = shlex.split(record["command"])[3:]
     seeds = args.index("--seeds")
     args[seeds + 1:seeds + 1 + len(record["settings"]["seeds"])] = [str(record["settings"]["seeds"][0])]
@@ -69,8 +76,8 @@ def test_the_shipped_limit_reproduces_its_first_seed(tmp_path):
 
 
 def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings():
-    record = measured_cost_limit()
-    assert COST_LIMIT_RECORD.name == "adapt_cost_limit.json"
+    record = kick_limit()
+    assert stages.COST_LIMIT_RECORDS["kick"].name == "adapt_cost_limit.json"
     cfg = default_config("adapt", "cpu", smoke=True)
     assert cfg.np3o.cost_limit == record["limit"] and cfg.np3o.cost_limit_source == record["source"]
     assert record["limit"] == pytest.approx(record["factor"] * record["gait_cost_per_step"])
@@ -93,7 +100,7 @@ def test_the_adapt_config_carries_the_measured_limit_and_refuses_other_settings(
 
 
 def test_a_student_sampling_at_another_std_than_the_limit_was_measured_at_is_refused():
-    cfg, record = default_config("adapt", "cpu", smoke=True), measured_cost_limit()["settings"]
+    cfg, record = default_config("adapt", "cpu", smoke=True), kick_limit()["settings"]
     measured = torch.tensor(record["action_std"])
     cfg.runner.init = "student.pt"
 
@@ -109,11 +116,11 @@ def test_a_student_sampling_at_another_std_than_the_limit_was_measured_at_is_ref
     assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured, "adapt")) == []
     cfg.np3o.cost_limit_source = "mine"
     assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured)) == []
-    cfg.np3o.cost_limit_source, cfg.np3o.cost_coefficient = measured_cost_limit()["source"], 1.0
+    cfg.np3o.cost_limit_source, cfg.np3o.cost_coefficient = kick_limit()["source"], 1.0
     assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured)) == []
 
 
-def test_adapt_takes_the_students_reward_shaping_and_keeps_its_own_layout_and_pushes():
+def test_adapt_takes_the_students_task_and_reward_shaping_and_keeps_its_own_pushes():
     taught = default_config("distill", "cpu", smoke=True)  # a student of a teacher trained with the paper's kick design
     taught.dagger.teacher_stage = "kick"
     taught.task.approach, taught.task.ball_velocity_min, taught.task.ball_velocity_window_s = "ball", None, 0.0
@@ -125,8 +132,43 @@ def test_adapt_takes_the_students_reward_shaping_and_keeps_its_own_layout_and_pu
     assert (cfg.task.approach, cfg.task.ball_velocity_min, cfg.task.ball_velocity_window_s) == ("ball", None, 0.0)
     assert cfg.task.only_positive_rewards and cfg.task.approach_gain == 1.0
     assert cfg.task.reward_weights == {"ball_velocity": 5.0}
-    assert (cfg.task.ball_push_speed, cfg.task.robot_annulus) == (adapt.task.ball_push_speed, adapt.task.robot_annulus)
+    assert cfg.task.ball_push_speed == adapt.task.ball_push_speed and cfg.task.robot_annulus == (0.5, 4.0)
     assert cfg.randomization == adapt.randomization
+
+
+def test_a_chase_student_is_adapted_in_the_chase_task_under_the_chase_limit():
+    chase_student = load_checkpoint(CHASE_STUDENT)
+    adapt = default_config("adapt", "cpu", smoke=True)
+    cfg = inherit_student(adapt, str(CHASE_STUDENT), chase_student)
+    chase = default_config("chase", "cpu", smoke=True)
+    assert cfg.dagger.teacher_stage == "chase" and cfg.task.approach == chase.task.approach == "ball"
+    assert cfg.task.robot_annulus == chase.task.robot_annulus and cfg.task.ball_push_speed == adapt.task.ball_push_speed
+    assert (stages.step_weights(cfg) == rewards.step_weights(stages.stage("chase").reward_weights,
+                                                             cfg.sim.control_dt)).all()
+    # the kick task's limit is never carried over: the chase one's record, or none (then a clear refusal)
+    record = stages.COST_LIMIT_RECORDS["chase"]
+    if record.is_file():
+        assert cfg.np3o.cost_limit == json.loads(record.read_text())["limit"]
+    else:
+        assert cfg.np3o.cost_limit is None
+        cfg.runner.init = str(CHASE_STUDENT)
+        (problem,) = NP3O.config_problems(cfg)
+        assert "(no benchmarks/results/adapt_cost_limit_chase.json yet)" in problem and "--task chase" in problem
+    # a student whose teacher's stage is unknown is refused, not adapted in a guessed task
+    unset = {**chase_student, "config": {**chase_student["config"], "dagger": {
+        **chase_student["config"]["dagger"], "teacher_stage": ""}}}
+    with pytest.raises(CheckpointError, match="has dagger.teacher_stage 'unset'.*with dagger.teacher_stage 'chase' or 'kick'"):
+        inherit_student(adapt, "unset.pt", unset)
+
+
+def test_the_limit_of_a_chase_student_is_measured_in_its_task_and_written_to_that_tasks_record(tmp_path):
+    args = ["--worlds", "2", "--seconds", "0.2", "--seeds", "0", "--device", "cpu", "--action-std-of", str(CHASE_STUDENT)]
+    record = run_cost_limit([*args, "--out", str(tmp_path / "chase.json")])
+    assert record["settings"]["task"] == "chase" and "adapt env of the chase task" in record["source"]
+    assert record["settings"]["action_std"] == pytest.approx(action_std(load_checkpoint(CHASE_STUDENT)).tolist())
+    assert record["settings"]["cost_step_weights"] != kick_limit()["settings"]["cost_step_weights"]
+    assert cost_limit_main([*args, "--task", "kick", "--out", str(tmp_path / "x.json")]) == 2
+    assert not (tmp_path / "x.json").exists()
 
 
 def test_discounted_future_returns_stop_at_dones_and_normalize_to_the_unit_interval():

@@ -33,7 +33,7 @@ def test_the_four_stages_chain_and_name_what_they_use():
     assert stages.stage("kick").warm_starts == ("chase", "kick") and stages.stage("chase").warm_starts == ("chase",)
     assert [s.algorithm for s in stages.STAGES.values()] == ["ppo", "ppo", "dagger", "np3o"]
     for s in stages.STAGES.values():
-        assert s.reward_weights is not None or s.teachers
+        assert s.reward_weights is not None or s.teachers or s.practises
         assert set(s.observations.values()) <= set(observations.GROUPS)
     assert stages.stage("distill").observations == {"actor": "history", "teacher": "teacher"}
     assert [s.noisy_perception for s in stages.STAGES.values()] == [False, False, True, True]
@@ -45,10 +45,16 @@ def test_the_four_stages_chain_and_name_what_they_use():
 
 
 def test_a_stage_scores_with_its_own_weights_and_a_student_with_its_teachers():
-    for name in ("chase", "kick", "adapt"):
+    for name in ("chase", "kick"):
         cfg = default_config(name, "cpu", smoke=True)
         expected = rewards.step_weights(stages.stage(name).reward_weights, cfg.sim.control_dt)
         assert (stages.step_weights(cfg) == expected).all()
+    # adapt refines a student in its teacher's task: the main line's kick student's by default
+    adapt = default_config("adapt", "cpu", smoke=True)
+    for practised in ("kick", "chase"):
+        adapt.dagger.teacher_stage = practised
+        expected = rewards.step_weights(stages.stage(practised).reward_weights, adapt.sim.control_dt)
+        assert (stages.step_weights(adapt) == expected).all()
     student = default_config("distill", "cpu", smoke=True)
     for teacher in stages.stage("distill").teachers:
         student.dagger.teacher_stage = teacher
@@ -67,7 +73,9 @@ def test_a_stage_owns_its_defaults_as_overrides():
     base, kick, adapt = config.StageConfig(), default_config("kick"), default_config("adapt")
     assert kick.task.approach == "behind_ball" and base.task.approach == "ball" and kick.runner.iterations == 3000
     assert adapt.task.approach == "behind_ball" and adapt.randomization.push_force_std == 5.0
-    assert adapt.np3o.cost_limit == config.measured_cost_limit()["limit"]  # a measured default, read from its record
+    # a measured default, read from the record of the task it practises (the kick student's by default)
+    assert adapt.dagger.teacher_stage == "kick"
+    assert adapt.np3o.cost_limit == json.loads(stages.COST_LIMIT_RECORDS["kick"].read_text())["limit"]
     assert default_config("chase").to_dict() == {**base.to_dict(), "stage": "chase"}
     # the device's sizing is generic, not a stage's
     for name in stages.STAGES:

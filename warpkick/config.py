@@ -364,11 +364,8 @@ MEASURED = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 """The one home of measured results that are not a shipped checkpoint's (those sit beside its card in
 `checkpoints/<name>/`): benchmarks, experiments, and the measurements a stage's defaults read."""
 COST_LIMIT_RECORD = MEASURED / "adapt_cost_limit.json"
-"""The adapt stage's measured cost limit, its provenance and spread (`python -m warpkick.eval.cost_limit`)."""
-
-
-def measured_cost_limit() -> dict:
-    return json.loads(COST_LIMIT_RECORD.read_text())
+"""The adapt stage's measured cost limit in the kick task, its provenance and spread (`python -m
+warpkick.eval.cost_limit`); `stages.COST_LIMIT_RECORDS` names the record of each task."""
 
 
 @dataclasses.dataclass

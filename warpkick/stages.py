@@ -15,7 +15,9 @@ A stage with `teachers` learns from a teacher's checkpoint (`--teacher`): `disti
 `kick` teacher. It practises its teacher's task: its run takes the teacher's task and control from that
 checkpoint (its `Inheritance`), and its `reward_weights` are None, meaning its teacher's stage's (which
 its config records in `dagger.teacher_stage`). A chase student thus runs the chase task and logs chase
-rewards, a kick student the kick ones; a teacher of another stage is refused.
+rewards, a kick student the kick ones; a teacher of another stage is refused. `adapt` refines a student of
+either teacher the same way (`practises`): a chase student in the chase task, a kick student in the kick
+task, each with the stage's smaller pushes, its constraint and its cost limit measured for that task.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from typing import Literal
 import numpy as np
 
 from warpkick import config
-from warpkick.config import COST_LIMIT_RECORD, StageConfig
+from warpkick.config import COST_LIMIT_RECORD, MEASURED, StageConfig
 from warpkick.kernels import observations, rewards
 
 RUN_SIM_FIELDS = ("sim.nworld", "sim.device", "sim.graph")
@@ -51,17 +53,24 @@ class Inheritance:
     """Config sections ('task') and fields ('dagger.teacher_stage') taken from the checkpoint's config."""
     keeps: tuple[str, ...] = RUN_SIM_FIELDS
     """Fields of those sections that stay the stage's own."""
-    requires: Mapping[str, object] = dataclasses.field(default_factory=dict)
-    """Values the checkpoint's config must have ('dagger.teacher_stage': 'kick')."""
+    requires: Mapping[str, tuple[object, ...]] = dataclasses.field(default_factory=dict)
+    """Values the checkpoint's config must have one of ('dagger.teacher_stage': ('chase', 'kick'))."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Measured:
-    """A default read from a measured record when a config is built (`record[key]`); while the record does
-    not exist the field keeps the config's own default."""
+    """A default read from a measured record when a config is built (`record[key]`), the record chosen by
+    the value of the config's field `by` (its task's stage: `records[cfg.dagger.teacher_stage]`); while
+    there is no record for it the field keeps the config's own default. A run that inherits the field
+    `by` from its checkpoint reads the record of the inherited value (`learn.inherit`)."""
 
-    record: Path
+    records: Mapping[str, Path]
     key: str
+    by: str = "dagger.teacher_stage"
+
+    def record(self, cfg: StageConfig) -> Path | None:
+        section, _, field = self.by.partition(".")
+        return self.records.get(getattr(getattr(cfg, section), field))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,7 +82,8 @@ class Stage:
     observations: Mapping[str, str]
     """Network -> the observation group it reads (`observations.GROUPS`); `actor` is the policy."""
     reward_weights: Mapping[str, float] | None
-    """Term name -> weight per second (a term not named weighs 0); None: its teacher's stage's."""
+    """Term name -> weight per second (a term not named weighs 0); None: its teacher's stage's, or the
+    practised stage's (`practises`)."""
     defaults: Mapping[str, object] = dataclasses.field(default_factory=dict)
     """'section.field' -> this stage's default, over `StageConfig`'s (a `Measured` one is read from its record)."""
     init_from: str | None = None
@@ -87,9 +97,12 @@ class Stage:
     the reward landscape (`python -m warpkick.eval.landscape`) scores them, the sweep trains them."""
     evaluation: tuple[str, ...] = ()
     """The `python -m warpkick.eval` options that measure its task (empty: its teacher's stage's)."""
+    practises: tuple[str, ...] = ()
+    """For a stage without weights of its own that learns from no teacher: the stages whose task a run
+    may practise, the one its config's `dagger.teacher_stage` names (adapt: its student's teacher's)."""
 
     def __post_init__(self):
-        if self.reward_weights is None and not self.teachers:
+        if self.reward_weights is None and not (self.teachers or self.practises):
             raise ValueError(f"stage {self.name!r} scores with its teacher's reward weights but names no teachers")
         unknown = sorted(set(self.reward_weights or {}) - set(rewards.TERM_NAMES))
         if unknown:
@@ -124,12 +137,14 @@ class Stage:
         return self.variants.get(name, ())
 
     def scoring_stage(self, teacher_stage: str = "") -> Stage:
-        """The stage whose reward weights and evaluation it uses: itself, or a taught stage's teacher's stage."""
+        """The stage whose reward weights and evaluation it uses: itself, or the stage whose task it
+        practises, a taught stage's teacher's (`teachers`) or a refined student's teacher's (`practises`)."""
         if self.reward_weights is not None:
             return self
-        if teacher_stage not in self.teachers:
+        allowed = self.teachers or self.practises
+        if teacher_stage not in allowed:
             raise ValueError(f"stage {self.name!r} scores with its teacher's reward weights, and its teacher is a "
-                             f"{' or '.join(map(repr, self.teachers))} checkpoint, not {teacher_stage or 'unset'!r}")
+                             f"{' or '.join(map(repr, allowed))} checkpoint, not {teacher_stage or 'unset'!r}")
         return stage(teacher_stage).scoring_stage()
 
 
@@ -159,11 +174,12 @@ KICK_TASK = {
 }
 """The kick task over the chase one (each field's docstring says why); adapt refines the kick student in it."""
 
-ADAPT_TASK_FIELDS = tuple(f"task.{name}" for name in (
-    "episode_length_s", "ball_region_x", "ball_region_y", "robot_annulus", "replace_annulus", "ball_push_interval_s",
-    "ball_push_speed"))
-"""The task fields that stay the adapt stage's when it takes its student's task: the layout of its
-episodes and its (smaller) ball pushes."""
+ADAPT_TASK_FIELDS = ("task.ball_push_speed",)
+"""The task fields that stay the adapt stage's when it takes its student's task: its (smaller) ball pushes.
+The layout of its episodes is the student's task's: the kick task's for a kick student, the chase task's
+(whose ball is not pushed) for a chase student."""
+COST_LIMIT_RECORDS = {"kick": COST_LIMIT_RECORD, "chase": MEASURED / "adapt_cost_limit_chase.json"}
+"""The adapt stage's measured cost limit per practised task (`python -m warpkick.eval.cost_limit --task ...`)."""
 
 CRITIC_WARM_START = ("--warm-start.critic-warmup-iterations", "20", "--ppo.critic-learning-rate", "1e-3")
 WARM_START_ARMS = {
@@ -197,9 +213,10 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
           # the student practises the teacher's task with its domain randomization, control and physics, so
           # that the teacher's labels are actions for the robot it learned to drive
           inherits=Inheritance("teacher", "learns from a teacher", ("scene", "control", "randomization", "task", "sim"))),
-    Stage("adapt", "student, from distill: refine under noise; smooth, efficient motion (constrained)", "np3o",
-          {"actor": "history", "critic": "teacher"}, KICK_WEIGHTS, {
-              **KICK_TASK,
+    Stage("adapt", "student, from distill: refine under noise in its teacher's task; smooth, efficient motion "
+          "(constrained)", "np3o", {"actor": "history", "critic": "teacher"}, None, {
+              # the main line's student (a kick student) until --init names one: its task is then the student's
+              **KICK_TASK, "dagger.teacher_stage": "kick",
               # "smaller perturbations to the robot and ball" (paper, Student Adaptation): half the kick
               # stage's pushes and ball pushes (it gives no values)
               "randomization.push_force_std": 5.0, "randomization.push_torque_std": 1.0, "task.ball_push_speed": 0.05,
@@ -208,16 +225,16 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
               "ppo.learning_rate": 1e-4,
               # the critics are new: fitted alone first, then at their own rate beside the student's
               "warm_start.critic_warmup_iterations": 50, "ppo.critic_learning_rate": 1e-3,
-              "np3o.cost_limit": Measured(COST_LIMIT_RECORD, "limit"),
-              "np3o.cost_limit_source": Measured(COST_LIMIT_RECORD, "source"),
-          }, init_from="distill", evaluation=GRID,
+              "np3o.cost_limit": Measured(COST_LIMIT_RECORDS, "limit"),
+              "np3o.cost_limit_source": Measured(COST_LIMIT_RECORDS, "source"),
+          }, init_from="distill", practises=("chase", "kick"),
           # the student's weights mean something only with the robot, perception and network it was
-          # distilled with, and it imitated a policy for its teacher's reward (commands, shaping, weight
-          # overrides): refining it under another would first unteach it. Where episodes start, how the
-          # ball is disturbed and the domain randomization stay the stage's, as the paper adapts under them.
+          # distilled with, and it imitated a policy for its teacher's reward (task, commands, shaping, weight
+          # overrides): refining it under another would first unteach it. How the ball is disturbed and the
+          # domain randomization stay the stage's, as the paper adapts under them.
           inherits=Inheritance("init", "refines a distilled student", (
               "scene", "control", "perception", "student", "task", "sim", "dagger.normalize_observations",
-              "dagger.teacher_stage"), (*RUN_SIM_FIELDS, *ADAPT_TASK_FIELDS), {"dagger.teacher_stage": "kick"})),
+              "dagger.teacher_stage"), (*RUN_SIM_FIELDS, *ADAPT_TASK_FIELDS), {"dagger.teacher_stage": ("chase", "kick")})),
 )}
 
 
@@ -228,23 +245,31 @@ def stage(name: str) -> Stage:
     return STAGES[name]
 
 
-def _resolved(defaults: Mapping[str, object]) -> dict[str, object]:
-    """A stage's defaults with every `Measured` one read from its record (left out while it has none)."""
+def measured_defaults(cfg: StageConfig) -> dict[str, object]:
+    """The `Measured` defaults of `cfg`'s stage, read from the records that `cfg` selects; a field whose
+    record does not exist gets `StageConfig`'s own default (a cost limit of another task is never kept)."""
     out = {}
-    for name, value in defaults.items():
+    for name, value in stage(cfg.stage).defaults.items():
         if isinstance(value, Measured):
-            if not value.record.is_file():
-                continue
-            value = json.loads(value.record.read_text())[value.key]
-        out[name] = value
+            record = value.record(cfg)
+            section, _, field = name.partition(".")
+            out[name] = (json.loads(record.read_text())[value.key] if record is not None and record.is_file()
+                         else getattr(getattr(StageConfig(), section), field))
     return out
+
+
+def measured_record(cfg: StageConfig, name: str) -> Path | None:
+    """The record a `Measured` default `name` ('np3o.cost_limit') of `cfg`'s stage is read from for `cfg`."""
+    value = stage(cfg.stage).defaults.get(name)
+    return value.record(cfg) if isinstance(value, Measured) else None
 
 
 def default_config(name: str, device: str = "cuda", smoke: bool = False) -> StageConfig:
     """The default config of a stage: full size on CUDA; on a CPU a training configuration for the C MuJoCo
     backend; with `smoke` the tiny one that checks in a minute that everything runs (the tests')."""
-    cfg = config.with_fields(StageConfig(stage=name), _resolved(stage(name).defaults))
-    return config.sized(cfg, device, smoke)
+    fixed = {k: v for k, v in stage(name).defaults.items() if not isinstance(v, Measured)}
+    cfg = config.with_fields(StageConfig(stage=name), fixed)
+    return config.sized(config.with_fields(cfg, measured_defaults(cfg)), device, smoke)
 
 
 def variant_config(name: str, variant: str, device: str = "cuda") -> StageConfig:

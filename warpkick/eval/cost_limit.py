@@ -1,13 +1,16 @@
 """The adapt stage's cost limit: h = 1.5 x the per-step regularization cost of the chase gait in its env.
 
     python -m warpkick.eval.cost_limit --checkpoint checkpoints/chase/checkpoint.pt --worlds 64 --seconds 20 \\
-        --seeds 0 1 2 --action-std-of runs/<student>/checkpoint.pt
+        --seeds 0 1 2 --action-std-of runs/<student>/checkpoint.pt [--task chase|kick]
 
 The paper sets h to 1.5 x the per-step average regularization cost of a walking gait. Here the gait
-is a shipped teacher (the chase teacher by default) walking the adapt stage's env (`stages.default_config
-("adapt")`: the kick task, its smaller pushes, domain randomization, episodes that end and restart as
-in training) with its own control settings (dt, substeps, action scale and clip, actuation delay),
-for `seconds` from the episode starts of each seed. The cost is N-P3O's (`np3o.objective_and_cost`):
+is a shipped teacher (the chase teacher by default) walking the env that the adapt stage refines a
+student in (its smaller pushes, domain randomization, episodes that end and restart as in training)
+in the task it practises (`--task`: a student's teacher's; the kick task, the main line's, when no
+student is named), with the gait's own control settings (dt, substeps, action scale and clip, actuation
+delay), for `seconds` from the episode starts of each seed. Where `--action-std-of` names a distilled
+student, the env is the one an adapt run from it builds (`learn.inherit.take`: its task, perception,
+scene), so the limit is measured where it will constrain. The cost is N-P3O's (`np3o.objective_and_cost`):
 the regularization penalties of the reward table, survival excluded (it is in N-P3O's objective).
 
 Its mean actions get Gaussian noise (`--stochastic`, the default) of the std, per joint, that the
@@ -18,7 +21,8 @@ action-rate, torque and acceleration terms, and a limit measured at another nois
 or leave room for, exploration noise alone. The adapt stage refuses a student whose std is not the
 recorded one. `--no-stochastic` measures the mean actions' cost, for comparison.
 
-The record (default: benchmarks/results/adapt_cost_limit.json, which the adapt stage's defaults read)
+The record (default: the task's record that the adapt stage's defaults read, `stages.COST_LIMIT_RECORDS`:
+benchmarks/results/adapt_cost_limit.json for the kick task, adapt_cost_limit_chase.json for the chase one)
 holds the limit, the gait's cost, its spread over worlds and seeds, the checkpoint and its hash, the
 settings (which the adapt stage checks its own against, the action std among them), the device and
 the command that reproduces it.
@@ -26,20 +30,23 @@ the command that reproduces it.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import shlex
 import sys
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
 import tyro
 
 from warpkick import quiet_warp, stages
-from warpkick.config import COST_LIMIT_RECORD, StageConfig
+from warpkick.config import StageConfig
 from warpkick.eval.landscape import driver_policy
 from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost, survival_per_step
+from warpkick.learn.inherit import take
 from warpkick.learn.checkpoint import current_commit, file_digest, hardware_name, load_checkpoint
 from warpkick.learn.policy import action_std
 from warpkick.sim.core import resolve_device
@@ -62,14 +69,42 @@ class CostLimitConfig:
     (a distilled student starts with its teacher's std); '': the gait's own."""
     factor: float = 1.5
     """h = factor x the gait's per-step cost (paper: 1.5)."""
+    task: Literal["", "chase", "kick"] = ""
+    """The task the adapt stage practises with this limit: '' that of the `--action-std-of` checkpoint (a
+    student's teacher's stage, a teacher's own), the kick task where it names none."""
     device: str = "auto"
-    out: str = str(COST_LIMIT_RECORD)
-    """The record to write ('' prints it only)."""
+    out: str | None = None
+    """The record to write (default: the task's record that the adapt stage reads; '' prints it only)."""
 
 
-def env_config(cfg: CostLimitConfig, gait: StageConfig, seed: int) -> StageConfig:
-    """The adapt stage's env with the gait's control settings."""
-    env_cfg = stages.default_config("adapt", resolve_device(cfg.device))
+def practised_task(cfg: CostLimitConfig, std_of: dict | None) -> str:
+    if cfg.task:
+        return cfg.task
+    if std_of is None:
+        return "kick"
+    if std_of["stage"] in ("distill", "adapt"):
+        return StageConfig.from_dict(std_of["config"]).dagger.teacher_stage
+    return std_of["stage"]
+
+
+def adapt_env(task: str, std_of: dict | None, device: str) -> StageConfig:
+    """The env an adapt run practising `task` builds: from the student `std_of` where it is one (distilled
+    or adapted), else from the stage defaults of `task` as a student of that teacher would carry them."""
+    adapt = stages.default_config("adapt", device)
+    if std_of is not None and std_of["stage"] in ("distill", "adapt"):
+        source = StageConfig.from_dict(std_of["config"])
+        if source.dagger.teacher_stage != task:
+            raise ValueError(f"--task {task} but --action-std-of is a student of a {source.dagger.teacher_stage!r} "
+                             "teacher: its adapt run practises that task (leave --task out)")
+    else:
+        source = stages.default_config(task, device)
+        source.dagger.teacher_stage = task
+    return take(adapt, source)
+
+
+def env_config(cfg: CostLimitConfig, env: StageConfig, gait: StageConfig, seed: int) -> StageConfig:
+    """The adapt env with the gait's control settings."""
+    env_cfg = copy.deepcopy(env)
     env_cfg.sim.dt, env_cfg.sim.substeps, env_cfg.control = gait.sim.dt, gait.sim.substeps, gait.control
     env_cfg.sim.nworld, env_cfg.sim.device, env_cfg.runner.seed = cfg.worlds, resolve_device(cfg.device), seed
     return env_cfg
@@ -103,11 +138,14 @@ def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
     device = torch.device(resolve_device(cfg.device))
     ckpt, mean_action = driver_policy(cfg.checkpoint, False, device)
     std_of = (cfg.action_std_of or cfg.checkpoint) if cfg.stochastic else ""
+    std_ckpt = load_checkpoint(cfg.action_std_of) if cfg.action_std_of else None
     std = action_std(load_checkpoint(std_of)) if std_of else torch.zeros_like(ckpt["policy"]["log_std"])
     gait = StageConfig.from_dict(ckpt["config"])
+    task = practised_task(cfg, std_ckpt)
+    env = adapt_env(task, std_ckpt, resolve_device(cfg.device))
     per_seed, per_world, falls = [], [], 0
     for seed in cfg.seeds:
-        env_cfg = env_config(cfg, gait, seed)
+        env_cfg = env_config(cfg, env, gait, seed)
         print(f"[cost-limit] seed {seed}: {cfg.worlds} worlds x {cfg.seconds:g} s of {cfg.checkpoint} in the adapt env",
               flush=True)
         costs, fell = rollout_costs(cfg, mean_action, std.to(device), env_cfg, seed)
@@ -117,13 +155,13 @@ def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
     per_world = np.concatenate(per_world)
     gait_cost = float(per_world.mean())
     limit = cfg.factor * gait_cost
-    settings = {**cost_settings(env_cfg), "action_std": std.tolist(), "action_std_of": std_of,
+    settings = {**cost_settings(env_cfg), "task": task, "action_std": std.tolist(), "action_std_of": std_of,
                 "control.delay_substeps": list(env_cfg.control.delay_substeps), "worlds": cfg.worlds,
                 "seconds": cfg.seconds, "steps_per_seed": env_cfg.sim.steps(cfg.seconds), "seeds": list(cfg.seeds)}
     command = "python -m warpkick.eval.cost_limit " + shlex.join(sys.argv[1:] if argv is None else argv)
     noise = f"noise at the std of {std_of}, mean {std.mean():.4f}" if std_of else "no noise"
     source = (f"{cfg.factor:g} x {gait_cost:.5f}, the per-step penalty cost of {cfg.checkpoint} ({ckpt['stage']}, mean "
-              f"actions + {noise}) in the adapt env at dt {env_cfg.sim.dt:g} x {env_cfg.sim.substeps}, {cfg.worlds} "
+              f"actions + {noise}) in the adapt env of the {task} task at dt {env_cfg.sim.dt:g} x {env_cfg.sim.substeps}, {cfg.worlds} "
               f"worlds x {cfg.seconds:g} s x seeds {list(cfg.seeds)}: {command}")
     return {"limit": limit, "factor": cfg.factor, "gait_cost_per_step": gait_cost, "source": source,
             "spread": {"worlds_std": float(per_world.std()), "worlds_min": float(per_world.min()),
@@ -148,9 +186,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{std.mean():.4f} ({std.min():.4f}-{std.max():.4f}) (worlds: std {s['worlds_std']:.5f}, "
           f"{s['worlds_min']:.5f}-{s['worlds_max']:.5f}; seeds: {', '.join(f'{c:.5f}' for c in s['seeds'])}), "
           f"{record['falls']} falls -> limit h = {record['limit']:.5f}")
-    if cfg.out:
-        Path(cfg.out).write_text(json.dumps(record, indent=1) + "\n")
-        print(f"wrote {cfg.out}")
+    out = stages.COST_LIMIT_RECORDS[record["settings"]["task"]] if cfg.out is None else cfg.out
+    if out:
+        Path(out).write_text(json.dumps(record, indent=1) + "\n")
+        print(f"wrote {out}")
     return 0
 
 

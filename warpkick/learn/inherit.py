@@ -30,6 +30,22 @@ def _get(cfg: StageConfig, name: str) -> object:
     return getattr(getattr(cfg, section), field) if field else getattr(cfg, section)
 
 
+def take(cfg: StageConfig, source: StageConfig) -> StageConfig:
+    """`cfg` with the sections and fields its stage takes from `source` (the config of the checkpoint it
+    starts from), but those it keeps, and its measured defaults read for the result (a cost limit is the
+    practised task's)."""
+    rule = stages.stage(cfg.stage).inherits
+    out = copy.deepcopy(cfg)
+    for name in rule.takes:
+        section, _, field = name.partition(".")
+        if field:
+            setattr(getattr(out, section), field, copy.deepcopy(_get(source, name)))
+        else:
+            setattr(out, section, copy.deepcopy(_get(source, name)))
+    out = config.with_fields(out, {name: _get(cfg, name) for name in rule.keeps})
+    return config.with_fields(out, stages.measured_defaults(out))
+
+
 def inherit(cfg: StageConfig, path: str | Path, ckpt: dict) -> StageConfig:
     """`cfg` with what its stage takes from the checkpoint `ckpt` (at `path`), and the option naming it."""
     stage = stages.stage(cfg.stage)
@@ -40,19 +56,11 @@ def inherit(cfg: StageConfig, path: str | Path, ckpt: dict) -> StageConfig:
                   f"--stage {cfg.stage} {rule.needs}: give --init with a {allowed} checkpoint")
         raise CheckpointError(f"{path} is a {ckpt['stage']!r} checkpoint; {wanted}")
     source = saved_config(ckpt)
-    for name, value in rule.requires.items():
-        if _get(source, name) != value:
+    for name, allowed in rule.requires.items():
+        if _get(source, name) not in allowed:
             raise CheckpointError(f"{path} has {name} {_get(source, name) or 'unset'!r}; --stage {cfg.stage} "
-                                  f"{rule.needs} with {name} {value!r}")
-    taken = {name: _get(source, name) for name in rule.takes}
-    out = copy.deepcopy(cfg)
-    for name, value in taken.items():
-        section, _, field = name.partition(".")
-        if field:
-            setattr(getattr(out, section), field, copy.deepcopy(value))
-        else:
-            setattr(out, section, copy.deepcopy(value))
-    out = config.with_fields(out, {name: _get(cfg, name) for name in rule.keeps})
+                                  f"{rule.needs} with {name} {' or '.join(map(repr, allowed))}")
+    out = take(cfg, source)
     if rule.option == "teacher":
         out.dagger.teacher, out.dagger.teacher_stage = str(path), ckpt["stage"]
     else:

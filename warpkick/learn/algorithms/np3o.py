@@ -70,6 +70,7 @@ once, with a flag that every loss and gradient norm stayed finite.
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -78,7 +79,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from warpkick import stages
-from warpkick.config import COST_LIMIT_RECORD, NP3OConfig, PPOConfig, StageConfig, WarmStartConfig, measured_cost_limit
+from warpkick.config import NP3OConfig, PPOConfig, StageConfig, WarmStartConfig
 from warpkick.kernels import rewards
 from warpkick.learn import distributed
 from warpkick.learn.algorithms.dagger import student_networks
@@ -140,13 +141,14 @@ def _stds(std: torch.Tensor) -> str:
     return f"std {std.mean().item():.4g} (per joint {low:.4g}-{high:.4g})"
 
 
-def _measured_record(cfg: StageConfig) -> dict | None:
-    """The measured limit's record where this run constrains its cost by it, else None."""
-    n = cfg.np3o
-    if n.cost_coefficient is not None or not COST_LIMIT_RECORD.is_file():
+def _measured_record(cfg: StageConfig) -> tuple[Path, dict] | None:
+    """The measured limit's record (path, content) for this run's task where it constrains its cost by it,
+    else None."""
+    n, path = cfg.np3o, stages.measured_record(cfg, "np3o.cost_limit")
+    if n.cost_coefficient is not None or path is None or not path.is_file():
         return None
-    record = measured_cost_limit()
-    return record if n.cost_limit_source == record["source"] else None
+    record = json.loads(path.read_text())
+    return (path, record) if n.cost_limit_source == record["source"] else None
 
 
 def new_cost_critic(critic_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
@@ -328,18 +330,23 @@ class NP3O:
                 problems.append(f"np3o.cost_coefficient must be >= 0, got {n.cost_coefficient}")
             return problems
         if n.cost_limit is None or not n.cost_limit > 0:
-            problems.append(f"np3o.cost_limit must be a per-step cost > 0, got {n.cost_limit}: measure the adapt "
-                            "stage's with `python -m warpkick.eval.cost_limit`, or give --np3o.cost-limit")
+            path = stages.measured_record(cfg, "np3o.cost_limit")
+            where = f" (no {path.relative_to(path.parents[2])} yet)" if path is not None and not path.is_file() else ""
+            problems.append(f"np3o.cost_limit must be a per-step cost > 0, got {n.cost_limit}{where}: measure the adapt "
+                            f"stage's for the {cfg.dagger.teacher_stage or 'kick'} task with `python -m warpkick.eval."
+                            f"cost_limit --task {cfg.dagger.teacher_stage or 'kick'} --action-std-of <student>`, or give "
+                            "--np3o.cost-limit")
         if not 0 <= n.kappa_initial <= n.kappa or n.kappa_warmup_iterations < 0:
             problems.append(f"np3o needs 0 <= kappa_initial <= kappa and kappa_warmup_iterations >= 0, got "
                             f"{n.kappa_initial}, {n.kappa}, {n.kappa_warmup_iterations}")
-        record = _measured_record(cfg)
-        if record is not None:
+        measured_record = _measured_record(cfg)
+        if measured_record is not None:
+            path, record = measured_record
             measured, here = record["settings"], cost_settings(cfg)
             differ = [k for k in here if here[k] != measured[k]]
             if differ:
                 problems.append(f"np3o.cost_limit {n.cost_limit:.4g} was measured with {_describe(measured, differ)}, "
-                                f"this run has {_describe(here, differ)} ({COST_LIMIT_RECORD.name}): run with those "
+                                f"this run has {_describe(here, differ)} ({path.name}): run with those "
                                 "settings, measure under these (`python -m warpkick.eval.cost_limit`), or give "
                                 "--np3o.cost-limit and --np3o.cost-limit-source")
         return problems
@@ -349,16 +356,17 @@ class NP3O:
         """What a warm start cannot be adapted with: a distilled student whose actions are sampled at
         another std than the measured limit's gait was (exploration noise alone changes the per-step
         cost). A warm start from the stage itself keeps the std it learned under the limit."""
-        record = _measured_record(cfg)
-        if record is None or ckpt["stage"] == cfg.stage:
+        measured_record = _measured_record(cfg)
+        if measured_record is None or ckpt["stage"] == cfg.stage:
             return []
+        path, record = measured_record
         std = action_std(ckpt)
         measured = torch.tensor(record["settings"]["action_std"], dtype=std.dtype)
         if measured.shape == std.shape and torch.allclose(std, measured, rtol=1e-3, atol=0.0):
             return []
         return [f"np3o.cost_limit {cfg.np3o.cost_limit:.4g} was measured with the gait's actions sampled at "
                 f"{_stds(measured)} (that of {record['settings']['action_std_of'] or 'no policy'}; "
-                f"{COST_LIMIT_RECORD.name}), but {cfg.runner.init} samples its actions at {_stds(std)}: measure the "
+                f"{path.name}), but {cfg.runner.init} samples its actions at {_stds(std)}: measure the "
                 f"limit at its std (`python -m warpkick.eval.cost_limit --action-std-of {cfg.runner.init}`), or give "
                 "--np3o.cost-limit and --np3o.cost-limit-source"]
 

@@ -103,6 +103,9 @@ class Ship:
     state: str
     out: str = str(run.REPO / "checkpoints")
     """Cards go to <out>/<name>/ (kick, kick-student, adapt-np3o, ...)."""
+    only: tuple[str, ...] = ()
+    """The training steps to ship (none: every trained one), e.g. a teacher whose gate holds while its
+    student's does not yet."""
     overwrite: bool = False
 
 
@@ -202,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
             state = pack.unpack([Path(p) for p in cmd.parts], Path(cmd.state), cmd.overwrite)
             print(pack.status_table(state))
         else:
-            for card in pack.ship(Path(cmd.state), Path(cmd.out), cmd.overwrite):
+            for card in pack.ship(Path(cmd.state), Path(cmd.out), cmd.overwrite, cmd.only):
                 print(f"wrote {card}")
     except ValueError as e:  # PipelineError, a refused checkpoint, card or option
         print(f"error: {e}", file=sys.stderr)

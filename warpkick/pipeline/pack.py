@@ -98,17 +98,25 @@ def ship_name(step_name: str) -> str:
     return step_name.removesuffix("-teacher")
 
 
-def ship(root: Path, out_root: Path, overwrite: bool = False) -> list[Path]:
-    """A card per trained step (its best checkpoint, learning curve, gate evaluation), never over an
-    existing card unless `overwrite`."""
+def ship(root: Path, out_root: Path, overwrite: bool = False, only: tuple[str, ...] = ()) -> list[Path]:
+    """A card per trained step (its best checkpoint, learning curve, gate evaluation), or per step named
+    in `only`, never over an existing card unless `overwrite`."""
     from warpkick.learn.card import write_card
 
     state = State.load(root)
     train, _ = plan()
+    unknown = sorted(set(only) - {step.name for step in train})
+    if unknown:
+        raise PipelineError(f"ship --only names unknown training steps {unknown}; steps: "
+                            f"{', '.join(step.name for step in train)}")
     written = []
     for step in train:
         s = state.steps[step.name]
+        if only and step.name not in only:
+            continue
         if not s.best:
+            if only:
+                raise PipelineError(f"step {step.name} has no trained checkpoint to ship yet ({s.status})")
             continue
         run_dir = state.path(s.best).parent
         gate_dirs = [state.path(g.eval_dir) for g in s.gates if state.path(s.legs[g.leg - 1].run) == run_dir]

@@ -4,6 +4,9 @@ what a resumed run keeps of them."""
 
 from __future__ import annotations
 
+import json
+
+import numpy as np
 import pytest
 import torch
 
@@ -127,3 +130,26 @@ def test_bad_warm_start_options_are_refused_with_what_is_wrong():
     problems = "\n".join(field_problems(cfg))
     assert "unknown joint groups ['tail']" in problems and "factors must be > 0, got {'legs': 0.0}" in problems
     assert "warm_start.std_min" in problems and "learning_rate_bounds (0.001, 1e-05)" in problems
+
+
+def test_the_ab_summary_averages_windows_and_reports_each_arms_evaluations(tmp_path):
+    from benchmarks.kick_exploration import main as ab_main, windowed
+
+    rows = [{"iteration": i, "env_steps": 100 * i, "wall_time_s": float(i), "episode/goals": float(i)} for i in range(1, 11)]
+    x, y = windowed(rows, "episode/goals", 500)
+    np.testing.assert_allclose(x, [500, 1000])
+    np.testing.assert_allclose(y, [3.0, 8.0])  # iterations 1-5 and 6-10
+    metrics = tmp_path / "arm.jsonl"
+    metrics.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    evaluation = tmp_path / "eval.json"
+    evaluation.write_text(json.dumps({"checkpoint_env_steps": 1000, "hardware": "cpu", "overall": {
+        "trials": 50, "success_rate": 0.2, "kick_rate": 0.8, "kick_accuracy": 0.5, "fall_rate": 0.0, "reach_10s": 0.9}}))
+    out = tmp_path / "out"
+    assert ab_main(["--out", str(out), "--arm", "a", str(metrics), "--eval", "a", "quick", str(evaluation),
+                    "--window", "500"]) == 0
+    (arm,) = json.loads((out / "summary.json").read_text())["arms"]
+    assert (arm["name"], arm["env_steps"], arm["success_rate"], arm["evaluated_at_env_steps"]) == ("a", 1000, 0.2, 1000)
+    assert arm["evaluations"][0]["training_window"]["goals / episode"] == pytest.approx(5.5)
+    assert (out / "curves.png").stat().st_size > 0
+    with pytest.raises(SystemExit, match="arms \\['b'\\] that no --arm gives"):
+        ab_main(["--out", str(out), "--arm", "a", str(metrics), "--eval", "b", "quick", str(evaluation)])

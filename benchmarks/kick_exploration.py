@@ -1,0 +1,151 @@
+"""The kick teacher's warm-start A/B (issue 30): the arms' training curves side by side, a plot, the
+grid evaluations of every arm at the same env steps, and `summary.json`.
+
+    python benchmarks/kick_exploration.py --out benchmarks/results/kick-exploration \\
+        --arm inherited runs/pipeline-cpu/kick-teacher/leg-004/metrics.jsonl \\
+        --arm explore runs/kick-exploration/explore/metrics.jsonl \\
+        --eval inherited quick runs/.../leg-003-quick/metrics.json ...
+
+An arm is a run's `metrics.jsonl` (a resumed run's holds its whole history); its curves are means over
+windows of `--window` env steps. An evaluation (`python -m warpkick.eval ... --out DIR`, its
+`metrics.json`) is named by its arm and a label (`quick`: the pipeline's cpu gate, 5 x 5 positions x 2
+trials; `200`: 5 x 5 x 8). The summary lists, per arm and evaluation, the env steps of the evaluated
+checkpoint and its success, kick rate, accuracy, falls and reach, with the training statistics of the
+window ending there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+CURVES = {
+    "goals / episode": "episode/goals",
+    "ball touch steps / episode": "episode/ball_touch_steps",
+    "ball-velocity reward / step": "reward/ball_velocity",
+    "falls / episode": "episode/fell",
+    "learning rate": "policy/learning_rate",
+    "KL": "policy/kl",
+    "action std, legs": "policy/action_std/legs",
+    "action std, arms": "policy/action_std/arms",
+    "value loss": "loss/value",
+}
+"""Panel title -> the logged metric (`warpkick.learn`'s metrics.jsonl)."""
+
+
+@dataclasses.dataclass
+class Args:
+    out: str
+    arm: list[tuple[str, str]]
+    """NAME METRICS_JSONL, once per arm (the first is the baseline)."""
+    eval: list[tuple[str, str, str]] = dataclasses.field(default_factory=list)
+    """ARM LABEL EVAL_METRICS_JSON."""
+    note: list[tuple[str, str]] = dataclasses.field(default_factory=list)
+    """ARM TEXT: what the arm changes (its options)."""
+    window: float = 0.5e6
+    """Env steps per curve point."""
+
+
+def read_metrics(path: str | Path) -> list[dict]:
+    rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+    if not rows:
+        raise ValueError(f"{path} holds no iterations")
+    return rows
+
+
+def windowed(rows: list[dict], key: str, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """(window end [env steps], mean of `key` over the iterations in it); windows without it are left out."""
+    steps = np.array([r["env_steps"] for r in rows], dtype=float)
+    values = np.array([r.get(key, np.nan) for r in rows], dtype=float)
+    bins = np.floor((steps - 1) / window).astype(int)
+    ends, means = [], []
+    for b in np.unique(bins):
+        v = values[(bins == b) & np.isfinite(values)]
+        if v.size:
+            ends.append((b + 1) * window)
+            means.append(v.mean())
+    return np.array(ends), np.array(means)
+
+
+def training_window(rows: list[dict], env_steps: float, span: float = 2e6) -> dict:
+    """Mean training statistics over the `span` env steps ending at `env_steps`."""
+    chosen = [r for r in rows if env_steps - span < r["env_steps"] <= env_steps]
+    return {name: float(np.nanmean([r.get(key, np.nan) for r in chosen])) for name, key in CURVES.items()
+            if any(key in r for r in chosen)}
+
+
+def evaluation_row(label: str, metrics: dict) -> dict:
+    o = metrics["overall"]
+    return {"label": label, "env_steps": metrics["checkpoint_env_steps"], "trials": o["trials"],
+            "success_rate": o["success_rate"], "kick_rate": o["kick_rate"], "kick_accuracy": o["kick_accuracy"],
+            "fall_rate": o["fall_rate"], "reach_10s": o["reach_10s"], "hardware": metrics["hardware"],
+            "command": metrics.get("command", "")}
+
+
+def plot(arms: dict[str, list[dict]], window: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 3, figsize=(15, 11))
+    for ax, (title, key) in zip(axes.flat, CURVES.items()):
+        for name, rows in arms.items():
+            x, y = windowed(rows, key, window)
+            ax.plot(x / 1e6, y, label=name)
+        ax.set_title(title)
+        ax.set_xlabel("env steps [M]")
+        if key in ("policy/learning_rate", "loss/value"):
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend()
+    fig.suptitle("Kick teacher from the chase teacher: warm-start arms (C MuJoCo, 512 worlds, dt 5 ms x 4)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(Args, args=sys.argv[1:] if argv is None else argv, description=__doc__)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    arms = {name: read_metrics(path) for name, path in args.arm}
+    unknown = sorted({arm for arm, _, _ in args.eval} - set(arms))
+    if unknown:
+        raise SystemExit(f"--eval names arms {unknown} that no --arm gives")
+    notes = dict(args.note)
+    summary = {"command": "python benchmarks/kick_exploration.py " + shlex.join(sys.argv[1:] if argv is None else argv),
+               "window_env_steps": args.window, "arms": []}
+    curves = {}
+    for name, rows in arms.items():
+        curves[name] = {title: [list(map(float, a)) for a in windowed(rows, key, args.window)]
+                        for title, key in CURVES.items()}
+        evals = [evaluation_row(label, json.loads(Path(p).read_text())) for arm, label, p in args.eval if arm == name]
+        for e in evals:
+            e["training_window"] = training_window(rows, e["env_steps"])
+        first = min(evals, key=lambda e: (e["label"] != "quick", e["env_steps"])) if evals else None
+        summary["arms"].append({
+            "name": name, "what": notes.get(name, ""), "env_steps": rows[-1]["env_steps"],
+            "wall_time_s": rows[-1]["wall_time_s"],
+            **({k: first[k] for k in ("success_rate", "kick_rate", "kick_accuracy", "fall_rate", "reach_10s")}
+               | {"evaluated_at_env_steps": first["env_steps"], "evaluation": first["label"]} if first else {}),
+            "evaluations": evals})
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (out / "curves.json").write_text(json.dumps({"window_env_steps": args.window, "arms": curves}) + "\n")
+    plot(arms, args.window, out / "curves.png")
+    for arm in summary["arms"]:
+        for e in arm["evaluations"]:
+            print(f"{arm['name']:>10} {e['label']:>6} @ {e['env_steps'] / 1e6:.2f} M: success {e['success_rate']:.1%}, "
+                  f"kicks {e['kick_rate']:.0%}, accuracy {e['kick_accuracy']:.2f}, falls {e['fall_rate']:.1%}, "
+                  f"reach {e['reach_10s']:.1%} ({e['trials']} trials)")
+    print(f"wrote {out / 'summary.json'}, curves.json, curves.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

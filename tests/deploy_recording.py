@@ -30,7 +30,7 @@ def record_chase_teacher(nworld: int = 8, steps: int = 125) -> dict[str, np.ndar
     perceived ball and goal, the ordered student history, then the action applied."""
     from warpkick.sim.env import StrikerEnv
 
-    env = StrikerEnv(chase_config(nworld))
+    env = StrikerEnv(chase_config(nworld), history=True)
     policy = load_policy(CHASE)
     obs = env.reset()
     t = env.state.task

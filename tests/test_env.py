@@ -21,7 +21,7 @@ def make_env(stage="kick", nworld=4, randomize=True, delay=None, **task):
     cfg.randomization.push_interval_s = 0.0
     for k, v in task.items():
         setattr(cfg.task, k, v)
-    return StrikerEnv(cfg)
+    return StrikerEnv(cfg, history=True)
 
 
 @pytest.fixture(scope="module")
@@ -171,3 +171,18 @@ def test_observation_groups_are_written_in_the_step_and_the_history_is_in_time_o
     head = ring.history_head.numpy()
     np.testing.assert_array_equal(history.numpy(), [np.roll(ring.history_ring.numpy()[w], -head[w], 0)
                                                     for w in range(3)])
+
+
+def test_a_teachers_env_builds_no_history_unless_asked():
+    cfg = default_config("kick", "cpu", smoke=True)
+    cfg.sim.nworld = 2
+    teacher_env = StrikerEnv(cfg)
+    assert not teacher_env.builds_history and "history" not in teacher_env.observations
+    student = default_config("distill", "cpu", smoke=True)
+    student.sim.nworld, student.dagger.teacher_stage = 2, "kick"
+    assert StrikerEnv(student).builds_history  # a student reads it
+    asked = StrikerEnv(cfg, history=True)
+    asked.reset()
+    asked.step(zeros(asked))
+    # the ring buffer is written either way; the ordered history only where it is built
+    assert torch.equal(asked.observations["history"][:, -1], asked.observations["student"])

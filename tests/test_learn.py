@@ -410,3 +410,14 @@ def test_checkpoints_record_every_network_and_the_format_1_ones_still_load(chase
     # a warm start from networks of other sizes is refused, before the env is built
     with pytest.raises(CheckpointError, match=r"has the actor network .*'hidden': \[512, 256, 128\].* but warm-"):
         Runner(tiny("kick", tmp_path, "k", init=str(CHECKPOINTS / "chase" / "checkpoint.pt")))
+
+
+def test_the_updates_torch_threads_follow_the_load_unless_given():
+    from warpkick.learn.runner import pick_torch_threads
+
+    assert pick_torch_threads(0, load=0.2, cores=2) == 2  # a free box: every core
+    assert pick_torch_threads(0, load=1.9, cores=2) == 1  # another job on it: one thread
+    assert pick_torch_threads(0, load=3.9, cores=16) == 16
+    assert pick_torch_threads(3, load=1.9, cores=2) == 3  # a user's pin wins
+    with pytest.raises(ValueError, match="runner.torch_threads must be >= 0"):
+        pick_torch_threads(-1, load=0.0, cores=2)

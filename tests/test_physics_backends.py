@@ -68,7 +68,7 @@ def recorded_states():
 
 
 def one_step(backend: str, qpos: np.ndarray, qvel: np.ndarray, actions: torch.Tensor) -> dict[str, np.ndarray]:
-    env = StrikerEnv(kick_config(backend, converged=True))
+    env = StrikerEnv(kick_config(backend, converged=True), history=True)
     env.reset()
     env.set_state(qpos, qvel)
     obs, reward, done, _ = env.step(actions)

@@ -168,7 +168,7 @@ def prepare(cfg: PlayConfig) -> Session:
             raise ValueError(f"--width and --height must be even numbers within 1280 x 720, got {cfg.width} x "
                              f"{cfg.height}")
         print(f"[play] rendering offscreen with {backend.offscreen()}", flush=True)
-    env = StrikerEnv(eval_stage_config(ecfg, base, cfg.worlds))
+    env = StrikerEnv(eval_stage_config(ecfg, base, cfg.worlds), history=group == "history")
     if start is not None:
         env.fix_placements(*start)
 

@@ -136,6 +136,10 @@ class Stage:
             raise ValueError(f"unknown {self.name} variant {name!r}; known: {', '.join(self.variant_names)}")
         return self.variants.get(name, ())
 
+    def reads(self, group: str) -> bool:
+        """Whether a network of this stage (or its teacher's policy) reads the observation group `group`."""
+        return group in self.observations.values()
+
     def scoring_stage(self, teacher_stage: str = "") -> Stage:
         """The stage whose reward weights and evaluation it uses: itself, or the stage whose task it
         practises, a taught stage's teacher's (`teachers`) or a refined student's teacher's (`practises`)."""

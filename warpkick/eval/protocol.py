@@ -189,7 +189,7 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
     trials = make_trials(cfg, base)
     n = len(trials.position)
     stage_cfg = eval_stage_config(cfg, base, n)
-    env = StrikerEnv(stage_cfg)
+    env = StrikerEnv(stage_cfg, history=group == "history")
     if cfg.protocol != "chase":
         env.fix_placements(trials.ball_xy, trials.robot_pose)
     recorder = Recorder(env, record_worlds) if record_worlds else None

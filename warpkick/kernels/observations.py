@@ -251,8 +251,9 @@ def clear(mask: wp.array, obs: Observations) -> None:
 
 
 def observe(m: RobotModel, goal_pos: wp.vec2, robot: Robot, commands: Commands, a: Actuation, world: WorldParams,
-            pushes: Pushes, ball: Ball, perception: Perception, obs: Observations) -> None:
-    """Every observation group of the current state."""
+            pushes: Pushes, ball: Ball, perception: Perception, obs: Observations, history: bool = True) -> None:
+    """Every observation group of the current state; the ordered `history` only where `history` (the ring
+    buffer behind it is always written, so that turning it on later finds the episode's frames)."""
     n, device = robot.base_pos.shape[0], robot.base_pos.device
     wp.launch(teacher_observation, dim=n, device=device, inputs=[
         commands.command, commands.gait_obs, robot.gravity_base, robot.base_ang_vel_base, robot.joint_pos,
@@ -264,5 +265,6 @@ def observe(m: RobotModel, goal_pos: wp.vec2, robot: Robot, commands: Commands, 
         commands.command, commands.gait_obs, robot.gravity_base, robot.base_ang_vel_base, robot.joint_pos,
         robot.joint_vel, a.action, m.default_joint_pos, perception.ball_obs_base, perception.goal_obs_base,
     ], outputs=[obs.history_ring, obs.history_head, obs.student])
-    wp.launch(ordered_history, dim=obs.history.shape[:2], device=device, inputs=[obs.history_ring, obs.history_head],
-              outputs=[obs.history])
+    if history:
+        wp.launch(ordered_history, dim=obs.history.shape[:2], device=device,
+                  inputs=[obs.history_ring, obs.history_head], outputs=[obs.history])

@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import os
 import signal
 import threading
 import time
@@ -211,6 +212,16 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
     return Plan(cfg, stage, networks, run_dir, parent, warm, lineage(r.resume, parent, cfg) if parent else None)
 
 
+def pick_torch_threads(requested: int, load: float, cores: int) -> int:
+    """The update's torch threads: `requested` where given (> 0), else all `cores` unless the load of
+    other jobs (the 1-minute load average as the run starts) already fills half of them, then one."""
+    if requested < 0:
+        raise ValueError(f"runner.torch_threads must be >= 0 (0: from the load), got {requested}")
+    if requested:
+        return requested
+    return 1 if load >= 0.5 * cores else cores
+
+
 class Runner:
     def __init__(self, cfg: StageConfig, run_dir: str | Path | None = None, clock: Callable[[], float] = time.time):
         checked = plan(cfg, run_dir)
@@ -228,6 +239,13 @@ class Runner:
         # each rank its own seed stream (exploration noise, worlds); rank 0's is the run's
         seed = r.seed + distributed.rank() * distributed.SEED_STRIDE
         torch.manual_seed(seed)
+        self.torch_threads = torch.get_num_threads()
+        if checked_device(cfg.sim.device) == "cpu":
+            cores, load = len(os.sched_getaffinity(0)), os.getloadavg()[0]
+            self.torch_threads = pick_torch_threads(r.torch_threads, load, cores)
+            torch.set_num_threads(self.torch_threads)
+            why = "given" if r.torch_threads else f"load {load:.1f} on {cores} cores as it starts"
+            say(f"[{cfg.stage}] torch threads: {self.torch_threads} ({why})", flush=True)
         self.env = StrikerEnv(dataclasses.replace(cfg, runner=dataclasses.replace(r, seed=seed)))
         self.device = self.env.torch_device
         self.algorithm = algorithms.build(cfg, self.stage, StrikerEnv.observation_shapes, self.env.num_actions,
@@ -418,7 +436,8 @@ class Runner:
                     row = {"iteration": self.iteration, "env_steps": self.env_steps, "wall_time_s": self.wall_time_s,
                            "perf/env_steps_per_s": steps_per_iteration / (t2 - t0),
                            "perf/rollout_steps_per_s": steps_per_iteration / (t1 - t0), "perf/rollout_s": t1 - t0,
-                           "perf/update_s": t2 - t1, "train/mean_step_reward": mean_reward, **update.logged(), **stats}
+                           "perf/update_s": t2 - t1, "perf/torch_threads": self.torch_threads,
+                           "train/mean_step_reward": mean_reward, **update.logged(), **stats}
                     self._note_learning_rate()
                     if metrics_file is not None:
                         self._log(row, metrics_file)

@@ -5,7 +5,9 @@ new episodes written in its middle (`_reset_worlds`: the finished worlds in a st
 Everything the learners read is a zero-copy torch view of a Warp array, created once: the tensors returned by
 `step` and the observation groups in `observations` (`teacher`, `student`, `history`: the last
 `HISTORY_LENGTH` student frames, oldest first) are the same objects every call and are overwritten
-in place, so copy what must be kept. The typed per-world state (`state.core`, `state.task`, every field
+in place, so copy what must be kept. `history` is built only where a network of the stage reads it
+(a student's env) or `history=True` asks for it: ordering 50 frames of 84 every step is ~5 % of a
+teacher's env step, which no teacher network reads; without it the group is not in `observations`. The typed per-world state (`state.core`, `state.task`, every field
 documented in its group) is there to read. On CUDA, torch runs on Warp's stream (no cross-stream
 synchronization needed) and the whole step (PD substeps, physics, task kernels, resets and
 observations) is one CUDA graph replay.
@@ -42,12 +44,13 @@ class StrikerEnv:
     observation_shapes = observations.GROUP_SHAPES
     """Each observation group's shape per world (known before an env is built)."""
 
-    def __init__(self, cfg: StageConfig):
+    def __init__(self, cfg: StageConfig, history: bool | None = None):
         stages.validate(cfg)
         wp.init()
         self.cfg = cfg
+        self.builds_history = stages.stage(cfg.stage).reads("history") if history is None else history
         self.core = SimCore(cfg)
-        self.task = StrikerTask(self.core, cfg)
+        self.task = StrikerTask(self.core, cfg, self.builds_history)
         self.device = self.core.device
         self.nworld = self.core.nworld
         self.torch_device = torch.device(self.device)
@@ -57,7 +60,7 @@ class StrikerEnv:
         scores, ep = self.task.scorer.scores, self.task.state.episode
         self.actions = torch_view(self.core.state.actuation.action)
         self.observations = {name: torch_view(getattr(self.task.state.observations, name))
-                             for name in observations.GROUPS}
+                             for name in observations.GROUPS if name != "history" or self.builds_history}
         self.reward = torch_view(scores.reward)
         self.task_reward = torch_view(scores.task_reward)
         self.regularization_reward = torch_view(scores.regularization_reward)

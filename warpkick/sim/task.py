@@ -30,9 +30,11 @@ from warpkick.sim.state import ScorerState, TaskState, allocate
 
 
 class StrikerTask:
-    def __init__(self, core: SimCore, cfg: StageConfig):
+    def __init__(self, core: SimCore, cfg: StageConfig, history: bool = True):
         self.core = core
         self.cfg = cfg
+        self.history = history
+        """Whether `observe` orders the student history (`observations.observe`)."""
         self.goal_pos = wp.vec2(cfg.scene.goal_x, 0.0)
         self.ball_params, self.command_ranges = params.ball_params(cfg), params.command_ranges(cfg)
         self.episode_params, self.perception_params = params.episode_params(cfg), params.perception_params(cfg)
@@ -106,7 +108,7 @@ class StrikerTask:
         perception.sense(self.perception_params, core.seed, c.clock, self.goal_pos, s.robot, s.ball, s.camera,
                          s.perception)
         observations.observe(core.m, self.goal_pos, s.robot, s.commands, c.actuation, c.world, c.pushes, s.ball,
-                             s.perception, s.observations)
+                             s.perception, s.observations, self.history)
         episode.remember(s.robot, c.actuation, s.ball)
 
     def finished_episode_means(self) -> dict[str, float]:

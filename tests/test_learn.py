@@ -28,6 +28,7 @@ from warpkick.learn.storage import RolloutStorage, gae
 from warpkick.stages import default_config
 
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
+SHIPPED_CHASE = CHECKPOINTS / "chase" / "checkpoint.pt"
 
 
 def test_gae_on_a_known_sequence():
@@ -278,9 +279,13 @@ def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path)
 
 
 def test_cli_options_and_short_forms():
-    cfg = parse_config(["--stage", "kick", "--device", "cpu", "--smoke", "--init", "a.pt", "--max-minutes=20", "--nworld", "64",
-                        "--task.reward-weights", "ball_velocity", "5.0", "--sim.dt", "0.005", "--sim.substeps", "4"])
-    assert cfg.stage == "kick" and cfg.runner.init == "a.pt" and cfg.runner.max_minutes == 20 and cfg.sim.nworld == 64
+    cfg = parse_config(["--stage", "kick", "--device", "cpu", "--smoke", "--init", str(SHIPPED_CHASE), "--max-minutes=20",
+                        "--nworld", "64", "--task.reward-weights", "ball_velocity", "5.0"])
+    assert cfg.stage == "kick" and cfg.runner.init == str(SHIPPED_CHASE) and cfg.runner.max_minutes == 20
+    assert cfg.sim.nworld == 64 and cfg.sim.device == "cpu"  # the run's own, not the checkpoint's 4096 on auto
+    # the warm start's physics and control are the gait's: the shipped chase teacher learned at 5 ms x 4
+    assert (cfg.sim.dt, cfg.sim.substeps, cfg.control.delay_substeps) == (0.005, 4, (0, 3))
+    assert parse_config(["--stage", "kick", "--device", "cpu", "--init", str(SHIPPED_CHASE), "--sim.dt", "0.004"]).sim.dt == 0.004
     assert cfg.task.reward_weights == {"ball_velocity": 5.0} and cfg.task.robot_annulus == (0.5, 2.0)
     assert parse_config(["--stage", "chase", "--device", "cpu", "--smoke"]).sim.nworld == 32  # the smoke configuration
     cpu = parse_config(["--stage", "chase", "--device", "cpu"])  # the CPU training configuration: bounded

@@ -41,7 +41,7 @@ def test_the_four_stages_chain_and_name_what_they_use():
     kinds = [policy_kind(name) for name in stages.STAGES]
     assert [k.input_name for k in kinds] == ["observation", "observation", "history", "history"]
     assert [k.history_length for k in kinds] == [1, 1, observations.HISTORY_LENGTH, observations.HISTORY_LENGTH]
-    assert [s.inherits.option if s.inherits else None for s in stages.STAGES.values()] == [None, None, "teacher", "init"]
+    assert [s.inherits.option if s.inherits else None for s in stages.STAGES.values()] == [None, "init", "teacher", "init"]
 
 
 def test_a_stage_scores_with_its_own_weights_and_a_student_with_its_teachers():

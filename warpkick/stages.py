@@ -18,6 +18,8 @@ its config records in `dagger.teacher_stage`). A chase student thus runs the cha
 rewards, a kick student the kick ones; a teacher of another stage is refused. `adapt` refines a student of
 either teacher the same way (`practises`): a chase student in the chase task, a kick student in the kick
 task, each with the stage's smaller pushes, its constraint and its cost limit measured for that task.
+`kick` warm-starts from a teacher's gait (`--init`, required) and takes that gait's physics and control
+(dt, substeps, actuation delay), under which alone it walks.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from warpkick import config
 from warpkick.config import COST_LIMIT_RECORD, MEASURED, StageConfig
 from warpkick.kernels import observations, rewards
 
-RUN_SIM_FIELDS = ("sim.nworld", "sim.device", "sim.graph")
+RUN_SIM_FIELDS = ("sim.nworld", "sim.device", "sim.backend", "sim.threads", "sim.graph")
 """The sim fields that stay a run's own whatever it inherits: how many worlds, where, how it is launched."""
 
 
@@ -201,7 +203,10 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("chase", "teacher: walk fast to the ball from 0.5-4 m away", "ppo", TEACHER, CHASE_WEIGHTS,
           evaluation=("--protocol", "chase", "--episode-s", "10", "--trials", "256")),
     Stage("kick", "teacher, from chase: directional kicks, continual kick cycles", "ppo", TEACHER, KICK_WEIGHTS,
-          {**KICK_TASK, "runner.iterations": 3000}, init_from="chase", evaluation=GRID, variants={
+          {**KICK_TASK, "runner.iterations": 3000}, init_from="chase", evaluation=GRID,
+          # the gait it starts from walks only under the physics and control it learned: the chase
+          # teacher's dt, substeps and actuation delay (5 ms x 4, delay 0-3 substeps for the shipped one)
+          inherits=Inheritance("init", "warm-starts from a teacher's gait", ("control", "sim")), variants={
               "paper": ("--task.only-positive-rewards", "--task.approach", "ball", "--task.ball-velocity-min", "None",
                         "--task.ball-velocity-window-s", "0", *PAPER_KICK_OVERRIDES),
               "paper-weights": PAPER_KICK_OVERRIDES,

@@ -35,7 +35,8 @@ def scripted(steps: list[dict], n: int) -> np.ndarray:
         g = lambda name, default, s=s: s.get(name, default)
         launch(col.accumulate_trials, n, [
             vec_arr(g("ball_pos", z3)), vec_arr(g("ball_vel", z3)), vec_arr(g("base_pos", z3 + [0, 0, 0.6])),
-            vec_arr(g("ang_vel", z3)), arr(g("power", zf)), arr(g("touch", zi), int), arr(g("scored", zi), int),
+            vec_arr(g("ang_vel", z3)), arr(g("power", zf)), arr(g("regularization", zf)), arr(g("touch", zi), int),
+            arr(g("scored", zi), int),
             arr(g("replaced", zi), int), arr(g("done", zb), bool), arr(g("time_out", zb), bool), wp.vec2(7.0, 0.0), k,
             DT, 0.5, 10, 0.5], [record])
     return record.numpy()
@@ -54,6 +55,17 @@ def test_kick_accuracy_of_a_kick_at_45_degrees_and_a_straight_one():
     # a fast ball nobody touched is no kick
     t2 = metrics.per_trial(scripted([{"ball_pos": ball, "ball_vel": np.stack([v45, v45])}], n), DT)
     assert not t2["kicked"].any() and np.isnan(t2["kick_cos"]).all()
+
+
+def test_the_cost_per_step_is_the_penalties_of_the_trials_own_steps():
+    n = 2
+    steps = [{"regularization": np.array([0.01, 0.02])},
+             {"regularization": np.array([-0.03, 0.02]), "done": np.array([False, True])},  # world 1 fell: a new episode
+             {"regularization": np.array([0.05, 9.0])}]
+    t = metrics.per_trial(scripted(steps, n), DT, survival_per_step=0.02)
+    # cost = survival - regularization reward, per step of the trial: world 0 three steps, world 1 one
+    np.testing.assert_allclose(t["cost_per_step"], [0.02 - 0.01, 0.0], atol=1e-6)
+    assert metrics.summarize(t)["cost_per_step"] == pytest.approx(0.005, abs=1e-6)
 
 
 def test_success_miss_and_fall_end_the_trial():
@@ -106,8 +118,8 @@ def test_a_ball_rolled_into_the_goal_scores_and_one_past_the_post_does_not():
     for step in range(1, 40):
         env.step(torch.zeros(2, 23))
         core, task = env.state.core, env.state.task
-        col.accumulate(task.robot, task.ball, core.actuation, core.contacts, task.episode, wp.vec2(7.0, 0.0), step, DT,
-                       0.5, 10, 0.5, record)
+        col.accumulate(task.robot, task.ball, core.actuation, core.contacts, task.episode,
+                       env.scorer.scores.regularization_reward, wp.vec2(7.0, 0.0), step, DT, 0.5, 10, 0.5, record)
     r = record.numpy()
     np.testing.assert_array_equal(r[:, col.SUCCESS], [1.0, 0.0])
     assert np.all(r[:, col.ACTIVE] == 0)  # both balls left the field: both trials are over
@@ -166,7 +178,7 @@ def test_kick_accuracy_is_taken_once_the_ball_has_left_the_foot():
 def test_kick_accuracy_over_all_trials_counts_a_trial_without_a_kick_as_zero():
     t = {"success": np.array([True, False]), "kicked": np.array([True, False]), "kick_cos": np.array([0.9, np.nan]),
          "max_ball_speed": np.zeros(2), "max_ang_speed": np.zeros(2), "energy_j_per_s": np.full(2, np.nan),
-         "fell": np.zeros(2, bool), "reach_time_s": np.full(2, np.nan)}
+         "fell": np.zeros(2, bool), "reach_time_s": np.full(2, np.nan), "cost_per_step": np.full(2, np.nan)}
     s = metrics.summarize(t)
     assert s["kick_accuracy"] == pytest.approx(0.9) and s["kick_rate"] == 0.5
     assert s["kick_accuracy_all"] == pytest.approx(0.45)
@@ -200,7 +212,8 @@ def test_start_bearing_is_measured_from_the_trunk_heading_and_binned():
     np.testing.assert_allclose(start["start_ball_bearing_deg"], [0, 0, 90, 135, 180], atol=1e-9)
     t = {"success": np.zeros(5, bool), "kicked": np.zeros(5, bool), "kick_cos": np.full(5, np.nan),
          "max_ball_speed": np.zeros(5), "max_ang_speed": np.zeros(5), "energy_j_per_s": np.full(5, np.nan),
-         "fell": np.array([0, 0, 1, 0, 1], bool), "reach_time_s": np.array([1.0, 2.0, np.nan, 12.0, 5.0]), **start}
+         "fell": np.array([0, 0, 1, 0, 1], bool), "reach_time_s": np.array([1.0, 2.0, np.nan, 12.0, 5.0]),
+         "cost_per_step": np.full(5, 0.01), **start}
     rows = metrics.by_start_bearing(t)
     assert [(r["bearing_deg"], r["trials"]) for r in rows] == [([0.0, 55.0], 2), ([55.0, 120.0], 1), ([120.0, 180.0], 2)]
     assert [r["reach_10s"] for r in rows] == [1.0, 0.0, 0.5] and [r["fall_rate"] for r in rows] == [0.0, 1.0, 0.5]

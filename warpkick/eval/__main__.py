@@ -28,6 +28,7 @@ from warpkick.learn.checkpoint import (
     hardware_name,
     load_checkpoint,
 )
+from warpkick.learn.algorithms.np3o import survival_per_step
 from warpkick.learn.run_folder import check_writable
 from warpkick.render import backend, clip
 from warpkick.sim.core import checked_device
@@ -38,7 +39,8 @@ VIDEO = "trials.mp4"
 def evaluate(cfg: EvalConfig, path: str, record_worlds: int = 0) -> tuple[dict, dict]:
     raw = run_trials(path, cfg, record_worlds)
     trials, stage_cfg = raw["trials"], raw["stage_cfg"]
-    per_trial = {**metrics.per_trial(raw["record"], stage_cfg.sim.control_dt), **raw["start"]}
+    per_trial = {**metrics.per_trial(raw["record"], stage_cfg.sim.control_dt, survival_per_step(stage_cfg)),
+                 **raw["start"]}
     positions = metrics.by_position(per_trial, trials.position, len(trials.positions))
     for p, xy in zip(positions, trials.positions):
         p["ball"] = [float(xy[0]), float(xy[1])]

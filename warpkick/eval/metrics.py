@@ -10,6 +10,9 @@
 - max angular velocity: mean over trials of the trial's peak base angular speed
 - falls: fraction of trials that ended in a fall; reach_10s: fraction that came within 0.5 m of the
   ball inside 10 s (the chase criterion)
+- cost per step: N-P3O's cost (the regularization penalties, survival's bonus excluded) per control
+  step of the trial, under the evaluated policy's reward weights; mean over trials (adapt's limit h is
+  a per-step cost of the same kind)
 """
 
 from __future__ import annotations
@@ -45,11 +48,14 @@ PAPER_ROWS = {
     "paper: PPO-1.5": _RL["PPO-1.5"],
 }
 METRICS = ("success_rate", "kick_accuracy", "kick_rate", "kick_accuracy_all", "max_ball_velocity", "peak_ball_velocity",
-           "max_angular_velocity", "energy_j_per_s", "fall_rate", "reach_10s", "mean_reach_time_s")
+           "max_angular_velocity", "energy_j_per_s", "fall_rate", "reach_10s", "mean_reach_time_s", "cost_per_step")
 
 
-def per_trial(record: np.ndarray, control_dt: float) -> dict[str, np.ndarray]:
+def per_trial(record: np.ndarray, control_dt: float, survival_per_step: float = 0.0) -> dict[str, np.ndarray]:
+    """Each trial's metrics; `survival_per_step` is the survival bonus's share of the regularization
+    reward (`np3o.survival_per_step`), which the cost leaves out."""
     kicked = record[:, col.KICKED] > 0
+    steps = record[:, col.STEPS]
     near = record[:, col.NEAR_STEPS]
     reach = record[:, col.REACH_STEP]
     reach_time = np.where(reach >= 0, reach * control_dt, np.nan)
@@ -62,6 +68,8 @@ def per_trial(record: np.ndarray, control_dt: float) -> dict[str, np.ndarray]:
         "energy_j_per_s": np.where(near > 0, record[:, col.ENERGY_J] / np.maximum(near * control_dt, 1e-9), np.nan),
         "fell": record[:, col.FELL] > 0,
         "reach_time_s": reach_time,
+        "cost_per_step": np.where(steps > 0, survival_per_step - record[:, col.REGULARIZATION] / np.maximum(steps, 1),
+                                  np.nan),
     }
 
 
@@ -84,6 +92,7 @@ def summarize(t: dict[str, np.ndarray]) -> dict[str, float]:
         "fall_rate": float(t["fell"].mean()),
         "reach_10s": float(np.mean(np.nan_to_num(reach, nan=np.inf) <= 10.0)),
         "mean_reach_time_s": _nanmean(reach),
+        "cost_per_step": _nanmean(t["cost_per_step"]),
     }
 
 

@@ -206,7 +206,8 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
         for step in range(1, horizon + 1):
             env.step(policy(env.observations[group]))
             core, task = env.state.core, env.state.task
-            evaluation.accumulate(task.robot, task.ball, core.actuation, core.contacts, task.episode, goal, step,
+            evaluation.accumulate(task.robot, task.ball, core.actuation, core.contacts, task.episode,
+                                  env.scorer.scores.regularization_reward, goal, step,
                                   stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window, cfg.near_distance, record)
             if recorder:
                 recorder.capture()

@@ -13,6 +13,8 @@ a fall, or the time limit. While it is active, each step updates:
 - energy: mechanical joint power (substep mean of sum |tau qdot|, W = J/s) summed over the steps with
   the robot within `near_distance` of the ball, and the number of those steps
 - reach: the first step the robot is within `near_distance` of the ball (the chase metric)
+- regularization: the env's weighted regularization reward summed over the trial's steps (with the
+  survival bonus's share, N-P3O's cost per step: `eval.metrics.per_trial`)
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ FELL = 8
 REACH_STEP = 9
 LAST_TOUCH_STEP = 10
 STEPS = 11
-NUM_COLUMNS = 12
+REGULARIZATION = 12
+NUM_COLUMNS = 13
 
 KICK_SPEED = 0.5
 """Ball speed [m/s] that marks a kick when reached, free of the robot, within `TOUCH_WINDOW` steps of a touch."""
@@ -51,6 +54,7 @@ def accumulate_trials(
     base_pos: wp.array(dtype=wp.vec3),
     base_ang_vel_base: wp.array(dtype=wp.vec3),
     power_abs: wp.array(dtype=float),
+    regularization_reward: wp.array(dtype=float),
     ball_robot_count: wp.array(dtype=int),
     scored: wp.array(dtype=int),
     replaced: wp.array(dtype=int),
@@ -77,6 +81,7 @@ def accumulate_trials(
             record[w, FELL] = 1.0
         return
     record[w, STEPS] = record[w, STEPS] + 1.0
+    record[w, REGULARIZATION] = record[w, REGULARIZATION] + regularization_reward[w]
     in_contact = ball_robot_count[w] > 0
     if in_contact:
         record[w, LAST_TOUCH_STEP] = float(step)
@@ -124,11 +129,11 @@ def start(nworld: int, device) -> wp.array:
 
 
 def accumulate(robot: Robot, ball: Ball, actuation: Actuation, contacts: Contacts, episode: Episode,
-               goal_pos: wp.vec2, step: int, control_dt: float, kick_speed: float, touch_window: int,
-               near_distance: float, record: wp.array) -> None:
-    """Add env step `step` (1, 2, ...) of an env's state groups to the record."""
+               regularization_reward: wp.array, goal_pos: wp.vec2, step: int, control_dt: float, kick_speed: float,
+               touch_window: int, near_distance: float, record: wp.array) -> None:
+    """Add env step `step` (1, 2, ...) of an env's state groups and its regularization reward to the record."""
     wp.launch(accumulate_trials, dim=record.shape[0], device=record.device, inputs=[
         ball.ball_pos, ball.ball_vel, robot.base_pos, robot.base_ang_vel_base, actuation.power_abs,
-        contacts.ball_robot_count, ball.scored, ball.replaced, episode.done, episode.time_out, goal_pos,
+        regularization_reward, contacts.ball_robot_count, ball.scored, ball.replaced, episode.done, episode.time_out, goal_pos,
         step, control_dt, kick_speed, touch_window, near_distance,
     ], outputs=[record])

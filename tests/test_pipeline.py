@@ -88,7 +88,7 @@ def test_a_step_trains_a_variant_of_its_stage_and_changes_it_only_by_restarting(
     state = fake_state(tmp_path)
     root = str(state.root)
     step = {s.name: s for s in training_steps()}["kick-teacher"]
-    assert "--warm-start.std-scale" not in run.leg_argv(state, step, run.PRESETS["tiny"], 1)
+    assert "--warm-start.std-scale.legs" not in run.leg_argv(state, step, run.PRESETS["tiny"], 1)
     state.steps["kick-teacher"].legs.append(Leg(run="kick-teacher/leg-001", argv=[], iteration=1, env_steps=32,
                                                 stop="iterations", checked=True))
     state.steps["kick-teacher"].status = "running"
@@ -96,21 +96,21 @@ def test_a_step_trains_a_variant_of_its_stage_and_changes_it_only_by_restarting(
     state.save()
     assert pipeline_main(["run", "--state", root, "--variant", "kick-teacher", "explre", "--budget-minutes", "0"]) == 2
     assert "unknown kick variant 'explre'" in capsys.readouterr().err
-    assert pipeline_main(["run", "--state", root, "--variant", "kick-teacher", "explore", "--budget-minutes", "0"]) == 2
+    assert pipeline_main(["run", "--state", root, "--variant", "kick-teacher", "inherited", "--budget-minutes", "0"]) == 2
     assert "add --restart kick-teacher" in capsys.readouterr().err
     assert State.load(state.root).steps["kick-teacher"].legs  # nothing changed
-    assert pipeline_main(["run", "--state", root, "--variant", "kick-teacher", "explore", "--restart", "kick-teacher",
+    assert pipeline_main(["run", "--state", root, "--variant", "kick-teacher", "inherited", "--restart", "kick-teacher",
                           "--budget-minutes", "0"]) == 0
     again = State.load(state.root)
     teacher = again.steps["kick-teacher"]
-    assert (teacher.status, teacher.legs, again.options["variants"]) == ("waiting", [], {"kick-teacher": "explore"})
+    assert (teacher.status, teacher.legs, again.options["variants"]) == ("waiting", [], {"kick-teacher": "inherited"})
     assert teacher.earlier[0]["legs"][0]["run"] == "kick-teacher/leg-001"
-    assert "explore" in teacher.earlier[0]["restarted_because"]
+    assert "inherited" in teacher.earlier[0]["restarted_because"]
     assert again.steps["kick-student"].status == "waiting" and len(again.steps["kick-student"].earlier) == 1
     assert again.steps["chase-student"].earlier == []  # the side branch does not read the kick teacher
     argv = run.leg_argv(again, step, run.PRESETS["tiny"], 2)
-    explore = stages.stage("kick").variant("explore")
-    assert argv[argv.index(explore[0]):argv.index(explore[0]) + len(explore)] == list(explore)
+    inherited = stages.stage("kick").variant("inherited")
+    assert argv[argv.index(inherited[0]):argv.index(inherited[0]) + len(inherited)] == list(inherited)
 
 
 def summary(root: Path) -> dict:

@@ -153,3 +153,16 @@ def test_the_ab_summary_averages_windows_and_reports_each_arms_evaluations(tmp_p
     assert (out / "curves.png").stat().st_size > 0
     with pytest.raises(SystemExit, match="arms \\['b'\\] that no --arm gives"):
         ab_main(["--out", str(out), "--arm", "a", str(metrics), "--eval", "b", "quick", str(evaluation)])
+
+
+def test_the_kick_stage_warm_starts_as_the_ab_winner_and_its_arms_are_variants():
+    kick, inherited, critic = (stages.variant_config("kick", v, "cpu") for v in ("default", "inherited", "critic"))
+    assert kick.warm_start.std_scale["legs"] == 1.5 and kick.warm_start.scales_std and kick.ppo.desired_kl == 0.02
+    assert (kick.warm_start.critic_warmup_iterations, kick.ppo.critic_learning_rate) == (20, 1e-3)
+    assert stages.variant_config("kick", "explore", "cpu").to_dict() == kick.to_dict()
+    # the settings before the A/B: the chase teacher's std, critic and KL rule as they come
+    assert not inherited.warm_start.scales_std and inherited.ppo.desired_kl == 0.01
+    assert (inherited.warm_start.critic_warmup_iterations, inherited.ppo.critic_learning_rate) == (0, 0.0)
+    assert not critic.warm_start.scales_std and critic.warm_start.critic_warmup_iterations == 20
+    # other stages keep every std (N-P3O refuses a scaled one)
+    assert not stages.default_config("adapt", "cpu").warm_start.scales_std

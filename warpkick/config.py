@@ -321,9 +321,13 @@ class WarmStartConfig:
     previous stage's reward, or a new one, gives advantages that are mostly its own error (kick from
     chase: the first update's KL is 0.037 at the floor rate). adapt: 50, the new cost critic's estimate
     closing about a tenth of its gap per rollout (CPU: 20; smoke runs 5)."""
-    std_scale: dict[str, float] = dataclasses.field(default_factory=dict)
+    std_scale: dict[str, float] = dataclasses.field(default_factory=lambda: dict.fromkeys(JOINT_GROUPS, 1.0))
     """PPO: joint group (`sim.t1.JOINT_GROUPS`: legs, waist, arms, head) -> factor on the inherited action
-    std of its joints; a group not named keeps its std."""
+    std of its joints (`--warm-start.std-scale.legs 1.5`); 1 (or a group not named) keeps its std."""
+
+    @property
+    def scales_std(self) -> bool:
+        return any(factor != 1.0 for factor in self.std_scale.values())
     std_min: float = 0.0
     """PPO: every joint's inherited std (after `std_scale`) raised to at least this [rad]; 0: no floor."""
     learning_rate: float = 0.0

@@ -187,14 +187,24 @@ The layout of its episodes is the student's task's: the kick task's for a kick s
 COST_LIMIT_RECORDS = {"kick": COST_LIMIT_RECORD, "chase": MEASURED / "adapt_cost_limit_chase.json"}
 """The adapt stage's measured cost limit per practised task (`python -m warpkick.eval.cost_limit --task ...`)."""
 
-CRITIC_WARM_START = ("--warm-start.critic-warmup-iterations", "20", "--ppo.critic-learning-rate", "1e-3")
-WARM_START_ARMS = {
-    "critic": CRITIC_WARM_START,
-    "explore": (*CRITIC_WARM_START, "--warm-start.std-scale", "legs", "1.5", "--ppo.desired-kl", "0.02"),
+KICK_WARM_START = {
+    # the inherited chase critic is fitted to the kick reward alone for 20 updates, then learns at its own
+    # rate: at the policy's KL-ruled one (1e-5 at the warm start) it would hardly move
+    "warm_start.critic_warmup_iterations": 20, "ppo.critic_learning_rate": 1e-3,
+    # the legs explore at 1.5 x the chase gait's std (0.05-0.07 rad: a kick is a swing far outside it) and
+    # the KL target is doubled, so that the rule lets the rate off its floor
+    "warm_start.std_scale": {"legs": 1.5, "waist": 1.0, "arms": 1.0, "head": 1.0}, "ppo.desired_kl": 0.02,
 }
-"""The kick warm start's exploration and step-size designs (benchmarks/results/kick-exploration/): `critic`
-fits the inherited chase critic to the kick reward alone for 20 updates and then lets it learn at its own
-rate; `explore` also scales the legs' inherited std by 1.5 and doubles the KL target."""
+"""The kick stage's warm start, the winner of the A/B in benchmarks/results/kick-exploration/ (`explore`)."""
+INHERITED = ("--warm-start.critic-warmup-iterations", "0", "--ppo.critic-learning-rate", "0",
+             "--warm-start.std-scale.legs", "1", "--ppo.desired-kl", "0.01")
+WARM_START_ARMS = {
+    "inherited": INHERITED,
+    "critic": ("--warm-start.std-scale.legs", "1", "--ppo.desired-kl", "0.01"),
+    "explore": (),
+}
+"""The A/B's arms as variants: `inherited` the chase teacher's std, critic and KL rule as they come (the
+stage's default before the A/B), `critic` its critic warm-up and rate alone, `explore` the default."""
 
 TEACHER = {"actor": "teacher", "critic": "teacher"}
 GRID = ("--protocol", "grid", "--trials", "50")
@@ -203,7 +213,7 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("chase", "teacher: walk fast to the ball from 0.5-4 m away", "ppo", TEACHER, CHASE_WEIGHTS,
           evaluation=("--protocol", "chase", "--episode-s", "10", "--trials", "256")),
     Stage("kick", "teacher, from chase: directional kicks, continual kick cycles", "ppo", TEACHER, KICK_WEIGHTS,
-          {**KICK_TASK, "runner.iterations": 3000}, init_from="chase", evaluation=GRID,
+          {**KICK_TASK, **KICK_WARM_START, "runner.iterations": 3000}, init_from="chase", evaluation=GRID,
           # the gait it starts from walks only under the physics and control it learned: the chase
           # teacher's dt, substeps and actuation delay (5 ms x 4, delay 0-3 substeps for the shipped one)
           inherits=Inheritance("init", "warm-starts from a teacher's gait", ("control", "sim")), variants={

@@ -322,7 +322,7 @@ class NP3O:
             problems.append(f"N-P3O's per-step cost needs ppo.gamma < 1 (the limit is h / (1 - gamma) over the "
                             f"discounted horizon), got {cfg.ppo.gamma}")
         w = cfg.warm_start
-        if w.std_scale or w.std_min or w.learning_rate:
+        if w.scales_std or w.std_min or w.learning_rate:
             problems.append("warm_start.std_scale, std_min and learning_rate are PPO's: N-P3O adapts a student at the "
                             "std its cost limit was measured at, from ppo.learning_rate")
         if n.cost_coefficient is not None:

@@ -120,7 +120,7 @@ def warm_start_log_std(log_std: torch.Tensor, cfg: WarmStartConfig) -> torch.Ten
     """The log-std a warm start samples with: the inherited one, scaled per joint group, raised to the floor."""
     scale = torch.ones_like(log_std)
     index_of = group_index(len(log_std), log_std.device)
-    if cfg.std_scale and not index_of:
+    if cfg.scales_std and not index_of:
         raise ValueError(f"warm_start.std_scale names joint groups, and this policy has {len(log_std)} actions, not "
                          f"the T1's {len(JOINT_NAMES)} joints")
     for group, index in index_of.items():

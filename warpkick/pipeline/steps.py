@@ -182,7 +182,7 @@ TEACHER_CONTROL = ("--sim.dt", "0.005", "--sim.substeps", "4", "--control.delay-
 
 PRESETS = {
     "gpu": Preset("gpu", "one GPU: 4096 worlds, the paper's 9 x 9 x 50 grid for the tables", TEACHER_CONTROL,
-                  {"kick-teacher": 600e6, "kick-student": 150e6, "chase-student": 60e6}, 150e6,
+                  {"kick-teacher": 300e6, "kick-student": 150e6, "chase-student": 60e6}, 150e6,
                   gate_eval=EvalSize(1.0, 10, 20.0), final_eval=EvalSize(1.0, 50, 20.0),
                   chase_eval=EvalSize(1.0, 1024, 10.0), cost_limit=LimitSize(1024, 20.0, (0, 1, 2)),
                   deploy_trials=200, reserve_minutes=0.7),

@@ -1,0 +1,93 @@
+"""warpkick's env under rsl_rl's runner: the VecEnv's observation groups, copies and time-outs against
+the env, the PPO settings as rsl_rl's config, and a few iterations of rsl_rl's OnPolicyRunner whose
+checkpoint warpkick's policy loader reads back as the same policy."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+pytest.importorskip("rsl_rl", reason="rsl-rl-lib is the optional extra .[rsl_rl] (in .[dev])")
+
+from warpkick.learn.checkpoint import load_checkpoint  # noqa: E402
+from warpkick.learn.policy import action_std, load_policy  # noqa: E402
+from warpkick.learn.rsl_rl.__main__ import main as rsl_main  # noqa: E402
+from warpkick.learn.rsl_rl.settings import train_cfg  # noqa: E402
+from warpkick.learn.rsl_rl.vec_env import StrikerVecEnv  # noqa: E402
+from warpkick.stages import default_config  # noqa: E402
+
+
+def small(stage: str = "chase", **task):
+    cfg = default_config(stage, "cpu", smoke=True)
+    cfg.sim.nworld, cfg.runner.steps_per_env = 4, 3
+    for name, value in task.items():
+        setattr(cfg.task, name, value)
+    return cfg
+
+
+def test_the_vec_env_hands_rsl_rl_copies_of_the_envs_groups_and_its_time_outs():
+    env = StrikerVecEnv(small(episode_length_s=0.1))  # 5 control steps: every world times out
+    obs = env.get_observations()
+    assert set(obs.keys()) == {"teacher", "student"} and obs["teacher"].shape == (4, env.env.observations["teacher"].shape[1])
+    assert env.max_episode_length == 5 and env.num_actions == 23
+    seen = []
+    for step in range(1, 7):
+        first = obs["teacher"].clone()
+        obs, reward, done, extras = env.step(torch.zeros(4, 23))
+        assert torch.equal(obs["teacher"], env.env.observations["teacher"]) and torch.equal(reward, env.env.reward)
+        assert obs["teacher"].data_ptr() != env.env.observations["teacher"].data_ptr()  # a copy rsl_rl may keep
+        assert not torch.equal(first, obs["teacher"])
+        assert torch.equal(extras["time_outs"], env.env.time_out)
+        seen.append(("log" in extras, bool(extras["time_outs"].all())))
+    # the episode means once per rollout (3 steps); the time limit is a time-out, not a termination
+    assert [s[0] for s in seen] == [False, False, True, False, False, True]
+    assert seen[4][1] or seen[5][1]
+    student = small("distill")
+    student.dagger.teacher_stage = "chase"
+    assert StrikerVecEnv(student).get_observations()["history"].shape == (4, 50 * 84)  # the history as its own group
+
+
+def test_the_stages_ppo_settings_become_rsl_rls_config_and_what_has_no_counterpart_is_refused():
+    cfg = small("chase")
+    cfg.ppo.desired_kl, cfg.ppo.actor_hidden = 0.02, (64, 32)
+    c = train_cfg(cfg)
+    assert c["obs_groups"] == {"actor": ["teacher"], "critic": ["teacher"]} and c["num_steps_per_env"] == 3
+    assert c["algorithm"]["desired_kl"] == 0.02 and c["actor"]["hidden_dims"] == [64, 32]
+    assert c["actor"]["distribution_cfg"]["init_std"] == cfg.ppo.init_noise_std
+    cfg.ppo.critic_learning_rate = 1e-3
+    with pytest.raises(ValueError, match="no rsl_rl counterpart"):
+        train_cfg(cfg)
+    with pytest.raises(ValueError, match="trains by dagger, not PPO"):
+        train_cfg(small("distill"))
+
+
+def test_rsl_rls_runner_trains_a_stage_and_warpkick_reads_its_checkpoint_as_the_same_policy(tmp_path, capsys):
+    args = ["--stage", "chase", "--device", "cpu", "--smoke", "--nworld", "4", "--runner.steps-per-env", "8",
+            "--iterations", "2", "--runner.log-dir", str(tmp_path), "--runner.run-name", "r"]
+    assert rsl_main(args) == 0
+    run = tmp_path / "r"
+    saved = torch.load(run / "model_1.pt", weights_only=False)
+    assert saved["iter"] == 1
+    # rsl_rl's actor as it trained, rebuilt from its own checkpoint, against warpkick's reading of the conversion
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    cfg = small("chase")
+    settings = train_cfg(cfg)
+    obs = TensorDict({"teacher": 3.0 * torch.randn(16, 101)}, batch_size=[16])
+    actor_cfg = {k: v for k, v in settings["actor"].items() if k != "class_name"}
+    actor = MLPModel(obs, settings["obs_groups"], "actor", 23, **actor_cfg)
+    actor.load_state_dict(saved["actor_state_dict"])
+    actor.eval()
+    assert int(saved["actor_state_dict"]["obs_normalizer.count"]) > 0  # the normalizer learned: its statistics count
+    ours = load_policy(run / "checkpoint.pt", stages=("chase",), purpose="the test")
+    with torch.no_grad():
+        torch.testing.assert_close(ours.module(obs["teacher"]), actor(obs), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(action_std(load_checkpoint(run / "checkpoint.pt")),
+                               saved["actor_state_dict"]["distribution.log_std_param"].exp())
+    from warpkick.eval.__main__ import main as eval_main
+
+    assert eval_main(["--checkpoint", str(run / "checkpoint.pt"), "--protocol", "chase", "--trials", "2", "--episode-s",
+                      "0.2", "--device", "cpu", "--out", str(tmp_path / "eval")]) == 0
+    assert rsl_main(args) == 2 and "exists; give another --runner.run-name" in capsys.readouterr().err
+    assert rsl_main([*args[:-1], "s", "--init", "checkpoints/chase/checkpoint.pt"]) == 2

@@ -17,6 +17,7 @@ window ending there.
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import shlex
 import sys
@@ -53,7 +54,10 @@ class Args:
 
 
 def read_metrics(path: str | Path) -> list[dict]:
-    rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+    """A run's metrics.jsonl (or its gzip, as the results folder keeps them)."""
+    path = Path(path)
+    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
+    rows = [json.loads(line) for line in text.splitlines() if line.strip()]
     if not rows:
         raise ValueError(f"{path} holds no iterations")
     return rows

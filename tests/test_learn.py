@@ -19,7 +19,7 @@ from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.np3o import NP3O
-from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
+from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss, warm_start_log_std
 from warpkick.learn.card import running_mean, write_card
 from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
@@ -255,10 +255,13 @@ def test_the_card_of_a_continued_run_names_its_origin_and_how_to_reproduce_it(ch
 
 def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path):
     _, path = chase_run
-    runner = Runner(tiny("kick", tmp_path, "kick", init=str(path)))
+    cfg = tiny("kick", tmp_path, "kick", init=str(path))
+    runner = Runner(cfg)
     chase = load_checkpoint(path)
-    for k, v in chase["policy"].items():
-        torch.testing.assert_close(runner.algorithm.policy.state_dict()[k], v)
+    for k, v in chase["policy"].items():  # every weight; the std as the stage's warm start scales it
+        expected = warm_start_log_std(v, cfg.warm_start) if k == "log_std" else v
+        torch.testing.assert_close(runner.algorithm.policy.state_dict()[k], expected)
+    assert cfg.warm_start.scales_std
     assert runner.iteration == 0 and runner.algorithm.learning_rate == chase["learning_rate"]
     kick_path = runner.learn()
     # resuming chase from a kick checkpoint: wrong stage

@@ -19,7 +19,6 @@ from typing import Annotated, Literal
 
 import tyro
 
-from warpkick.sim.t1 import JOINT_GROUPS
 
 
 def short(flag: str):
@@ -306,6 +305,11 @@ class DAggerConfig:
     (updated with each step's newest frame, applied to every frame of the history), frozen in eval/export."""
 
 
+JOINT_GROUP_NAMES = ("legs", "waist", "arms", "head")
+"""The T1's joint groups, which per-group options name (`sim.t1.JOINT_GROUPS` maps each to its joints;
+named here so that a config needs no robot model, nor MuJoCo, to be read)."""
+
+
 @dataclasses.dataclass
 class WarmStartConfig:
     """What a run that starts from another stage's checkpoint (`--init`: kick from the chase teacher, adapt
@@ -321,7 +325,7 @@ class WarmStartConfig:
     previous stage's reward, or a new one, gives advantages that are mostly its own error (kick from
     chase: the first update's KL is 0.037 at the floor rate). adapt: 50, the new cost critic's estimate
     closing about a tenth of its gap per rollout (CPU: 20; smoke runs 5)."""
-    std_scale: dict[str, float] = dataclasses.field(default_factory=lambda: dict.fromkeys(JOINT_GROUPS, 1.0))
+    std_scale: dict[str, float] = dataclasses.field(default_factory=lambda: dict.fromkeys(JOINT_GROUP_NAMES, 1.0))
     """PPO: joint group (`sim.t1.JOINT_GROUPS`: legs, waist, arms, head) -> factor on the inherited action
     std of its joints (`--warm-start.std-scale.legs 1.5`); 1 (or a group not named) keeps its std."""
 
@@ -599,9 +603,9 @@ def field_problems(cfg: StageConfig) -> list[str]:
     if w.critic_warmup_iterations < 0 or w.std_min < 0 or w.learning_rate < 0:
         problems.append("warm_start.critic_warmup_iterations, warm_start.std_min and warm_start.learning_rate must be "
                         f">= 0, got {w.critic_warmup_iterations}, {w.std_min}, {w.learning_rate}")
-    unknown = sorted(set(w.std_scale) - set(JOINT_GROUPS))
+    unknown = sorted(set(w.std_scale) - set(JOINT_GROUP_NAMES))
     if unknown:
-        problems.append(f"warm_start.std_scale names unknown joint groups {unknown}; groups: {', '.join(JOINT_GROUPS)}")
+        problems.append(f"warm_start.std_scale names unknown joint groups {unknown}; groups: {', '.join(JOINT_GROUP_NAMES)}")
     bad = {g: f for g, f in w.std_scale.items() if not f > 0}
     if bad:
         problems.append(f"warm_start.std_scale factors must be > 0, got {bad}")

@@ -22,6 +22,8 @@ import dataclasses
 import mujoco
 import numpy as np
 
+from warpkick.config import JOINT_GROUP_NAMES
+
 
 @dataclasses.dataclass(frozen=True)
 class Joint:
@@ -205,6 +207,7 @@ JOINT_GROUPS = {
 """The joints by limb, each joint in one group: what per-group options (a warm start's std scale) and logs
 (DAgger's action error) name."""
 assert sorted(n for g in JOINT_GROUPS.values() for n in g) == sorted(JOINT_NAMES)
+assert tuple(JOINT_GROUPS) == JOINT_GROUP_NAMES
 
 IMU_SITE = "imu"
 HEAD_CAMERA = "head_camera"

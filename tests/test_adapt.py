@@ -314,3 +314,48 @@ def test_the_ablation_tables_of_a_student_before_and_after_and_its_teacher_on_th
     assert set(rows) == {"np3o", "before", "teacher"}
     assert rows["np3o"]["config"]["noisy_perception"] and not rows["teacher"]["config"]["noisy_perception"]
     assert ablation.main(args) == 2  # the folder now holds its tables
+
+
+def chase_result(reach: float, bins: dict[tuple[float, float], tuple[float, int]], limit: float | None = None) -> dict:
+    overall = {"trials": sum(n for _, n in bins.values()), "reach_10s": reach, "mean_reach_time_s": 3.25,
+               "fall_rate": 0.01, "energy_j_per_s": 120.0, "max_angular_velocity": 1.5, "cost_per_step": 0.1234}
+    return {"overall": overall, "by_start_bearing": [{"bearing_deg": list(b), "reach_10s": r, "trials": n}
+                                                      for b, (r, n) in bins.items()],
+            "stage_config": {"np3o": {"cost_limit": limit}}}
+
+
+def test_the_chase_table_reads_reach_by_start_bearing_and_the_cost_beside_the_limit():
+    bins = {(0.0, 55.0): (1.0, 30), (55.0, 120.0): (0.9, 40), (120.0, 180.0): (0.75, 30)}
+    md = ablation.chase_markdown({"np3o": chase_result(0.88, bins, limit=0.1296),
+                                  "before": chase_result(0.8, {(0.0, 55.0): (1.0, 10)})}, "# header")
+    assert "| N-P3O | 88.0 % | 100.0 % (30) | 90.0 % (40) | 75.0 % (30) | 3.25 | 1.0 % | 120.00 | 1.50 | 0.1234 |" in md
+    assert "| DAgger student (before) | 80.0 % | 100.0 % (10) | - | - |" in md  # no trial started beside or behind
+    assert "| PPO-1.0 | not run |" in md and "| teacher (true state) | not run |" in md
+    assert "limit h = 0.1296" in md
+
+
+def test_a_chase_ablation_refuses_a_student_of_the_kick_teacher(checkpoints, tmp_path, capsys):
+    out = ["--out", str(tmp_path / "out"), "--device", "cpu", "--task", "chase"]
+    assert ablation.main(["--np3o", str(checkpoints / "np3o.pt"), *out]) == 2
+    assert "is a student of the kick teacher; this ablation is of the chase task: give --task kick" in capsys.readouterr().err
+    assert ablation.main(["--teacher", str(checkpoints / "kick.pt"), *out]) == 2
+    assert "that row needs one from stage 'chase'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_chase_ablation_plays_the_chase_student_its_adaptation_and_the_teacher_on_the_same_trials(tmp_path):
+    assert cli_main(["--stage", "adapt", "--init", str(CHASE_STUDENT), "--iterations", "1", "--runner.run-name", "a",
+                     *SMALL, "--runner.log-dir", str(tmp_path)]) == 0
+    out = tmp_path / "ablation"
+    assert ablation.main(["--task", "chase", "--np3o", str(tmp_path / "a" / "checkpoint.pt"), "--before",
+                          str(CHASE_STUDENT), "--teacher", str(CHASE), "--trials", "6", "--episode-s", "0.4",
+                          "--device", "cpu", "--out", str(out)]) == 0
+    md = (out / "ablation.md").read_text()
+    assert "6 chase trials per policy" in md and "| PPO-1.5 | not run |" in md
+    limit = load_checkpoint(tmp_path / "a" / "checkpoint.pt")["config"]["np3o"]["cost_limit"]
+    assert f"limit h = {limit:.4f}" in md
+    rows = json.loads((out / "ablation.json").read_text())["rows"]
+    assert {r["protocol"] for r in rows.values()} == {"chase"} and {r["overall"]["trials"] for r in rows.values()} == {6}
+    starts = {o: [(b["bearing_deg"], b["trials"]) for b in r["by_start_bearing"]] for o, r in rows.items()}
+    assert starts["np3o"] == starts["before"] == starts["teacher"]
+    assert rows["np3o"]["config"]["noisy_perception"] and not rows["teacher"]["config"]["noisy_perception"]

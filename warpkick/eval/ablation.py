@@ -1,4 +1,5 @@
-"""The paper's two ablation tables in one command, beside the paper's numbers.
+"""The paper's two ablation tables in one command, beside the paper's numbers; and the same rows on
+the chase task for a chase student (`--task chase`).
 
     python -m warpkick.eval.ablation --np3o runs/adapt-np3o/checkpoint.pt \\
         --ppo-1-0 runs/adapt-ppo-1.0/checkpoint.pt --ppo-1-5 runs/adapt-ppo-1.5/checkpoint.pt \\
@@ -19,6 +20,13 @@ angular velocity, energy) with the paper's number beside ours where the paper re
 checkpoint is not given is listed as not run. Writes ablation.md and ablation.json (every row's overall
 metrics, checkpoint, hash and the evaluation's settings) into `--out`, which must be new or empty unless
 `--overwrite`.
+
+`--task chase`: the rows of a chase student (`--before`, distilled from the chase teacher), its three
+adaptations and the chase teacher, on the chase protocol (1024 trials unless `--trials`, 10 s): one table
+of reach within 10 s overall and by the ball's bearing at the start (in the camera's view, beside, behind),
+mean reach time, falls, energy, max angular velocity (the yaw rate of a search is the paper's "sharp
+rotation") and the mean cost per step beside the adapted students' limit h. Every student row must
+practise the task (`dagger.teacher_stage`).
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import tyro
@@ -43,8 +52,8 @@ from warpkick.learn.run_folder import RunFolderError, check_writable
 class Row:
     option: str
     """The AblationConfig field that names its checkpoint."""
-    stage: str
-    """The stage its checkpoint must come from."""
+    stage: str | None
+    """The stage its checkpoint must come from; None: the task's teacher (`row_stage`)."""
     cost_coefficient: float | None
     """For an adapt checkpoint: the np3o.cost_coefficient it must have been trained with (None: N-P3O)."""
     tables: dict[str, str]
@@ -56,8 +65,20 @@ ROWS = (
     Row("ppo_1_0", "adapt", 1.0, {"constrained_rl": "PPO-1.0"}),
     Row("ppo_1_5", "adapt", 1.5, {"constrained_rl": "PPO-1.5"}),
     Row("before", "distill", None, {"adaptation": "student before adaptation"}),
-    Row("teacher", "kick", None, {"adaptation": "teacher (w/o sensor noise)"}),
+    Row("teacher", None, None, {"adaptation": "teacher (w/o sensor noise)"}),
 )
+CHASE_NAMES = {"np3o": "N-P3O", "ppo_1_0": "PPO-1.0", "ppo_1_5": "PPO-1.5", "before": "DAgger student (before)",
+               "teacher": "teacher (true state)"}
+"""The chase table's row names (the paper has no chase table: no numbers beside ours)."""
+TASK_SIZES = {"kick": (50, 20.0), "chase": (1024, 10.0)}
+"""Task -> (trials: per grid position / in all, episode [s]) when `--trials` / `--episode-s` are 0."""
+
+
+def row_stage(row: Row, task: str) -> str:
+    """The stage a row's checkpoint comes from on `task`: the task's teacher for the teacher row."""
+    return row.stage or task
+
+
 TABLES = {"constrained_rl": "Constrained RL: N-P3O against PPO with a fixed regularization coefficient",
           "adaptation": "Student adaptation: before and after, and the teacher with perfect perception"}
 COLUMNS = (("success_rate", "Succ."), ("kick_accuracy", "Kick acc."), ("max_ball_velocity", "Max ball vel. [m/s]"),
@@ -75,11 +96,14 @@ class AblationConfig:
     before: str = ""
     """The distilled student before adaptation (`--stage distill`)."""
     teacher: str = ""
-    """The kick teacher (`--stage kick`), evaluated without sensor noise."""
-    trials: int = 50
-    """Trials per ball position of the 9 x 9 grid (paper: 50)."""
+    """The task's teacher (`--stage kick`, or `chase` with `--task chase`), evaluated without sensor noise."""
+    task: Literal["kick", "chase"] = "kick"
+    """The task the students practise: kick (the paper's grid tables) or chase (the chase protocol's table)."""
+    trials: int = 0
+    """Trials per ball position of the 9 x 9 grid (kick; paper: 50), or in all (chase); 0: 50 / 1024."""
     grid_step: float = 1.0
-    episode_s: float = 20.0
+    episode_s: float = 0.0
+    """Each trial's length [s]; 0: the task's (kick 20, chase 10)."""
     seed: int = 0
     device: str = "auto"
     out: str = "runs/ablation"
@@ -87,26 +111,38 @@ class AblationConfig:
     """Write into an `--out` that already holds files."""
 
 
-def check_row(row: Row, path: str) -> None:
-    """Refuse a checkpoint of another stage, or an adapt checkpoint trained with another coefficient."""
+def check_row(row: Row, path: str, task: str) -> None:
+    """Refuse a checkpoint of another stage, a student of another task's teacher, or an adapt checkpoint
+    trained with another coefficient."""
     ckpt = load_checkpoint(path)
-    if ckpt["stage"] != row.stage:
-        raise CheckpointError(f"--{row.option.replace('_', '-')} {path} is a {ckpt['stage']!r} checkpoint; that row "
-                              f"needs one from stage {row.stage!r}")
+    option = f"--{row.option.replace('_', '-')}"
+    if ckpt["stage"] != row_stage(row, task):
+        raise CheckpointError(f"{option} {path} is a {ckpt['stage']!r} checkpoint; that row needs one from stage "
+                              f"{row_stage(row, task)!r}")
+    practised = ckpt["config"].get("dagger", {}).get("teacher_stage")
+    if row.stage is not None and practised != task:
+        raise CheckpointError(f"{option} {path} is a student of the {practised} teacher; this ablation is of the "
+                              f"{task} task: give --task {practised}, or a student of the {task} teacher")
     if row.stage == "adapt":
         coefficient = ckpt["config"].get("np3o", {}).get("cost_coefficient")
         if coefficient != row.cost_coefficient:
             trained = "N-P3O (constrained)" if coefficient is None else f"PPO with coefficient {coefficient:g}"
             wanted = "N-P3O (constrained)" if row.cost_coefficient is None else f"PPO-{row.cost_coefficient:g}"
-            raise CheckpointError(f"--{row.option.replace('_', '-')} {path} was trained by {trained}; that row is "
-                                  f"{wanted}")
+            raise CheckpointError(f"{option} {path} was trained by {trained}; that row is {wanted}")
+
+
+def sized(cfg: AblationConfig) -> AblationConfig:
+    """`cfg` with its task's trials and episode length where they are 0."""
+    trials, episode_s = TASK_SIZES[cfg.task]
+    return dataclasses.replace(cfg, trials=cfg.trials or trials, episode_s=cfg.episode_s or episode_s)
 
 
 def eval_config(cfg: AblationConfig, row: Row, path: str) -> EvalConfig:
-    """The grid protocol every row shares; the students see noisy perception, the teacher the true state."""
-    return EvalConfig(checkpoint=path, protocol="grid", grid_step=cfg.grid_step, trials=cfg.trials,
-                      episode_s=cfg.episode_s, seed=cfg.seed, device=cfg.device,
-                      noisy_perception=stages.stage(row.stage).noisy_perception)
+    """The protocol every row shares (the grid, or the chase protocol); the students see noisy perception,
+    the teacher the true state."""
+    return EvalConfig(checkpoint=path, protocol="grid" if cfg.task == "kick" else "chase", grid_step=cfg.grid_step,
+                      trials=cfg.trials, episode_s=cfg.episode_s, seed=cfg.seed, device=cfg.device,
+                      noisy_perception=stages.stage(row_stage(row, cfg.task)).noisy_perception)
 
 
 def check_inputs(cfg: AblationConfig) -> dict[str, str]:
@@ -114,11 +150,13 @@ def check_inputs(cfg: AblationConfig) -> dict[str, str]:
     given = {row.option: getattr(cfg, row.option) for row in ROWS if getattr(cfg, row.option)}
     if not given:
         raise ValueError("give at least one checkpoint: --np3o, --ppo-1-0, --ppo-1-5, --before, --teacher")
-    if cfg.trials < 1 or not (math.isfinite(cfg.grid_step) and cfg.grid_step > 0):
-        raise ValueError(f"--trials must be >= 1 and --grid-step > 0, got {cfg.trials} and {cfg.grid_step}")
+    if cfg.trials < 0 or not (math.isfinite(cfg.grid_step) and cfg.grid_step > 0) or not (
+            math.isfinite(cfg.episode_s) and cfg.episode_s >= 0):
+        raise ValueError(f"--trials must be >= 1 (0: the task's), --grid-step > 0 and --episode-s > 0 (0: the task's), "
+                         f"got {cfg.trials}, {cfg.grid_step} and {cfg.episode_s}")
     for row in ROWS:
         if row.option in given:
-            check_row(row, given[row.option])
+            check_row(row, given[row.option], cfg.task)
     out = Path(cfg.out)
     if out.is_dir() and any(out.iterdir()) and not cfg.overwrite:
         raise RunFolderError(f"{out} already holds files; give another --out, or --overwrite to replace them")
@@ -154,32 +192,77 @@ def tables_markdown(results: dict[str, dict], header: str) -> str:
     return "\n\n".join(parts) + "\n"
 
 
+BEARINGS = (("in view", (0.0, 55.0)), ("beside", (55.0, 120.0)), ("behind", (120.0, 180.0)))
+"""The chase table's start-bearing columns: `metrics.BEARING_BINS_DEG`'s bins, named."""
+CHASE_COLUMNS = (("mean_reach_time_s", "Mean reach time [s]"), ("fall_rate", "Falls"),
+                 ("energy_j_per_s", "Energy [J/s]"), ("max_angular_velocity", "Max ang. vel. [rad/s]"),
+                 ("cost_per_step", "Cost / step"))
+
+
+def percent(value: float | None) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{100 * value:.1f} %"
+
+
+def chase_markdown(results: dict[str, dict], header: str) -> str:
+    """The chase table: reach within 10 s overall and by start bearing, and the motion's cost."""
+    limits = sorted({r["stage_config"]["np3o"]["cost_limit"] for o, r in results.items() if o.startswith(("np3o", "ppo"))})
+    lines = [header, "", "| Policy | Reach 10 s | " + " | ".join(f"{name} (trials)" for name, _ in BEARINGS) + " | "
+             + " | ".join(name for _, name in CHASE_COLUMNS) + " |", "|---" * (2 + len(BEARINGS) + len(CHASE_COLUMNS)) + "|"]
+    for row in ROWS:
+        if row.option not in results:
+            lines.append(f"| {CHASE_NAMES[row.option]} | not run |" + " |" * (len(BEARINGS) + len(CHASE_COLUMNS)))
+            continue
+        o = results[row.option]["overall"]
+        bins = {tuple(b["bearing_deg"]): b for b in results[row.option]["by_start_bearing"]}
+        by_bearing = [f"{percent(bins[edges]['reach_10s'])} ({bins[edges]['trials']})" if edges in bins else "-"
+                      for _, edges in BEARINGS]
+        rest = [percent(o[k]) if k == "fall_rate" else ("-" if not math.isfinite(o[k]) else
+                f"{o[k]:.4f}" if k == "cost_per_step" else f"{o[k]:.2f}") for k, _ in CHASE_COLUMNS]
+        lines.append(f"| {CHASE_NAMES[row.option]} | {percent(o['reach_10s'])} | " + " | ".join(by_bearing + rest) + " |")
+    lines += ["", "Reach: within 0.5 m of the ball inside 10 s. Bearing: the ball's from the trunk's heading at the start "
+              "(in view: < 55 deg, the head camera's half field of view; beside: 55-120; behind: > 120). Max angular "
+              "velocity: mean over trials of each trial's peak base angular speed. Energy: mean mechanical joint power "
+              "within 0.5 m of the ball. Cost / step: N-P3O's cost (the regularization penalties) per control step under "
+              "each policy's own config" + (f"; the adapted students' limit h = {', '.join(f'{h:.4f}' for h in limits)}"
+                                            if limits else "") + "."]
+    return "\n".join(lines) + "\n"
+
+
 def same_trials(raws: dict[str, dict]) -> None:
-    """Refuse results whose trials differ (ball positions, robot starts): the rows would not compare."""
+    """Refuse results whose trials differ (ball positions, robot starts, where the ball starts seen from the
+    robot): the rows would not compare."""
     (first, ref), *rest = raws.items()
     for option, raw in rest:
         a, b = ref["trials"], raw["trials"]
-        if not (np.array_equal(a.ball_xy, b.ball_xy) and np.array_equal(a.robot_pose, b.robot_pose)):
+        same = np.array_equal(a.ball_xy, b.ball_xy) and np.array_equal(a.robot_pose, b.robot_pose) and all(
+            np.allclose(ref["start"][k], raw["start"][k], atol=1e-4) for k in ref["start"])
+        if not same:
             raise ValueError(f"the {option} checkpoint played other trials than the {first} one (its task config "
-                             "places the robot differently): the rows would not compare")
+                             "places the robot or ball differently): the rows would not compare")
 
 
 def run(cfg: AblationConfig) -> tuple[dict, str]:
     from warpkick.eval.__main__ import evaluate
 
+    cfg = sized(cfg)
     given = check_inputs(cfg)
     results, raws = {}, {}
     for row in ROWS:
         if row.option not in given:
             continue
         results[row.option], raw = evaluate(eval_config(cfg, row, given[row.option]), given[row.option])
-        raws[row.option] = {"trials": raw["trials"]}
+        raws[row.option] = {"trials": raw["trials"], "start": raw["start"]}
         o = results[row.option]["overall"]
         print(f"[ablation] {row.option}: success {o['success_rate']:.3f}, kick accuracy {o['kick_accuracy']:.3f}, "
-              f"energy {o['energy_j_per_s']:.1f} J/s ({o['trials']} trials, {results[row.option]['wall_time_s']:.0f} s)",
-              flush=True)
+              f"reach<=10s {o['reach_10s']:.3f}, falls {o['fall_rate']:.3f}, energy {o['energy_j_per_s']:.1f} J/s "
+              f"({o['trials']} trials, {results[row.option]['wall_time_s']:.0f} s)", flush=True)
     same_trials(raws)
     head = next(iter(results.values()))
+    if cfg.task == "chase":
+        header = (f"# Chase ablation: {head['overall']['trials']} chase trials per policy (the same for every row: seed "
+                  f"{cfg.seed}, {cfg.episode_s:g} s), students from noisy perception, the teacher from the true state; "
+                  f"device {head['device']}.")
+        return results, chase_markdown(results, header)
     header = (f"# Ablations: {head['overall']['trials']} grid trials per policy (the same for every row: grid step "
               f"{cfg.grid_step:g} m, {cfg.trials} per position, seed {cfg.seed}, {cfg.episode_s:g} s), students "
               f"from noisy perception, the teacher from the true state; device {head['device']}.")
@@ -188,7 +271,7 @@ def run(cfg: AblationConfig) -> tuple[dict, str]:
 
 def main(argv: list[str] | None = None) -> int:
     quiet_warp()
-    cfg = tyro.cli(AblationConfig, args=sys.argv[1:] if argv is None else argv, description=__doc__)
+    cfg = sized(tyro.cli(AblationConfig, args=sys.argv[1:] if argv is None else argv, description=__doc__))
     try:
         results, markdown = run(cfg)
     except ValueError as e:  # a bad checkpoint, folder or option (CheckpointError, RunFolderError)

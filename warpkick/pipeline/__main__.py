@@ -149,6 +149,7 @@ def start_or_update(cmd: Run) -> State:
         print(f"[pipeline] a new pipeline in {root}: preset {preset} ({PRESETS[preset].summary})")
         return State.create(root, preset, options, run.step_names())
     state = State.load(root)
+    state.extend(run.step_names())
     if cmd.preset and cmd.preset != state.preset:
         raise PipelineError(f"{root} is a {state.preset!r} pipeline; leave --preset out to continue it, or start "
                             f"a {cmd.preset!r} one in another folder")

@@ -252,13 +252,13 @@ def run_cost_limit(state: State, step: EvalStep) -> list[str]:
 
 
 def run_ablation(state: State, step: EvalStep) -> list[str]:
-    from warpkick.eval.ablation import ROWS
+    from warpkick.eval.ablation import ROWS, row_stage
     from warpkick.eval.ablation import main as ablation_main
 
     train = {s.name: s for s in training_steps()}
     argv = []
     for row in ROWS:
-        name = next(n for n in step.needs if train[n].stage == row.stage and train[n].cost_coefficient == row.cost_coefficient)
+        name = next(n for n in step.needs if train[n].stage == row_stage(row, "kick") and train[n].cost_coefficient == row.cost_coefficient)
         argv += [f"--{row.option.replace('_', '-')}", best(state, name)]
     size = PRESETS[state.preset].final_eval
     out = state.path(step.name)
@@ -352,6 +352,7 @@ def run(root: Path, budget_minutes: float, only: tuple[str, ...] = (), clock: Ca
         say: Callable[[str], None] = print) -> str:
     """Do the next work within `budget_minutes`; returns why it stopped: 'complete', 'budget', 'signal'."""
     state = State.load(root)
+    state.extend(step_names())
     unknown = sorted(set(only) - set(state.steps))
     if unknown:
         raise PipelineError(f"unknown steps {unknown}; the pipeline's steps: {', '.join(state.steps)}")

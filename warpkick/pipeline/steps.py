@@ -18,7 +18,7 @@ import dataclasses
 from typing import Literal
 
 from warpkick import stages
-from warpkick.eval.ablation import ROWS
+from warpkick.eval.ablation import ROWS, row_stage
 
 SHIPPED = "checkpoints"
 """Where the shipped root's checkpoint lives: `checkpoints/<stage>/checkpoint.pt`."""
@@ -124,7 +124,7 @@ def eval_steps(train: tuple[TrainStep, ...]) -> tuple[EvalStep, ...]:
     for step in train:
         if not step.side_branch:
             by_stage.setdefault(step.stage, []).append(step.name)
-    rows = [step for r in ROWS for step in by_stage.get(r.stage, [])]
+    rows = [step for r in ROWS for step in by_stage.get(row_stage(r, "kick"), [])]
     final = next(s.name for s in train if s.stage == ROWS[0].stage and s.cost_coefficient is None)
     teacher = next(s.name for s in train if not s.taught and not stages.stage(s.stage).noisy_perception)
     constrained = next(s for s in train if COST_LIMIT in s.after)

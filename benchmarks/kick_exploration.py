@@ -1,7 +1,7 @@
 """The kick teacher's warm-start A/B (issue 30): the arms' training curves side by side, a plot, the
 grid evaluations of every arm at the same env steps, and `summary.json`.
 
-    python benchmarks/kick_exploration.py --out benchmarks/results/kick-exploration \\
+    python -m benchmarks.kick_exploration --out benchmarks/results/kick-exploration \\
         --arm inherited runs/pipeline-cpu/kick-teacher/leg-004/metrics.jsonl \\
         --arm explore runs/kick-exploration/explore/metrics.jsonl \\
         --eval inherited quick runs/.../leg-003-quick/metrics.json ...
@@ -17,7 +17,6 @@ window ending there.
 from __future__ import annotations
 
 import dataclasses
-import gzip
 import json
 import shlex
 import sys
@@ -25,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import tyro
+
+from benchmarks.curves import Repeated, curves_of, plot, read_metrics
 
 CURVES = {
     "goals / episode": "episode/goals",
@@ -43,38 +44,14 @@ CURVES = {
 @dataclasses.dataclass
 class Args:
     out: str
-    arm: list[tuple[str, str]]
+    arm: Repeated[list[tuple[str, str]]]
     """NAME METRICS_JSONL, once per arm (the first is the baseline)."""
-    eval: list[tuple[str, str, str]] = dataclasses.field(default_factory=list)
+    eval: Repeated[list[tuple[str, str, str]]] = dataclasses.field(default_factory=list)
     """ARM LABEL EVAL_METRICS_JSON."""
-    note: list[tuple[str, str]] = dataclasses.field(default_factory=list)
+    note: Repeated[list[tuple[str, str]]] = dataclasses.field(default_factory=list)
     """ARM TEXT: what the arm changes (its options)."""
     window: float = 0.5e6
     """Env steps per curve point."""
-
-
-def read_metrics(path: str | Path) -> list[dict]:
-    """A run's metrics.jsonl (or its gzip, as the results folder keeps them)."""
-    path = Path(path)
-    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
-    rows = [json.loads(line) for line in text.splitlines() if line.strip()]
-    if not rows:
-        raise ValueError(f"{path} holds no iterations")
-    return rows
-
-
-def windowed(rows: list[dict], key: str, window: float) -> tuple[np.ndarray, np.ndarray]:
-    """(window end [env steps], mean of `key` over the iterations in it); windows without it are left out."""
-    steps = np.array([r["env_steps"] for r in rows], dtype=float)
-    values = np.array([r.get(key, np.nan) for r in rows], dtype=float)
-    bins = np.floor((steps - 1) / window).astype(int)
-    ends, means = [], []
-    for b in np.unique(bins):
-        v = values[(bins == b) & np.isfinite(values)]
-        if v.size:
-            ends.append((b + 1) * window)
-            means.append(v.mean())
-    return np.array(ends), np.array(means)
 
 
 def training_window(rows: list[dict], env_steps: float, span: float = 2e6) -> dict:
@@ -92,28 +69,6 @@ def evaluation_row(label: str, metrics: dict) -> dict:
             "command": metrics.get("command", "")}
 
 
-def plot(arms: dict[str, list[dict]], window: float, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(3, 3, figsize=(15, 11))
-    for ax, (title, key) in zip(axes.flat, CURVES.items()):
-        for name, rows in arms.items():
-            x, y = windowed(rows, key, window)
-            ax.plot(x / 1e6, y, label=name)
-        ax.set_title(title)
-        ax.set_xlabel("env steps [M]")
-        if key in ("policy/learning_rate", "loss/value"):
-            ax.set_yscale("log")
-        ax.grid(alpha=0.3)
-    axes.flat[0].legend()
-    fig.suptitle("Kick teacher from the chase teacher: warm-start arms (C MuJoCo, 512 worlds, dt 5 ms x 4)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(Args, args=sys.argv[1:] if argv is None else argv, description=__doc__)
     out = Path(args.out)
@@ -123,12 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise SystemExit(f"--eval names arms {unknown} that no --arm gives")
     notes = dict(args.note)
-    summary = {"command": "python benchmarks/kick_exploration.py " + shlex.join(sys.argv[1:] if argv is None else argv),
+    summary = {"command": "python -m benchmarks.kick_exploration " + shlex.join(sys.argv[1:] if argv is None else argv),
                "window_env_steps": args.window, "arms": []}
-    curves = {}
     for name, rows in arms.items():
-        curves[name] = {title: [list(map(float, a)) for a in windowed(rows, key, args.window)]
-                        for title, key in CURVES.items()}
         evals = [evaluation_row(label, json.loads(Path(p).read_text())) for arm, label, p in args.eval if arm == name]
         for e in evals:
             e["training_window"] = training_window(rows, e["env_steps"])
@@ -140,8 +92,10 @@ def main(argv: list[str] | None = None) -> int:
                | {"evaluated_at_env_steps": first["env_steps"], "evaluation": first["label"]} if first else {}),
             "evaluations": evals})
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    curves = curves_of(arms, CURVES, args.window)
     (out / "curves.json").write_text(json.dumps({"window_env_steps": args.window, "arms": curves}) + "\n")
-    plot(arms, args.window, out / "curves.png")
+    plot(arms, CURVES, args.window, "Kick teacher from the chase teacher: warm-start arms (C MuJoCo, 512 worlds, "
+         "dt 5 ms x 4)", out / "curves.png")
     for arm in summary["arms"]:
         for e in arm["evaluations"]:
             print(f"{arm['name']:>10} {e['label']:>6} @ {e['env_steps'] / 1e6:.2f} M: success {e['success_rate']:.1%}, "

@@ -359,3 +359,24 @@ def test_the_chase_ablation_plays_the_chase_student_its_adaptation_and_the_teach
     starts = {o: [(b["bearing_deg"], b["trials"]) for b in r["by_start_bearing"]] for o, r in rows.items()}
     assert starts["np3o"] == starts["before"] == starts["teacher"]
     assert rows["np3o"]["config"]["noisy_perception"] and not rows["teacher"]["config"]["noisy_perception"]
+
+
+def test_the_adaptation_curves_put_each_methods_cost_beside_one_limit(tmp_path):
+    from benchmarks.chase_adaptation import main as curves_main
+
+    def write(name, limit):
+        rows = [{"iteration": i, "env_steps": 100 * i, "wall_time_s": float(i), "train/mean_step_reward": 0.1 * i,
+                 "cost/per_step": 0.2, **({"cost/limit": limit} if limit else {})} for i in range(1, 11)]
+        path = tmp_path / f"{name}.jsonl"
+        path.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+        return str(path)
+
+    out = tmp_path / "out"
+    assert curves_main(["--out", str(out), "--run", "N-P3O", write("np3o", 0.13), "--run", "PPO-1.0",
+                        write("ppo", None), "--window", "500"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["cost_limit"] == 0.13 and [r["name"] for r in summary["runs"]] == ["N-P3O", "PPO-1.0"]
+    assert summary["runs"][0]["last_window"]["reward / step"] == pytest.approx(0.8)  # iterations 6-10
+    assert (out / "curves.png").stat().st_size > 0
+    with pytest.raises(SystemExit, match="different limits"):
+        curves_main(["--out", str(out), "--run", "a", write("a", 0.13), "--run", "b", write("b", 0.2)])

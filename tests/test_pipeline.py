@@ -21,9 +21,22 @@ from warpkick.pipeline.steps import eval_steps, training_steps
 def test_the_steps_follow_the_stage_registry(monkeypatch):
     steps = {s.name: s for s in training_steps()}
     assert list(steps) == ["kick-teacher", "kick-student", "chase-student", "adapt-np3o", "adapt-ppo-1.0",
-                           "adapt-ppo-1.5"]
+                           "adapt-ppo-1.5", "chase-adapt-np3o", "chase-adapt-ppo-1.0", "chase-adapt-ppo-1.5"]
     assert steps["kick-teacher"].source == "shipped:chase" and steps["kick-student"].source == "kick-teacher"
     assert steps["chase-student"].side_branch and steps["chase-student"].source == "shipped:chase"
+    assert steps["chase-student"].shipped == "chase-student" and not steps["kick-student"].shipped
+    # the side branch's student is adapted in its teacher's task by every method, on one budget, no gate
+    side = [steps[f"chase-adapt-{m}"] for m in ("np3o", "ppo-1.0", "ppo-1.5")]
+    assert all(s.source == "chase-student" and s.task == "chase" and s.side_branch and s.gate is None for s in side)
+    assert side[0].after == ("chase-cost-limit",) and side[2].overrides == ("--np3o.cost-coefficient", "1.5")
+    evals = {e.name: e for e in eval_steps(tuple(steps.values()))}
+    assert evals["chase-cost-limit"].needs == ("chase-student",)
+    assert evals["chase-ablation"].task == "chase" and set(evals["chase-ablation"].needs) == {
+        "chase-adapt-np3o", "chase-adapt-ppo-1.0", "chase-adapt-ppo-1.5", "chase-student"}
+    assert evals["ablation"].task == "kick" and "kick-teacher" in evals["ablation"].needs
+    assert evals["chase-adapt-np3o-deploy"].kind == "deploy-chase"
+    budgets = run.PRESETS["cpu"].budgets
+    assert budgets["chase-adapt-np3o"] == budgets["chase-adapt-ppo-1.0"] == budgets["chase-adapt-ppo-1.5"]
     assert {steps[n].source for n in ("adapt-np3o", "adapt-ppo-1.0", "adapt-ppo-1.5")} == {"kick-student"}
     assert steps["adapt-ppo-1.5"].overrides == ("--np3o.cost-coefficient", "1.5")
     assert steps["kick-teacher"].gate.at_least == 0.811 and steps["adapt-ppo-1.0"].gate is None
@@ -111,6 +124,23 @@ def test_a_step_trains_a_variant_of_its_stage_and_changes_it_only_by_restarting(
     argv = run.leg_argv(again, step, run.PRESETS["tiny"], 2)
     inherited = stages.stage("kick").variant("inherited")
     assert argv[argv.index(inherited[0]):argv.index(inherited[0]) + len(inherited)] == list(inherited)
+
+
+def test_a_shipped_student_is_its_step_and_the_side_branch_adapts_it_under_its_own_limit(tmp_path):
+    state = fake_state(tmp_path)
+    steps = {s.name: s for s in training_steps()}
+    assert run.take_shipped(state, steps["chase-student"]) and not run.take_shipped(state, steps["kick-student"])
+    student = State.load(state.root).steps["chase-student"]
+    assert (student.status, student.best) == ("done", "shipped:chase-student") and not student.legs
+    assert run.best(state, "chase-student") == str(run.REPO / "checkpoints" / "chase-student" / "checkpoint.pt")
+    limit = state.path("chase-cost-limit/limit.json")
+    limit.parent.mkdir(parents=True)
+    limit.write_text(json.dumps({"limit": 0.125, "source": "measured for the test"}))
+    state.steps["chase-cost-limit"].outputs = [state.relative(limit)]
+    argv = run.leg_argv(state, steps["chase-adapt-np3o"], run.PRESETS["tiny"], 1)
+    assert argv[argv.index("--init") + 1] == run.best(state, "chase-student")
+    assert argv[argv.index("--np3o.cost-limit") + 1] == "0.125" and argv[argv.index("--stage") + 1] == "adapt"
+    assert "chase-student" not in {c.parent.name for c in pack.ship(state.root, tmp_path / "cards")}
 
 
 def summary(root: Path) -> dict:
@@ -217,5 +247,8 @@ def test_the_whole_tiny_pipeline_runs_to_the_end(tmp_path):
     assert all(s.status == "done" for s in state.steps.values())
     ablation = (root / "ablation" / "ablation.md").read_text()
     assert "N-P3O" in ablation and "PPO-1.5" in ablation
+    chase = (root / "chase-ablation" / "ablation.md").read_text()
+    assert "# Chase ablation" in chase and "DAgger student" in chase
+    assert state.steps["chase-student"].best == "shipped:chase-student"
     deploy = json.loads((root / "deploy" / "sim2sim-real" / "metrics.json").read_text())
     assert deploy["summary"]["trials"] == 15

@@ -133,7 +133,8 @@ def test_bad_warm_start_options_are_refused_with_what_is_wrong():
 
 
 def test_the_ab_summary_averages_windows_and_reports_each_arms_evaluations(tmp_path):
-    from benchmarks.kick_exploration import main as ab_main, windowed
+    from benchmarks.curves import windowed
+    from benchmarks.kick_exploration import main as ab_main
 
     rows = [{"iteration": i, "env_steps": 100 * i, "wall_time_s": float(i), "episode/goals": float(i)} for i in range(1, 11)]
     x, y = windowed(rows, "episode/goals", 500)

@@ -29,7 +29,7 @@ def files_to_pack(state: State) -> list[Path]:
             files += [state.path(leg.run) / name for name in SMALL_FILES]
         if s.legs:
             files.append(state.path(s.legs[-1].run) / CHECKPOINT)
-        if s.best:
+        if s.legs and s.best:
             files.append(state.path(s.best))
         files += [f for g in s.gates for f in sorted(state.path(g.eval_dir).glob("*")) if f.is_file()]
     for name, s in state.steps.items():
@@ -114,7 +114,7 @@ def ship(root: Path, out_root: Path, overwrite: bool = False, only: tuple[str, .
         s = state.steps[step.name]
         if only and step.name not in only:
             continue
-        if not s.best:
+        if not s.legs:
             if only:
                 raise PipelineError(f"step {step.name} has no trained checkpoint to ship yet ({s.status})")
             continue

@@ -28,6 +28,7 @@ from warpkick.pipeline.steps import (
     EvalStep,
     Preset,
     TrainStep,
+    cost_limit_step,
     eval_steps,
     training_steps,
 )
@@ -56,10 +57,30 @@ def needs(step: TrainStep | EvalStep) -> tuple[str, ...]:
     return (*(() if step.source.startswith("shipped:") else (step.source,)), *step.after)
 
 
+def shipped(name: str) -> Path:
+    return REPO / SHIPPED / name / "checkpoint.pt"
+
+
+def best_path(state: State, name: str) -> Path:
+    """A step's best checkpoint: in the state folder, or `shipped:<folder>` for a step the project ships."""
+    best = state.steps[name].best
+    return shipped(best.split(":", 1)[1]) if best.startswith("shipped:") else state.path(best)
+
+
 def source_checkpoint(state: State, step: TrainStep) -> Path:
     if step.source.startswith("shipped:"):
-        return REPO / SHIPPED / step.source.split(":", 1)[1] / "checkpoint.pt"
-    return state.path(state.steps[step.source].best)
+        return shipped(step.source.split(":", 1)[1])
+    return best_path(state, step.source)
+
+
+def take_shipped(state: State, step: TrainStep) -> bool:
+    """A step that the project ships (`TrainStep.shipped`) and that has not trained here is done with it."""
+    s = state.steps[step.name]
+    if not step.shipped or s.legs or not shipped(step.shipped).is_file():
+        return False
+    s.status, s.outcome, s.best = "done", f"shipped ({SHIPPED}/{step.shipped}/, not trained here)", f"shipped:{step.shipped}"
+    state.save()
+    return True
 
 
 def needs_closure(names: tuple[str, ...] | list[str]) -> set[str]:
@@ -120,8 +141,8 @@ def leg_argv(state: State, step: TrainStep, preset: Preset, number: int) -> list
         return ["--stage", step.stage, "--resume", str(state.path(legs[-1].run) / "checkpoint.pt"), *where]
     flag = "--teacher" if step.taught else "--init"
     limit = []
-    if COST_LIMIT in step.after:  # the constraint from the limit measured at this student's std
-        record = json.loads(state.path(state.steps[COST_LIMIT].outputs[0]).read_text())
+    if any(name.endswith(COST_LIMIT) for name in step.after):  # the constraint from h at this student's std
+        record = json.loads(state.path(state.steps[cost_limit_step(step)].outputs[0]).read_text())
         limit = ["--np3o.cost-limit", repr(record["limit"]), "--np3o.cost-limit-source", record["source"]]
     variant = stages.stage(step.stage).variant(variant_of(state, step))
     return [*preset.learn, *variant, "--stage", step.stage, flag, str(source_checkpoint(state, step)), *step.overrides,
@@ -233,7 +254,7 @@ def check_gate(state: State, step: TrainStep, clock: Callable[[], float]) -> Non
 
 
 def best(state: State, name: str) -> str:
-    return str(state.path(state.steps[name].best))
+    return str(best_path(state, name))
 
 
 def run_cost_limit(state: State, step: EvalStep) -> list[str]:
@@ -256,13 +277,19 @@ def run_ablation(state: State, step: EvalStep) -> list[str]:
     from warpkick.eval.ablation import main as ablation_main
 
     train = {s.name: s for s in training_steps()}
-    argv = []
+    argv = ["--task", step.task]
     for row in ROWS:
-        name = next(n for n in step.needs if train[n].stage == row_stage(row, "kick") and train[n].cost_coefficient == row.cost_coefficient)
-        argv += [f"--{row.option.replace('_', '-')}", best(state, name)]
-    size = PRESETS[state.preset].final_eval
+        stage = row_stage(row, step.task)
+        name = next((n for n in step.needs if train[n].stage == stage and train[n].cost_coefficient == row.cost_coefficient),
+                    None)
+        if name is None and row.stage is not None:
+            raise PipelineError(f"the {step.name} step names no {row.option} policy among {step.needs}")
+        argv += [f"--{row.option.replace('_', '-')}", best(state, name) if name else str(shipped(stage))]
+    preset = PRESETS[state.preset]
+    size = preset.chase_eval if step.task == "chase" else preset.final_eval
     out = state.path(step.name)
-    argv += ["--trials", str(size.trials), "--grid-step", f"{size.grid_step:g}", "--episode-s", f"{size.episode_s:g}",
+    grid = ["--grid-step", f"{size.grid_step:g}"] if step.task != "chase" else []
+    argv += ["--trials", str(size.trials), *grid, "--episode-s", f"{size.episode_s:g}",
              "--device", state.options.get("device", "auto"), "--out", str(out), "--overwrite"]
     if ablation_main(argv) != 0:
         raise PipelineError(f"the ablation failed: python -m warpkick.eval.ablation {' '.join(argv)}")
@@ -374,6 +401,8 @@ def run(root: Path, budget_minutes: float, only: tuple[str, ...] = (), clock: Ca
                 if step.name in train and run_gate_first(state, train[step.name]):
                     say(f"[pipeline] {step.name}: the gate of leg {len(state.steps[step.name].legs)}")
                     check_gate(state, train[step.name], clock)
+                elif step.name in train and take_shipped(state, train[step.name]):
+                    say(f"[pipeline] {step.name}: {state.steps[step.name].outcome}")
                 elif step.name in train:
                     say(f"[pipeline] {step.name}: leg {len(state.steps[step.name].legs) + 1}, {minutes_left:.1f} min left")
                     if train_leg(state, train[step.name], minutes_left, clock) == "signal":

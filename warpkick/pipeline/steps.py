@@ -6,10 +6,15 @@ start or teacher is the shipped root (`checkpoints/<stage>/`); every other stage
 of the stage it reads, its `init_from` or, for a taught stage, each of its teachers (the kick teacher's
 student is the main line, the shipped root's a side branch); a stage with ablation methods
 (`eval.ablation.ROWS`: N-P3O, PPO-1.0, PPO-1.5 for adapt) trains one step per method, and a constrained
-stage (algorithm np3o) waits for its cost limit, measured at the std of the student it adapts. A step
-trains in legs until its gate holds or its budget of env steps is spent. After them: the ablation tables (the
-9 x 9 grid, every policy on the same trials), the real-world protocol, and the final student through
-the deploy runtime; the side branch's student gets its chase evaluation and the deploy runtime too.
+stage (algorithm np3o) waits for its cost limit, measured at the std of the student it adapts. A stage
+that refines a student (`practises`) also refines the side branch's students, each in its teacher's task
+(`chase-adapt-np3o`, ...: no gate, the same budget for every method). A step trains in legs until its
+gate holds or its budget of env steps is spent; a side branch's student that the project ships
+(`checkpoints/chase-student/`) is taken as its step's result instead of being trained again. After them:
+the ablation tables (the 9 x 9 grid, every policy on the same trials), the real-world protocol, and the
+final student through the deploy runtime; on the side branch, the student's chase evaluation and deploy
+run, its cost limit, its ablation (the chase protocol's trials) and its N-P3O student through the deploy
+runtime.
 """
 
 from __future__ import annotations
@@ -49,6 +54,11 @@ class TrainStep:
     side_branch: bool = False
     after: tuple[str, ...] = ()
     """Other steps it needs done first: the cost limit an N-P3O stage's constraint is set from."""
+    task: str = ""
+    """The teacher's stage whose task a student or its adaptation practises ('': a teacher's own)."""
+    shipped: str = ""
+    """A shipped checkpoint (`checkpoints/<shipped>/checkpoint.pt`) that, where present, is this step's
+    result: the pipeline takes it instead of training (a side branch's trained student)."""
 
     @property
     def taught(self) -> bool:
@@ -62,7 +72,13 @@ class TrainStep:
 
 COST_LIMIT = "cost-limit"
 """The step that measures h for the constrained stage's students (`python -m warpkick.eval.cost_limit`):
-the chase gait in the adapt env, sampled at the std of the student to adapt, which the stage checks."""
+the chase gait in the adapt env, sampled at the std of the student to adapt, which the stage checks;
+a side branch's is `<task>-cost-limit`."""
+
+
+def cost_limit_step(step: TrainStep) -> str:
+    """The cost-limit step whose h constrains `step`."""
+    return next(name for name in step.after if name.endswith(COST_LIMIT))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +88,8 @@ class EvalStep:
     needs: tuple[str, ...]
     """The training steps whose best checkpoints it evaluates (the first is the policy of a deploy step)."""
     side_branch: bool = False
+    task: str = "kick"
+    """An ablation's task (`eval.ablation --task`)."""
 
 
 GATES = {
@@ -92,6 +110,7 @@ def training_steps() -> tuple[TrainStep, ...]:
     """Every training step, in the order its inputs allow (see the module docstring)."""
     root = next(name for name, s in stages.STAGES.items() if s.init_from is None and not s.teachers)
     step_of = {root: f"shipped:{root}"}  # stage -> the main line's step that trains it
+    side_of: dict[str, list[TrainStep]] = {}  # stage -> its side branch's steps (students of other teachers)
     steps: list[TrainStep] = []
     for name, stage in stages.STAGES.items():
         if name == root:
@@ -100,26 +119,36 @@ def training_steps() -> tuple[TrainStep, ...]:
             for teacher in reversed(stage.teachers):  # the last teacher (trained here) is the main line
                 main = teacher != root or len(stage.teachers) == 1
                 step = TrainStep(f"{teacher}-student", name, step_of[teacher], gate=GATES.get(f"{name}@{teacher}"),
-                                 side_branch=not main)
+                                 side_branch=not main, task=teacher, shipped="" if main else f"{teacher}-student")
                 steps.append(step)
                 if main:
                     step_of[name] = step.name
+                else:
+                    side_of.setdefault(name, []).append(step)
             continue
         methods = [r.cost_coefficient for r in ROWS if r.stage == name] or [None]
-        after = (COST_LIMIT,) if stage.algorithm == "np3o" else ()
+        constrained = stage.algorithm == "np3o"
         for coefficient in methods:
             method = _method_name(coefficient) if len(methods) > 1 else ""
             step = TrainStep(f"{name}-{method}" if method else f"{name}-teacher", name, step_of[stage.init_from],
-                             coefficient, GATES.get(f"{name}@{method}" if method else name), after=after)
+                             coefficient, GATES.get(f"{name}@{method}" if method else name),
+                             after=(COST_LIMIT,) if constrained else ())
             steps.append(step)
             if coefficient is None:
                 step_of[name] = step.name
+        for student in side_of.get(stage.init_from, []) if stage.practises else []:
+            for coefficient in methods:
+                method = _method_name(coefficient) if len(methods) > 1 else "teacher"
+                steps.append(TrainStep(f"{student.task}-{name}-{method}", name, student.name, coefficient,
+                                       side_branch=True, task=student.task,
+                                       after=(f"{student.task}-{COST_LIMIT}",) if constrained else ()))
     return tuple(steps)
 
 
 def eval_steps(train: tuple[TrainStep, ...]) -> tuple[EvalStep, ...]:
     """The evaluations after training: the ablation tables and the real-world protocol of the main line,
-    the final student through the deploy runtime, the side branch's chase evaluation and deploy."""
+    the final student through the deploy runtime; the side branch's student's chase evaluation and deploy
+    run, then its adaptations' cost limit, ablation and N-P3O student through the deploy runtime."""
     by_stage = {}
     for step in train:
         if not step.side_branch:
@@ -133,9 +162,18 @@ def eval_steps(train: tuple[TrainStep, ...]) -> tuple[EvalStep, ...]:
            EvalStep("real-world", "real", (final, teacher)),
            EvalStep("deploy", "deploy-real", (final,))]
     for step in train:
-        if step.side_branch:
-            out += [EvalStep(f"{step.name}-eval", "chase", (step.name,), side_branch=True),
-                    EvalStep(f"{step.name}-deploy", "deploy-chase", (step.name,), side_branch=True)]
+        if step.side_branch and step.taught:
+            out += [EvalStep(f"{step.name}-eval", "chase", (step.name,), side_branch=True, task=step.task),
+                    EvalStep(f"{step.name}-deploy", "deploy-chase", (step.name,), side_branch=True, task=step.task)]
+    adapted = [s for s in train if s.side_branch and not s.taught]
+    for task in dict.fromkeys(s.task for s in adapted):
+        methods = [s for s in adapted if s.task == task]
+        student = methods[0].source
+        out.append(EvalStep(f"{task}-{COST_LIMIT}", "cost-limit", (student,), side_branch=True, task=task))
+        out.append(EvalStep(f"{task}-ablation", "ablation", (*(s.name for s in methods), student), side_branch=True,
+                            task=task))
+        final = next(s.name for s in methods if s.cost_coefficient is None)
+        out.append(EvalStep(f"{final}-deploy", "deploy-chase", (final,), side_branch=True, task=task))
     return tuple(out)
 
 
@@ -182,13 +220,15 @@ TEACHER_CONTROL = ("--sim.dt", "0.005", "--sim.substeps", "4", "--control.delay-
 
 PRESETS = {
     "gpu": Preset("gpu", "one GPU: 4096 worlds, the paper's 9 x 9 x 50 grid for the tables", TEACHER_CONTROL,
-                  {"kick-teacher": 300e6, "kick-student": 150e6, "chase-student": 60e6}, 150e6,
+                  {"kick-teacher": 300e6, "kick-student": 150e6, "chase-student": 60e6,
+                   **{f"chase-adapt-{m}": 50e6 for m in ("np3o", "ppo-1.0", "ppo-1.5")}}, 150e6,
                   gate_eval=EvalSize(1.0, 10, 20.0), final_eval=EvalSize(1.0, 50, 20.0),
                   chase_eval=EvalSize(1.0, 1024, 10.0), cost_limit=LimitSize(1024, 20.0, (0, 1, 2)),
                   deploy_trials=200, reserve_minutes=0.7),
     "cpu": Preset("cpu", "a CPU (C MuJoCo): 512 worlds; smaller evaluations, for hours in the background",
-                  ("--nworld", "512", *TEACHER_CONTROL), {"kick-teacher": 300e6, "kick-student": 60e6,
-                                                          "chase-student": 30e6}, 60e6,
+                  ("--nworld", "512", *TEACHER_CONTROL),
+                  {"kick-teacher": 300e6, "kick-student": 60e6, "chase-student": 30e6,
+                   **{f"chase-adapt-{m}": 3e6 for m in ("np3o", "ppo-1.0", "ppo-1.5")}}, 60e6,
                   gate_eval=EvalSize(2.0, 2, 20.0), final_eval=EvalSize(1.0, 5, 20.0),
                   chase_eval=EvalSize(1.0, 1024, 10.0), cost_limit=LimitSize(64, 20.0, (0, 1, 2)),
                   deploy_trials=100, reserve_minutes=2.0),

@@ -1,0 +1,79 @@
+"""Training curves of runs side by side: a run's logged iterations (`warpkick.learn`'s metrics.jsonl),
+their means over windows of env steps, and one figure of panels, run beside run."""
+
+from __future__ import annotations
+
+import gzip
+import json
+from pathlib import Path
+from typing import Annotated, TypeVar
+
+import numpy as np
+import tyro
+
+T = TypeVar("T")
+Repeated = Annotated[T, tyro.conf.UseAppendAction]
+"""A CLI option given once per item (`--run A a.jsonl --run B b.jsonl`), not the last one kept."""
+LOG_SCALE = ("policy/learning_rate", "loss/value")
+
+
+def read_metrics(path: str | Path) -> list[dict]:
+    """A run's metrics.jsonl (or its gzip, as the results folders keep them)."""
+    path = Path(path)
+    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
+    rows = [json.loads(line) for line in text.splitlines() if line.strip()]
+    if not rows:
+        raise ValueError(f"{path} holds no iterations")
+    return rows
+
+
+def windowed(rows: list[dict], key: str, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """(window end [env steps], mean of `key` over the iterations in it); windows without it are left out."""
+    steps = np.array([r["env_steps"] for r in rows], dtype=float)
+    values = np.array([r.get(key, np.nan) for r in rows], dtype=float)
+    bins = np.floor((steps - 1) / window).astype(int)
+    ends, means = [], []
+    for b in np.unique(bins):
+        v = values[(bins == b) & np.isfinite(values)]
+        if v.size:
+            ends.append((b + 1) * window)
+            means.append(v.mean())
+    return np.array(ends), np.array(means)
+
+
+def curves_of(runs: dict[str, list[dict]], panels: dict[str, str], window: float) -> dict:
+    """Run -> panel title -> [window ends, means] (JSON-ready)."""
+    return {name: {title: [list(map(float, a)) for a in windowed(rows, key, window)] for title, key in panels.items()}
+            for name, rows in runs.items()}
+
+
+def plot(runs: dict[str, list[dict]], panels: dict[str, str], window: float, title: str, path: Path,
+         columns: int = 3, lines: dict[str, tuple[float, str]] | None = None) -> None:
+    """One panel per logged metric (title -> key), every run in each; `lines`: panel -> (value, label) of a
+    dashed reference line (a limit)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows_of_panels = -(-len(panels) // columns)
+    fig, axes = plt.subplots(rows_of_panels, columns, figsize=(5 * columns, 3.7 * rows_of_panels), squeeze=False)
+    for ax, (panel, key) in zip(axes.flat, panels.items()):
+        for name, rows in runs.items():
+            x, y = windowed(rows, key, window)
+            ax.plot(x / 1e6, y, label=name)
+        if panel in (lines or {}):
+            value, label = lines[panel]
+            ax.axhline(value, color="k", linestyle="--", linewidth=1, label=label)
+            ax.legend(fontsize=8)
+        ax.set_title(panel)
+        ax.set_xlabel("env steps [M]")
+        if key in LOG_SCALE:
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    axes.flat[0].legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)

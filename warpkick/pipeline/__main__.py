@@ -148,8 +148,7 @@ def start_or_update(cmd: Run) -> State:
         options = {"gates": cmd.gate, "budgets": cmd.budget, "variants": cmd.variant, "device": cmd.device}
         print(f"[pipeline] a new pipeline in {root}: preset {preset} ({PRESETS[preset].summary})")
         return State.create(root, preset, options, run.step_names())
-    state = State.load(root)
-    state.extend(run.step_names())
+    state = run.load(root)
     if cmd.preset and cmd.preset != state.preset:
         raise PipelineError(f"{root} is a {state.preset!r} pipeline; leave --preset out to continue it, or start "
                             f"a {cmd.preset!r} one in another folder")
@@ -179,7 +178,7 @@ def job(cmd: Job) -> int:
                                 only=cmd.only, device=cmd.device))
     why = run.run(state.root, cmd.budget_minutes, cmd.only)
     parts = pack.pack(root, out / "state.tgz", cmd.part_mb)
-    table = pack.status_table(State.load(root))
+    table = pack.status_table(run.load(root))
     (out / "status.md").write_text(table)
     print(table + f"packed into {len(parts)} parts in {out}")
     return 130 if why == "signal" else 0
@@ -195,10 +194,10 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(cmd, Run):
             state = start_or_update(cmd)
             why = run.run(state.root, cmd.budget_minutes, cmd.only)
-            print(pack.status_table(State.load(state.root)))
+            print(pack.status_table(run.load(state.root)))
             return 130 if why == "signal" else 0
         if isinstance(cmd, Status):
-            print(pack.status_table(State.load(Path(cmd.state))))
+            print(pack.status_table(run.load(Path(cmd.state))))
         elif isinstance(cmd, Pack):
             parts = pack.pack(Path(cmd.state), Path(cmd.out), cmd.part_mb)
             print(f"packed {cmd.state} into {len(parts)} parts: {', '.join(map(str, parts))}")

@@ -13,7 +13,7 @@ import io
 import tarfile
 from pathlib import Path
 
-from warpkick.pipeline.run import plan
+from warpkick.pipeline.run import load, plan
 from warpkick.pipeline.state import FILE, PipelineError, State
 
 CHECKPOINT = "checkpoint.pt"
@@ -39,7 +39,7 @@ def files_to_pack(state: State) -> list[Path]:
 
 
 def pack(root: Path, out: Path, part_mb: float) -> list[Path]:
-    state = State.load(root)
+    state = load(root)
     buffer = io.BytesIO()
     with tarfile.open(fileobj=buffer, mode="w:gz") as tar:
         for f in files_to_pack(state):
@@ -73,7 +73,7 @@ def unpack(parts: list[Path], root: Path, overwrite: bool = False) -> State:
             tar.extractall(root, filter="data")
     except (tarfile.TarError, EOFError) as e:
         raise PipelineError(f"the parts do not make a pipeline pack ({e}): give every part of one pack") from None
-    return State.load(root)
+    return load(root)
 
 
 def status_table(state: State) -> str:
@@ -103,7 +103,7 @@ def ship(root: Path, out_root: Path, overwrite: bool = False, only: tuple[str, .
     in `only`, never over an existing card unless `overwrite`."""
     from warpkick.learn.card import write_card
 
-    state = State.load(root)
+    state = load(root)
     train, _ = plan()
     unknown = sorted(set(only) - {step.name for step in train})
     if unknown:

@@ -51,6 +51,13 @@ def step_names() -> list[str]:
     return [s.name for s in train] + [s.name for s in evals]
 
 
+def load(root: Path) -> State:
+    """A pipeline's state, with a place for every step the code declares (those added since it started wait)."""
+    state = State.load(root)
+    state.extend(step_names())
+    return state
+
+
 def needs(step: TrainStep | EvalStep) -> tuple[str, ...]:
     if isinstance(step, EvalStep):
         return step.needs
@@ -378,8 +385,7 @@ def stop_on_signals():
 def run(root: Path, budget_minutes: float, only: tuple[str, ...] = (), clock: Callable[[], float] = time.time,
         say: Callable[[str], None] = print) -> str:
     """Do the next work within `budget_minutes`; returns why it stopped: 'complete', 'budget', 'signal'."""
-    state = State.load(root)
-    state.extend(step_names())
+    state = load(root)
     unknown = sorted(set(only) - set(state.steps))
     if unknown:
         raise PipelineError(f"unknown steps {unknown}; the pipeline's steps: {', '.join(state.steps)}")

@@ -117,10 +117,7 @@ class State:
     def extend(self, step_names: list[str]) -> None:
         """Give the steps that code added since this state was started (a new branch of the pipeline) their
         place, waiting; what the state holds stays as it is."""
-        missing = [name for name in step_names if name not in self.steps]
-        if missing:
-            self.steps.update({name: StepState() for name in missing})
-            self.save()
+        self.steps.update({name: StepState() for name in step_names if name not in self.steps})
 
     def save(self) -> None:
         """Atomically: a killed write leaves the previous state."""

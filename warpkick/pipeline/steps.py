@@ -231,7 +231,7 @@ PRESETS = {
                    **{f"chase-adapt-{m}": 3e6 for m in ("np3o", "ppo-1.0", "ppo-1.5")}}, 60e6,
                   gate_eval=EvalSize(2.0, 2, 20.0), final_eval=EvalSize(1.0, 5, 20.0),
                   chase_eval=EvalSize(1.0, 1024, 10.0), cost_limit=LimitSize(64, 20.0, (0, 1, 2)),
-                  deploy_trials=100, reserve_minutes=2.0),
+                  deploy_trials=200, reserve_minutes=2.0),
     "tiny": Preset("tiny", "the whole pipeline in minutes on a CPU: smoke-sized legs of one iteration, tiny "
                    "evaluations (a test of the machinery, not of learning)",
                    ("--smoke", "--nworld", "4", "--runner.steps-per-env", "8", "--ppo.num-mini-batches", "2",

@@ -228,7 +228,7 @@ PRESETS = {
     "cpu": Preset("cpu", "a CPU (C MuJoCo): 512 worlds; smaller evaluations, for hours in the background",
                   ("--nworld", "512", *TEACHER_CONTROL),
                   {"kick-teacher": 300e6, "kick-student": 60e6, "chase-student": 30e6,
-                   **{f"chase-adapt-{m}": 3e6 for m in ("np3o", "ppo-1.0", "ppo-1.5")}}, 60e6,
+                   **{f"chase-adapt-{m}": 4e6 for m in ("np3o", "ppo-1.0", "ppo-1.5")}}, 60e6,
                   gate_eval=EvalSize(2.0, 2, 20.0), final_eval=EvalSize(1.0, 5, 20.0),
                   chase_eval=EvalSize(1.0, 1024, 10.0), cost_limit=LimitSize(64, 20.0, (0, 1, 2)),
                   deploy_trials=200, reserve_minutes=2.0),

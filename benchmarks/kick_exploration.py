@@ -50,6 +50,8 @@ class Args:
     """ARM LABEL EVAL_METRICS_JSON."""
     note: Repeated[list[tuple[str, str]]] = dataclasses.field(default_factory=list)
     """ARM TEXT: what the arm changes (its options)."""
+    recorded: Repeated[list[str]] = dataclasses.field(default_factory=list)
+    """JSON files of arms known from a record alone (their runs not kept): listed as they are."""
     window: float = 0.5e6
     """Env steps per curve point."""
 
@@ -91,13 +93,14 @@ def main(argv: list[str] | None = None) -> int:
             **({k: first[k] for k in ("success_rate", "kick_rate", "kick_accuracy", "fall_rate", "reach_10s")}
                | {"evaluated_at_env_steps": first["env_steps"], "evaluation": first["label"]} if first else {}),
             "evaluations": evals})
+    summary["arms"] += [json.loads(Path(p).read_text()) for p in args.recorded]
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     curves = curves_of(arms, CURVES, args.window)
     (out / "curves.json").write_text(json.dumps({"window_env_steps": args.window, "arms": curves}) + "\n")
     plot(arms, CURVES, args.window, "Kick teacher from the chase teacher: warm-start arms (C MuJoCo, 512 worlds, "
          "dt 5 ms x 4)", out / "curves.png")
     for arm in summary["arms"]:
-        for e in arm["evaluations"]:
+        for e in arm.get("evaluations", []):
             print(f"{arm['name']:>10} {e['label']:>6} @ {e['env_steps'] / 1e6:.2f} M: success {e['success_rate']:.1%}, "
                   f"kicks {e['kick_rate']:.0%}, accuracy {e['kick_accuracy']:.2f}, falls {e['fall_rate']:.1%}, "
                   f"reach {e['reach_10s']:.1%} ({e['trials']} trials)")

@@ -214,12 +214,37 @@ def plan(cfg: StageConfig, run_dir: str | Path | None = None) -> Plan:
 
 def pick_torch_threads(requested: int, load: float, cores: int) -> int:
     """The update's torch threads: `requested` where given (> 0), else all `cores` unless the load of
-    other jobs (the 1-minute load average as the run starts) already fills half of them, then one."""
+    other jobs as the run starts (`load_of_others`) already fills half of them, then one."""
     if requested < 0:
         raise ValueError(f"runner.torch_threads must be >= 0 (0: from the load), got {requested}")
     if requested:
         return requested
     return 1 if load >= 0.5 * cores else cores
+
+
+BUSY_FIELDS = (0, 1, 2, 5, 6, 7)
+"""/proc/stat's cpu fields of busy time: user, nice, system, irq, softirq, steal (not idle, iowait)."""
+
+
+def busy_jiffies(proc_stat: str) -> int:
+    fields = proc_stat.splitlines()[0].split()
+    if fields[0] != "cpu":
+        raise ValueError("the first line of /proc/stat is not the cpu total")
+    return sum(int(fields[1 + i]) for i in BUSY_FIELDS)
+
+
+def load_of_others(seconds: float = 1.0, read: Callable[[], str] | None = None,
+                   sleep: Callable[[float], None] = time.sleep) -> float:
+    """Cores that other work keeps busy now: the machine's busy time over `seconds` while this process
+    waits (Linux's /proc/stat); elsewhere the 1-minute load average, which also counts what this process
+    itself did just before (a pipeline's evaluation before a leg)."""
+    read = read or (lambda: Path("/proc/stat").read_text())
+    try:
+        before = busy_jiffies(read())
+        sleep(seconds)
+        return (busy_jiffies(read()) - before) / os.sysconf("SC_CLK_TCK") / seconds
+    except (OSError, ValueError):
+        return os.getloadavg()[0]
 
 
 class Runner:
@@ -241,7 +266,7 @@ class Runner:
         torch.manual_seed(seed)
         self.torch_threads = torch.get_num_threads()
         if checked_device(cfg.sim.device) == "cpu":
-            cores, load = len(os.sched_getaffinity(0)), os.getloadavg()[0]
+            cores, load = len(os.sched_getaffinity(0)), load_of_others()
             self.torch_threads = pick_torch_threads(r.torch_threads, load, cores)
             torch.set_num_threads(self.torch_threads)
             why = "given" if r.torch_threads else f"load {load:.1f} on {cores} cores as it starts"

@@ -525,9 +525,11 @@ class NP3O:
         if option is None:
             return (f"[{cfg.stage}] np3o.cost_coefficient {cfg.np3o.cost_coefficient:g} is none of the paper's "
                     "ablations (N-P3O, PPO-1.0, PPO-1.5): evaluate it with python -m warpkick.eval --noisy-perception")
-        return (f"[{cfg.stage}] next: the paper's ablation tables, python -m warpkick.eval.ablation {option} "
+        task = cfg.dagger.teacher_stage or "kick"
+        tables = "the paper's ablation tables" if task == "kick" else f"the {task} ablation"
+        return (f"[{cfg.stage}] next: {tables}, python -m warpkick.eval.ablation --task {task} {option} "
                 f"{checkpoint} --before {cfg.runner.init or '<the distilled student>'} (with the other methods' runs "
-                "and --teacher <the kick teacher>)")
+                f"and --teacher <the {task} teacher>)")
 
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "cost_critic": self.cost_critic.state_dict(),

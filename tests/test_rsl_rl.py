@@ -10,6 +10,7 @@ import torch
 pytest.importorskip("rsl_rl", reason="rsl-rl-lib is the optional extra .[rsl_rl] (in .[dev])")
 
 from warpkick.learn.checkpoint import load_checkpoint  # noqa: E402
+from warpkick.sim.t1 import JOINT_GROUPS, JOINT_NAMES  # noqa: E402
 from warpkick.learn.policy import action_std, load_policy  # noqa: E402
 from warpkick.learn.rsl_rl.__main__ import main as rsl_main  # noqa: E402
 from warpkick.learn.rsl_rl.settings import train_cfg  # noqa: E402
@@ -90,4 +91,35 @@ def test_rsl_rls_runner_trains_a_stage_and_warpkick_reads_its_checkpoint_as_the_
     assert eval_main(["--checkpoint", str(run / "checkpoint.pt"), "--protocol", "chase", "--trials", "2", "--episode-s",
                       "0.2", "--device", "cpu", "--out", str(tmp_path / "eval")]) == 0
     assert rsl_main(args) == 2 and "exists; give another --runner.run-name" in capsys.readouterr().err
-    assert rsl_main([*args[:-1], "s", "--init", "checkpoints/chase/checkpoint.pt"]) == 2
+    assert rsl_main([*args[:-1], "s", "--resume", str(run / "checkpoint.pt")]) == 2
+    assert "leave out --resume" in capsys.readouterr().err
+
+
+CHASE = "checkpoints/chase/checkpoint.pt"
+
+
+def test_an_rsl_rl_run_warm_starts_from_a_warpkick_teacher_as_the_stage_does(tmp_path, capsys):
+    from rsl_rl.runners import OnPolicyRunner
+    from tensordict import TensorDict
+
+    from warpkick.learn.__main__ import parse_config
+    from warpkick.learn.rsl_rl.convert import warm_start
+
+    kick = ["--stage", "kick", "--init", CHASE, "--device", "cpu", "--smoke", "--nworld", "4", "--runner.steps-per-env",
+            "3", "--ppo.critic-learning-rate", "0", "--runner.log-dir", str(tmp_path)]
+    assert rsl_main([*kick, "--runner.run-name", "a"]) == 2  # the kick stage's critic warm-up: not rsl_rl's
+    assert "no critic warm-up" in capsys.readouterr().err
+    cfg = parse_config([*kick, "--warm-start.critic-warmup-iterations", "0", "--warm-start.std-scale.legs", "2"])
+    runner = OnPolicyRunner(StrikerVecEnv(cfg), train_cfg(cfg), log_dir=None, device="cpu")
+    rate = warm_start(runner.alg, CHASE, cfg)
+    teacher, saved = load_policy(CHASE, stages=("chase",), purpose="the test"), load_checkpoint(CHASE)
+    assert rate == pytest.approx(saved["learning_rate"]) and runner.alg.optimizer.param_groups[0]["lr"] == rate
+    obs = TensorDict({"teacher": 3.0 * torch.randn(16, 101)}, batch_size=[16])
+    runner.alg.actor.eval()
+    with torch.no_grad():  # the same mean actions, through rsl_rl's own normalizer
+        torch.testing.assert_close(runner.alg.actor(obs), teacher.module(obs["teacher"]), atol=1e-5, rtol=1e-5)
+    std = runner.alg.actor.state_dict()["distribution.log_std_param"].exp()
+    legs = [i for i, name in enumerate(JOINT_NAMES) if name in JOINT_GROUPS["legs"]]
+    torch.testing.assert_close(std[legs], 2 * action_std(saved)[legs])  # the stage's std scale, legs only
+    others = [i for i in range(len(JOINT_NAMES)) if i not in legs]
+    torch.testing.assert_close(std[others], action_std(saved)[others])

@@ -7,8 +7,11 @@ The options are warpkick's (`python -m warpkick.learn --help`): the stage's env,
 (mapped onto rsl_rl's by `settings.train_cfg`) and the runner's iterations, rollout length, save
 interval and run folder. rsl_rl writes its `model_<it>.pt` files and TensorBoard events into
 `runner.log_dir/<run name>` (never an existing folder); `checkpoint.pt` beside them is the last one
-converted (`convert.to_warpkick`), which `python -m warpkick.eval --checkpoint` reads. A stage of another
-algorithm than PPO, a resume or a warm start (`--init`) are refused: rsl_rl's runner starts fresh.
+converted (`convert.to_warpkick`), which `python -m warpkick.eval --checkpoint` reads. `--init CKPT`
+starts from a warpkick checkpoint as the stage's warm start does (`convert.warm_start`: the weights, the
+std as `warm_start.std_scale` / `std_min` set it, the checkpoint's rate), except a critic warm-up, which
+rsl_rl's runner has not (refused: give `--warm-start.critic-warmup-iterations 0`). A stage of another
+algorithm than PPO and a resume are refused.
 """
 
 from __future__ import annotations
@@ -26,16 +29,18 @@ def main(argv: list[str] | None = None) -> int:
     from rsl_rl.runners import OnPolicyRunner
 
     from warpkick.learn.__main__ import parse_config
-    from warpkick.learn.rsl_rl.convert import to_warpkick
+    from warpkick.learn.rsl_rl.convert import to_warpkick, warm_start
     from warpkick.learn.rsl_rl.settings import train_cfg
     from warpkick.learn.rsl_rl.vec_env import StrikerVecEnv
 
     try:
         cfg = parse_config(argv)
         r = cfg.runner
-        if r.resume or r.init:
-            raise ValueError("rsl_rl's runner starts fresh here: leave out --resume and --init (warm starts train "
-                             "with `python -m warpkick.learn`)")
+        if r.resume:
+            raise ValueError("rsl_rl's runner starts fresh or from --init here: leave out --resume")
+        if r.init and cfg.warm_start.critic_warmup_iterations:
+            raise ValueError("rsl_rl's runner has no critic warm-up: give --warm-start.critic-warmup-iterations 0 "
+                             "(and --ppo.critic-learning-rate 0), the kick stage's `inherited` warm start")
         settings = train_cfg(cfg)
         run_dir = Path(r.log_dir) / (r.run_name or f"{cfg.stage}-rsl_rl-{time.strftime('%Y%m%d-%H%M%S')}")
         if run_dir.exists():
@@ -45,6 +50,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     env = StrikerVecEnv(cfg)
     runner = OnPolicyRunner(env, settings, log_dir=str(run_dir), device=str(env.device))
+    if r.init:
+        rate = warm_start(runner.alg, r.init, cfg)
+        print(f"[rsl_rl] warm start from {r.init}: its weights and normalizer, learning rate {rate:.3g}")
     start = time.time()
     runner.learn(num_learning_iterations=r.iterations)
     last = run_dir / f"model_{runner.current_learning_iteration}.pt"

@@ -1,4 +1,4 @@
-"""An rsl_rl checkpoint as a warpkick one.
+"""An rsl_rl checkpoint as a warpkick one, and a warpkick teacher as the weights an rsl_rl run starts from.
 
 What it converts: the actor MLP and its log-std (the policy `warpkick.eval`, `play` and export read),
 the actor's observation normalizer (warpkick's teacher normalizes actor and critic with one: the
@@ -6,6 +6,11 @@ actor's statistics are taken, the variance remapped so that warpkick's `(x - mea
 equals rsl_rl's `(x - mean) / (sqrt(var) + eps)` exactly) and the critic MLP (fed the actor's
 normalization here, so its values are approximate until a resumed run refits it). The optimizer state
 is a fresh one: a run that resumes the converted checkpoint restarts Adam's moments.
+
+`warm_start` goes the other way for a run of rsl_rl's runner that starts from a warpkick checkpoint
+(`--init`, the kick stage from the chase teacher): actor, critic, the std after the stage's
+`warm_start.std_scale` / `std_min`, the shared normalizer as each network's (the exact inverse of the
+remapping above) and the rate the checkpoint's KL rule reached (or `warm_start.learning_rate`).
 """
 
 from __future__ import annotations
@@ -18,7 +23,8 @@ from warpkick import stages
 from warpkick.config import StageConfig
 from warpkick.kernels.rewards import TERM_NAMES
 from warpkick.learn import algorithms
-from warpkick.learn.checkpoint import CheckpointError, current_commit, save_checkpoint
+from warpkick.learn.algorithms.ppo import warm_start_log_std
+from warpkick.learn.checkpoint import CheckpointError, current_commit, load_checkpoint, save_checkpoint
 from warpkick.sim.env import StrikerEnv
 
 
@@ -58,3 +64,35 @@ def to_warpkick(rsl_path: str | Path, cfg: StageConfig, out: str | Path, *, env_
                "parent": None, "trained_by": f"rsl_rl {Path(rsl_path).name}", **learner.state_dict()}
     save_checkpoint(out, payload)
     return Path(out)
+
+
+def warm_start(alg, path: str | Path, cfg: StageConfig) -> float:
+    """Load the warpkick checkpoint at `path` into rsl_rl's PPO `alg` (its actor and critic models) as the
+    stage's warm start; returns the learning rate it starts at."""
+    ckpt = load_checkpoint(path)
+    if "policy" not in ckpt or "log_std" not in ckpt["policy"]:
+        raise CheckpointError(f"{path} holds no PPO policy (actor, critic, log_std) to start rsl_rl's runner from")
+    policy, normalizer = ckpt["policy"], ckpt["normalizer"]
+    states = {}
+    for name, model in (("actor", alg.actor), ("critic", alg.critic)):
+        state = {f"mlp.{k.removeprefix(name + '.')}": v for k, v in policy.items() if k.startswith(name + ".")}
+        if name == "actor":
+            state["distribution.log_std_param"] = warm_start_log_std(policy["log_std"], cfg.warm_start)
+        if "obs_normalizer._mean" in model.state_dict():
+            eps = model.obs_normalizer.eps
+            std = torch.sqrt(normalizer["var"] + eps ** 2) - eps
+            state.update({"obs_normalizer._mean": normalizer["mean"].unsqueeze(0), "obs_normalizer._var":
+                          (std ** 2).unsqueeze(0), "obs_normalizer._std": std.unsqueeze(0),
+                          "obs_normalizer.count": normalizer["count"].to(torch.long).reshape(())})
+        ours = model.state_dict()
+        if set(state) != set(ours) or any(state[k].shape != ours[k].shape for k in ours):
+            raise CheckpointError(f"{path}'s {name} does not match rsl_rl's for stage {cfg.stage!r} with these ppo "
+                                  f"settings (layers {sorted(state)} against {sorted(ours)})")
+        states[name] = state
+    for name, model in (("actor", alg.actor), ("critic", alg.critic)):
+        model.load_state_dict(states[name])
+    rate = cfg.warm_start.learning_rate or float(ckpt.get("learning_rate", cfg.ppo.learning_rate))
+    alg.learning_rate = rate
+    for group in alg.optimizer.param_groups:
+        group["lr"] = rate
+    return rate

@@ -123,3 +123,33 @@ def test_an_rsl_rl_run_warm_starts_from_a_warpkick_teacher_as_the_stage_does(tmp
     torch.testing.assert_close(std[legs], 2 * action_std(saved)[legs])  # the stage's std scale, legs only
     others = [i for i in range(len(JOINT_NAMES)) if i not in legs]
     torch.testing.assert_close(std[others], action_std(saved)[others])
+
+
+def test_the_parity_benchmark_reads_both_runs_as_the_same_metrics_per_env_step(tmp_path):
+    import json
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    from benchmarks.peer_rsl_rl import main as peer_main, read_rsl_rl
+
+    writer = SummaryWriter(str(tmp_path / "rsl"))
+    for it in range(4):  # as rsl_rl logs: its own tags, and the env's statistics through the VecEnv's extras
+        writer.add_scalar("Loss/learning_rate", 1e-3 / (it + 1), it)
+        writer.add_scalar("Perf/total_fps", 1000.0, it)
+        writer.add_scalar("/episode/length_s", float(it), it)
+        writer.add_scalar("Train/mean_reward", 5.0, it)  # no counterpart of ours: not read
+    writer.close()
+    rows = read_rsl_rl(tmp_path / "rsl", steps_per_iteration=100)
+    assert [r["env_steps"] for r in rows] == [100, 200, 300, 400]
+    assert rows[1]["policy/learning_rate"] == pytest.approx(5e-4) and rows[3]["episode/length_s"] == 3.0
+    assert "Train/mean_reward" not in rows[0]
+    ours = tmp_path / "ours.jsonl"
+    ours.write_text("\n".join(json.dumps({"iteration": i, "env_steps": 150 * i, "episode/length_s": 2.0,
+                                          "perf/env_steps_per_s": 900.0}) for i in range(1, 5)) + "\n")
+    assert peer_main(["--out", str(tmp_path / "out"), "--ours", str(ours), "--rsl-rl", str(tmp_path / "rsl"),
+                      "--worlds", "10", "--steps-per-env", "10", "--window", "100"]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["equal_env_steps"] == 400  # the shorter run's end
+    assert summary["runs"]["rsl_rl"]["last_window"]["episode length [s]"] == pytest.approx(3.0)  # iteration 4
+    assert summary["runs"]["ours"]["rates"]["perf/env_steps_per_s"] == 900.0
+    assert (tmp_path / "out" / "curves.png").stat().st_size > 0

@@ -37,7 +37,9 @@ staying alive would count against the constraint rather than for the objective. 
 reward for not falling, is moved to the objective; since its r is 1 at every step, its share of the
 env's regularization sum is its step weight (`survival_per_step`). With `cost_coefficient` beta the
 cost is folded into the reward instead, r = objective - beta * cost = task + survival + beta *
-penalties (with beta = 1 the kick stage's reward), and kappa is 0: PPO with a fixed regularization
+penalties (with beta = 1 the task's own reward), clipped at zero where the task clips its reward
+(`task.only_positive_rewards`: the chase task, whose gait pays more in penalties than it earns on many
+steps; unclipped, falling early would pay), and kappa is 0: PPO with a fixed regularization
 coefficient on the penalties, the paper's PPO-1.0 / PPO-1.5 ablations.
 
 In `adapt` the actor is the distilled student (`modules.Student` on its history of noisy frames) and
@@ -247,18 +249,19 @@ class NP3O:
     def __init__(self, policy: nn.Module, cost_critic: nn.Module, cfg: NP3OConfig, ppo: PPOConfig,
                  storage: RolloutStorage, groups: tuple[str, str] = ("teacher", "teacher"),
                  normalizers: tuple[nn.Module, nn.Module] | None = None, survival_reward: float = 0.0,
-                 warm_start: WarmStartConfig | None = None):
+                 warm_start: WarmStartConfig | None = None, clip_reward: bool = False):
         """`policy`: distribution(actor observation), evaluate(critic observation) -> (B,), action_std;
         `cost_critic`: critic observation -> (B, K); `groups`: the actor's and the critics' observation
         groups; `normalizers`: theirs, the actor's frozen, the critics' learning during rollouts (where
         the groups are the same, the actor's normalizes both); `survival_reward`: survival's per-step
         reward, moved from the env's regularization sum to the objective (`objective_and_cost`); `warm_start`:
-        how many updates train the critics alone first."""
+        how many updates train the critics alone first; `clip_reward`: a fixed coefficient's folded reward
+        is clipped at zero, as the task clips its own (`task.only_positive_rewards`)."""
         if cfg.cost_coefficient is None and cfg.cost_limit is None:
             raise ValueError("N-P3O needs a cost limit (np3o.cost_limit) or a fixed cost coefficient")
         self.policy, self.cost_critic = policy, cost_critic
         self.cfg, self.ppo, self.storage = cfg, ppo, storage
-        self.survival_reward = survival_reward
+        self.survival_reward, self.clip_reward = survival_reward, clip_reward
         self.actor_group, self.critic_group = groups
         self.normalizers = (nn.Identity(), nn.Identity()) if normalizers is None else normalizers
         self.normalizers[0].eval()
@@ -390,7 +393,7 @@ class NP3O:
         shapes = {g: tuple(dims[g]) for g in groups}
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(groups, shapes, num_actions), device)
         return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer),
-                   survival_per_step(cfg), cfg.warm_start)
+                   survival_per_step(cfg), cfg.warm_start, cfg.task.only_positive_rewards)
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
@@ -435,6 +438,8 @@ class NP3O:
         actor_obs, critic_obs, actions, log_prob, mean, std, values, cost_values = self._pending
         objective, cost = objective_and_cost(step.task_reward, step.regularization_reward, self.survival_reward)
         reward = objective if self.constrained else objective - self.cfg.cost_coefficient * cost
+        if self.clip_reward and not self.constrained:
+            reward = reward.clamp(min=0.0)
         time_out = step.time_out.float()
         self._cost_sum += cost.sum()
         observed = {self.actor_group: actor_obs, self.critic_group: critic_obs}

@@ -143,6 +143,17 @@ def test_a_shipped_student_is_its_step_and_the_side_branch_adapts_it_under_its_o
     assert "chase-student" not in {c.parent.name for c in pack.ship(state.root, tmp_path / "cards")}
 
 
+def test_a_state_started_before_variants_existed_restarts_a_step(tmp_path):
+    state = State.create(tmp_path / "old", "tiny", {"gates": {}, "budgets": {}}, run.step_names())
+    state.steps["chase-adapt-ppo-1.0"].legs.append(Leg(run="chase-adapt-ppo-1.0/leg-001", argv=[], iteration=1))
+    state.steps["chase-adapt-ppo-1.0"].status = "running"
+    state.save()
+    assert pipeline_main(["run", "--state", str(state.root), "--restart", "chase-adapt-ppo-1.0", "--budget-minutes",
+                          "0"]) == 0
+    again = State.load(state.root).steps["chase-adapt-ppo-1.0"]
+    assert again.status == "waiting" and "as variant 'default'" in again.earlier[0]["restarted_because"]
+
+
 def summary(root: Path) -> dict:
     """What a pipeline ended with: per step its status, outcome, trained iterations and env steps, gates."""
     state = State.load(root)

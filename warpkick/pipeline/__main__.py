@@ -165,7 +165,8 @@ def start_or_update(cmd: Run) -> State:
         state.options["variants"] = {**variants, **cmd.variant}
         state.save()
     if cmd.restart:
-        why = ", ".join(f"{n} as variant {state.options['variants'].get(n, 'default')!r}" for n in cmd.restart)
+        variants = state.options.get("variants", {})  # a state started before variants existed has none
+        why = ", ".join(f"{n} as variant {variants.get(n, 'default')!r}" for n in cmd.restart)
         restart(state, cmd.restart, f"restarted by --restart: {why}")
     return state
 

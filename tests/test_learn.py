@@ -347,6 +347,20 @@ def test_a_card_reproduces_an_evaluation_with_the_options_its_protocol_reads():
     assert eval_flags({**c, "noisy_perception": True}).endswith("--seed 0 --noisy-perception")  # a student's
 
 
+def test_a_cards_reproduce_line_is_one_shell_command_whatever_its_values_hold():
+    import shlex
+
+    from warpkick.learn.card import cli_command
+    from warpkick.stages import default_config
+
+    cfg = default_config("chase", "cpu")
+    cfg.np3o.cost_limit_source = "1.5 x 0.086, the chase gait's cost: python -m warpkick.eval.cost_limit --seeds 0 1"
+    cfg.control.delay_substeps = (0, 3)
+    args = shlex.split(cli_command(cfg))
+    assert args[args.index("--np3o.cost-limit-source") + 1] == cfg.np3o.cost_limit_source
+    assert args[args.index("--control.delay-substeps") + 1:][:2] == ["0", "3"]
+
+
 # --- the algorithm seam, storage and checkpoints ---------------------------------------------------
 
 def test_the_stage_resolves_its_algorithm_and_ppo_through_the_interface_makes_the_same_update():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import shutil
 import sys
 from pathlib import Path
@@ -75,18 +76,19 @@ def plot_curves(rows: list[dict], path: Path, title: str) -> None:
 
 
 def cli_command(cfg: StageConfig) -> str:
-    args = [f"--stage {cfg.stage}"]
+    """The command, quoted for a shell (a cost limit's source is a sentence)."""
+    args = ["--stage", cfg.stage]
     for key, value in changed_fields(cfg).items():
         if key in ("runner.log_dir", "runner.run_name", "runner.overwrite", "sim.device"):
             continue
-        flag = "--" + key.replace("_", "-")
+        args.append("--" + key.replace("_", "-"))
         if isinstance(value, (list, tuple)):
-            args.append(f"{flag} {' '.join(map(str, value))}")
+            args += map(str, value)
         elif isinstance(value, dict):
-            args.append(f"{flag} {' '.join(f'{k} {v}' for k, v in value.items())}")
+            args += [str(x) for k, v in value.items() for x in (k, v)]
         else:
-            args.append(f"{flag} {value}")
-    return "python -m warpkick.learn " + " ".join(args)
+            args.append(str(value))
+    return "python -m warpkick.learn " + shlex.join(args)
 
 
 def read_evaluation(eval_dir: Path, ckpt_path: Path, ckpt: dict) -> dict:

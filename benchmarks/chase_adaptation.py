@@ -21,10 +21,9 @@ import shlex
 import sys
 from pathlib import Path
 
-import numpy as np
 import tyro
 
-from benchmarks.curves import Repeated, curves_of, plot, read_metrics
+from benchmarks.curves import Repeated, read_metrics, window_means, write_curves
 
 PANELS = {
     "reward / step": "train/mean_step_reward",
@@ -49,12 +48,6 @@ class Args:
     """Env steps per curve point."""
 
 
-def last_window(rows: list[dict], window: float) -> dict:
-    chosen = [r for r in rows if r["env_steps"] > rows[-1]["env_steps"] - window]
-    return {title: float(np.nanmean([r.get(key, np.nan) for r in chosen])) for title, key in PANELS.items()
-            if any(key in r for r in chosen)}
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = tyro.cli(Args, args=argv, description=__doc__)
@@ -67,14 +60,12 @@ def main(argv: list[str] | None = None) -> int:
     summary = {"command": "python -m benchmarks.chase_adaptation " + shlex.join(argv), "window_env_steps": args.window,
                "cost_limit": limits[0] if limits else None,
                "runs": [{"name": name, "env_steps": rows[-1]["env_steps"], "iterations": rows[-1]["iteration"],
-                         "wall_time_s": rows[-1]["wall_time_s"], "last_window": last_window(rows, args.window)}
+                         "wall_time_s": rows[-1]["wall_time_s"], "last_window": window_means(rows, PANELS, rows[-1]["env_steps"], args.window)}
                         for name, rows in runs.items()]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    (out / "curves.json").write_text(json.dumps({"window_env_steps": args.window,
-                                                 "runs": curves_of(runs, PANELS, args.window)}) + "\n")
     lines = {"cost / step": (limits[0], "h"), "cost estimate (1 - gamma) J_C": (limits[0], "h")} if limits else {}
-    plot(runs, PANELS, args.window, "The chase student adapted by N-P3O, PPO-1.0 and PPO-1.5 (C MuJoCo, 512 worlds, "
-         "dt 5 ms x 4)", out / "curves.png", lines=lines)
+    write_curves(out, runs, PANELS, args.window, "The chase student adapted by N-P3O, PPO-1.0 and PPO-1.5 (C MuJoCo, "
+                 "512 worlds, dt 5 ms x 4)", lines=lines)
     for run in summary["runs"]:
         w = run["last_window"]
         print(f"{run['name']:>8} {run['env_steps'] / 1e6:.2f} M env steps: reward/step {w['reward / step']:.3f}, "

@@ -47,6 +47,22 @@ def curves_of(runs: dict[str, list[dict]], panels: dict[str, str], window: float
             for name, rows in runs.items()}
 
 
+def window_means(rows: list[dict], panels: dict[str, str], end: float, span: float) -> dict[str, float]:
+    """Panel title -> the mean of its metric over the iterations in the `span` env steps ending at `end`
+    (panels whose metric the run does not log are left out)."""
+    chosen = [r for r in rows if end - span < r["env_steps"] <= end]
+    return {title: float(np.nanmean([r.get(key, np.nan) for r in chosen])) for title, key in panels.items()
+            if any(key in r for r in chosen)}
+
+
+def write_curves(out: Path, runs: dict[str, list[dict]], panels: dict[str, str], window: float, title: str,
+                 name: str = "runs", lines: dict[str, tuple[float, str]] | None = None) -> None:
+    """`out`/curves.json (`{"window_env_steps", name: curves_of(...)}`) and `out`/curves.png."""
+    (out / "curves.json").write_text(json.dumps({"window_env_steps": window, name: curves_of(runs, panels, window)})
+                                     + "\n")
+    plot(runs, panels, window, title, out / "curves.png", lines=lines)
+
+
 def plot(runs: dict[str, list[dict]], panels: dict[str, str], window: float, title: str, path: Path,
          columns: int = 3, lines: dict[str, tuple[float, str]] | None = None) -> None:
     """One panel per logged metric (title -> key), every run in each; `lines`: panel -> (value, label) of a

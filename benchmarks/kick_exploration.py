@@ -22,10 +22,9 @@ import shlex
 import sys
 from pathlib import Path
 
-import numpy as np
 import tyro
 
-from benchmarks.curves import Repeated, curves_of, plot, read_metrics
+from benchmarks.curves import Repeated, read_metrics, window_means, write_curves
 
 CURVES = {
     "goals / episode": "episode/goals",
@@ -39,6 +38,8 @@ CURVES = {
     "value loss": "loss/value",
 }
 """Panel title -> the logged metric (`warpkick.learn`'s metrics.jsonl)."""
+TRAINING_WINDOW = 2e6
+"""An evaluation's training statistics: the means over the env steps this long before it."""
 
 
 @dataclasses.dataclass
@@ -54,13 +55,6 @@ class Args:
     """JSON files of arms known from a record alone (their runs not kept): listed as they are."""
     window: float = 0.5e6
     """Env steps per curve point."""
-
-
-def training_window(rows: list[dict], env_steps: float, span: float = 2e6) -> dict:
-    """Mean training statistics over the `span` env steps ending at `env_steps`."""
-    chosen = [r for r in rows if env_steps - span < r["env_steps"] <= env_steps]
-    return {name: float(np.nanmean([r.get(key, np.nan) for r in chosen])) for name, key in CURVES.items()
-            if any(key in r for r in chosen)}
 
 
 def evaluation_row(label: str, metrics: dict) -> dict:
@@ -85,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, rows in arms.items():
         evals = [evaluation_row(label, json.loads(Path(p).read_text())) for arm, label, p in args.eval if arm == name]
         for e in evals:
-            e["training_window"] = training_window(rows, e["env_steps"])
+            e["training_window"] = window_means(rows, CURVES, e["env_steps"], TRAINING_WINDOW)
         first = min(evals, key=lambda e: (e["label"] != "quick", e["env_steps"])) if evals else None
         summary["arms"].append({
             "name": name, "what": notes.get(name, ""), "env_steps": rows[-1]["env_steps"],
@@ -95,10 +89,8 @@ def main(argv: list[str] | None = None) -> int:
             "evaluations": evals})
     summary["arms"] += [json.loads(Path(p).read_text()) for p in args.recorded]
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    curves = curves_of(arms, CURVES, args.window)
-    (out / "curves.json").write_text(json.dumps({"window_env_steps": args.window, "arms": curves}) + "\n")
-    plot(arms, CURVES, args.window, "Kick teacher from the chase teacher: warm-start arms (C MuJoCo, 512 worlds, "
-         "dt 5 ms x 4)", out / "curves.png")
+    write_curves(out, arms, CURVES, args.window, "Kick teacher from the chase teacher: warm-start arms (C MuJoCo, "
+                 "512 worlds, dt 5 ms x 4)", name="arms")
     for arm in summary["arms"]:
         for e in arm.get("evaluations", []):
             print(f"{arm['name']:>10} {e['label']:>6} @ {e['env_steps'] / 1e6:.2f} M: success {e['success_rate']:.1%}, "

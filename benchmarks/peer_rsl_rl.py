@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from benchmarks.curves import curves_of, plot, read_metrics
+from benchmarks.curves import read_metrics, window_means, write_curves
 
 PANELS = {
     "episode length [s]": "episode/length_s",
@@ -90,17 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     steps = min(rows[-1]["env_steps"] for rows in runs.values())
     summary = {"command": "python -m benchmarks.peer_rsl_rl " + shlex.join(argv), "equal_env_steps": steps,
                "runs": {name: {"env_steps": rows[-1]["env_steps"], "rates": rates(rows),
-                               "last_window": {title: float(np.nanmean([r.get(key, np.nan) for r in rows
-                                                                       if steps - args.window < r["env_steps"] <= steps]))
-                                               for title, key in PANELS.items()}}
+                               "last_window": window_means(rows, PANELS, steps, args.window)}
                         for name, rows in runs.items()}}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    (out / "curves.json").write_text(json.dumps({"window_env_steps": args.window,
-                                                 "runs": curves_of(runs, PANELS, args.window)}) + "\n")
-    plot(runs, PANELS, args.window, f"Our PPO and rsl_rl's on the same env: {args.title}", out / "curves.png")
+    write_curves(out, runs, PANELS, args.window, f"Our PPO and rsl_rl's on the same env: {args.title}")
     for name, run in summary["runs"].items():
         print(f"{name:>7}: {run['env_steps'] / 1e6:.2f} M env steps, {run['rates'].get('perf/env_steps_per_s', 0):.0f} "
-              f"env steps/s; at {steps / 1e6:.2f} M: episode {run['last_window']['episode length [s]']:.1f} s")
+              f"env steps/s; at {steps / 1e6:.2f} M: episode {run['last_window'].get('episode length [s]', float('nan')):.1f} s")
     print(f"wrote {out / 'summary.json'}, curves.json, curves.png")
     return 0
 

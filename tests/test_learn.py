@@ -452,7 +452,7 @@ def test_the_load_is_what_other_work_keeps_busy_while_the_run_waits():
 
     tick = os.sysconf("SC_CLK_TCK")
     # user nice system idle iowait irq softirq steal: 1.5 cores busy over 2 s (iowait and idle not counted)
-    stats = iter([f"cpu 100 0 50 900 40 0 0 0\ncpu0 1", f"cpu {100 + 2 * tick} 0 {50 + tick} 1900 90 0 0 0\ncpu0 1"])
+    stats = iter(["cpu 100 0 50 900 40 0 0 0\ncpu0 1", f"cpu {100 + 2 * tick} 0 {50 + tick} 1900 90 0 0 0\ncpu0 1"])
     waited = []
     assert load_of_others(2.0, read=lambda: next(stats), sleep=waited.append) == pytest.approx(1.5)
     assert waited == [2.0]

@@ -396,9 +396,10 @@ class RunnerConfig:
     """Print a progress line every this many iterations."""
     torch_threads: int = 0
     """Threads of the update on a CPU (`torch.set_num_threads`); 0: picked from other jobs' load when the
-    run starts (the cores busy over a second while it waits), every core this process may use on a free machine, one where other jobs already keep half
-    the cores busy (on the 2-core host one thread made a shared box's update 1.75-3.8x faster, a free
-    box's 0.58x as fast). The progress line and `perf/torch_threads` say what was picked."""
+    run starts (the cores busy over a second while it waits): every core this process may use on a free
+    machine, one where other jobs already keep half the cores busy (on the 2-core host one thread made a
+    shared box's update 1.75-3.8x faster, a free box's 0.58x as fast). The progress line and
+    `perf/torch_threads` say what was picked."""
     overwrite: Annotated[bool, short("--overwrite")] = False
     """Replace the run in an existing run folder (every file of that run is removed first)."""
     keep: int = 0

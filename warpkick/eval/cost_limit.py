@@ -157,8 +157,8 @@ def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
     gait_cost = float(per_world.mean())
     limit = cfg.factor * gait_cost
     settings = {**cost_settings(env_cfg), "task": task, "action_std": std.tolist(), "action_std_of": std_of,
-                "control.delay_substeps": list(env_cfg.control.delay_substeps), "sim.backend": physics.resolve_backend(env_cfg.sim.backend, str(device)),
-                "worlds": cfg.worlds,
+                "control.delay_substeps": list(env_cfg.control.delay_substeps),
+                "sim.backend": physics.resolve_backend(env_cfg.sim.backend, str(device)), "worlds": cfg.worlds,
                 "seconds": cfg.seconds, "steps_per_seed": env_cfg.sim.steps(cfg.seconds), "seeds": list(cfg.seeds)}
     command = "python -m warpkick.eval.cost_limit " + shlex.join(sys.argv[1:] if argv is None else argv)
     noise = f"noise at the std of {std_of}, mean {std.mean():.4f}" if std_of else "no noise"

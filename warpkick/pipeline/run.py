@@ -22,7 +22,6 @@ from warpkick import stages
 from warpkick.learn.checkpoint import hardware_name, load_checkpoint
 from warpkick.pipeline.state import GateResult, Leg, PipelineError, State
 from warpkick.pipeline.steps import (
-    COST_LIMIT,
     PRESETS,
     SHIPPED,
     EvalStep,
@@ -148,8 +147,9 @@ def leg_argv(state: State, step: TrainStep, preset: Preset, number: int) -> list
         return ["--stage", step.stage, "--resume", str(state.path(legs[-1].run) / "checkpoint.pt"), *where]
     flag = "--teacher" if step.taught else "--init"
     limit = []
-    if any(name.endswith(COST_LIMIT) for name in step.after):  # the constraint from h at this student's std
-        record = json.loads(state.path(state.steps[cost_limit_step(step)].outputs[0]).read_text())
+    limit_step = cost_limit_step(step)
+    if limit_step:  # the constraint from h at this student's std
+        record = json.loads(state.path(state.steps[limit_step].outputs[0]).read_text())
         limit = ["--np3o.cost-limit", repr(record["limit"]), "--np3o.cost-limit-source", record["source"]]
     variant = stages.stage(step.stage).variant(variant_of(state, step))
     return [*preset.learn, *variant, "--stage", step.stage, flag, str(source_checkpoint(state, step)), *step.overrides,

@@ -76,9 +76,9 @@ the chase gait in the adapt env, sampled at the std of the student to adapt, whi
 a side branch's is `<task>-cost-limit`."""
 
 
-def cost_limit_step(step: TrainStep) -> str:
-    """The cost-limit step whose h constrains `step`."""
-    return next(name for name in step.after if name.endswith(COST_LIMIT))
+def cost_limit_step(step: TrainStep) -> str | None:
+    """The cost-limit step whose h constrains `step` (None: an unconstrained step)."""
+    return next((name for name in step.after if name.endswith(COST_LIMIT)), None)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -104,14 +104,23 @@ def test_a_student_sampling_at_another_std_than_the_limit_was_measured_at_is_ref
     measured = torch.tensor(record["action_std"])
     cfg.runner.init = "student.pt"
 
-    def checkpoint_of(std: torch.Tensor, stage: str = "distill") -> dict:
-        return {"stage": stage, "policy": {"log_std": std.log(), "student.log_std": std.log()}}
+    def checkpoint_of(std: torch.Tensor, stage: str = "distill", teacher: Path = KICK_TEACHER) -> dict:
+        return {"stage": stage, "policy": {"log_std": std.log(), "student.log_std": std.log()},
+                "config": {"dagger": {"teacher": str(teacher)}}}
 
+    # the student starts at its teacher's std (the adapt stage's warm_start.std_of), whatever its own
+    assert cfg.warm_start.std_of == "teacher"
+    torch.testing.assert_close(measured, action_std(load_checkpoint(KICK_TEACHER)), rtol=1e-3, atol=0.0)
+    assert NP3O.warm_start_problems(cfg, checkpoint_of(torch.full((23,), 0.135))) == []
+    (problem,) = NP3O.warm_start_problems(cfg, checkpoint_of(measured, teacher=CHASE))
+    assert "starts sampling its actions at std" in problem and "(warm_start.std_of 'teacher')" in problem
+    cfg.warm_start.std_of = ""  # at its own std
     assert NP3O.warm_start_problems(cfg, checkpoint_of(measured)) == []
     (problem,) = NP3O.warm_start_problems(cfg, checkpoint_of(torch.full((23,), 0.135)))
     assert f"measured with the gait's actions sampled at std {measured.mean():.4g} (per joint" in problem
     assert f"that of {record['action_std_of']}" in problem
-    assert "student.pt samples its actions at std 0.135:" in problem and "--action-std-of student.pt" in problem
+    assert "student.pt starts sampling its actions at std 0.135 (warm_start.std_of '')" in problem
+    assert "--action-std-of student.pt --std-of ''" in problem
     # an adapted student keeps the std it learned; a limit of one's own or no limit checks nothing
     assert NP3O.warm_start_problems(cfg, checkpoint_of(1.1 * measured, "adapt")) == []
     cfg.np3o.cost_limit_source = "mine"
@@ -165,7 +174,11 @@ def test_the_limit_of_a_chase_student_is_measured_in_its_task_and_written_to_tha
     args = ["--worlds", "2", "--seconds", "0.2", "--seeds", "0", "--device", "cpu", "--action-std-of", str(CHASE_STUDENT)]
     record = run_cost_limit([*args, "--out", str(tmp_path / "chase.json")])
     assert record["settings"]["task"] == "chase" and "adapt env of the chase task" in record["source"]
-    assert record["settings"]["action_std"] == pytest.approx(action_std(load_checkpoint(CHASE_STUDENT)).tolist())
+    # at the std its adapt run starts it at: its teacher's (the shipped student's own is a flat 0.135)
+    assert record["settings"]["action_std"] == pytest.approx(action_std(load_checkpoint(CHASE)).tolist())
+    assert record["settings"]["warm_start.std_of"] == "teacher" and "started at its teacher's" in record["source"]
+    own = run_cost_limit([*args, "--std-of", "", "--out", str(tmp_path / "own.json")])
+    assert own["settings"]["action_std"] == pytest.approx(action_std(load_checkpoint(CHASE_STUDENT)).tolist())
     assert record["settings"]["cost_step_weights"] != kick_limit()["settings"]["cost_step_weights"]
     assert cost_limit_main([*args, "--task", "kick", "--out", str(tmp_path / "x.json")]) == 2
     assert not (tmp_path / "x.json").exists()

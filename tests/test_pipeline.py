@@ -154,6 +154,29 @@ def test_a_state_started_before_variants_existed_restarts_a_step(tmp_path):
     assert again.status == "waiting" and "as variant 'default'" in again.earlier[0]["restarted_because"]
 
 
+def test_an_evaluation_done_again_keeps_what_it_wrote_and_restarts_the_steps_after_it(tmp_path, capsys):
+    state = fake_state(tmp_path)
+    limit = state.path("chase-cost-limit/limit.json")
+    limit.parent.mkdir(parents=True)
+    limit.write_text('{"limit": 0.13}')
+    state.steps["chase-cost-limit"].outputs, state.steps["chase-cost-limit"].status = [state.relative(limit)], "done"
+    state.steps["chase-adapt-np3o"].legs.append(Leg(run="chase-adapt-np3o/leg-001", argv=[], iteration=1))
+    state.steps["chase-adapt-np3o"].status = "done"
+    state.save()
+    assert pipeline_main(["run", "--state", str(state.root), "--restart", "chase-cost-limt", "--budget-minutes", "0"]) == 2
+    assert "--restart names unknown steps ['chase-cost-limt']" in capsys.readouterr().err
+    assert pipeline_main(["run", "--state", str(state.root), "--restart", "chase-cost-limit", "--budget-minutes",
+                          "0"]) == 0
+    again = State.load(state.root)
+    measured, adapted = again.steps["chase-cost-limit"], again.steps["chase-adapt-np3o"]
+    assert (measured.status, measured.outputs) == ("waiting", []) and not limit.exists()
+    kept = measured.earlier[0]["outputs"]
+    assert kept == ["chase-cost-limit-earlier-1/limit.json"] and again.path(kept[0]).read_text() == '{"limit": 0.13}'
+    assert "restarted by --restart: chase-cost-limit" == measured.earlier[0]["restarted_because"]
+    assert adapted.status == "waiting" and adapted.earlier[0]["legs"][0]["run"] == "chase-adapt-np3o/leg-001"
+    assert again.steps["kick-teacher"].earlier == []
+
+
 def summary(root: Path) -> dict:
     """What a pipeline ended with: per step its status, outcome, trained iterations and env steps, gates."""
     state = State.load(root)

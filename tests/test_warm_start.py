@@ -14,8 +14,9 @@ from warpkick import stages
 from warpkick.config import PPOConfig, WarmStartConfig, field_problems
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, warm_start_log_std
-from warpkick.learn.checkpoint import CheckpointError
+from warpkick.learn.checkpoint import CheckpointError, save_checkpoint
 from warpkick.learn.modules import ActorCritic
+from warpkick.learn.policy import start_std
 from warpkick.learn.storage import RolloutStorage
 from warpkick.sim.t1 import JOINT_GROUPS, JOINT_NAMES
 
@@ -51,16 +52,41 @@ def index(group: str) -> list[int]:
     return [JOINT_NAMES.index(n) for n in JOINT_GROUPS[group]]
 
 
+def with_std(std: torch.Tensor, stage: str = "chase", teacher: str = "") -> dict:
+    """A checkpoint as far as its std matters: its stage, log-std and (a student's) teacher."""
+    return {"stage": stage, "policy": {"log_std": std.log()}, "config": {"dagger": {"teacher": teacher}},
+            "networks": {}}
+
+
 def test_the_inherited_std_is_scaled_per_joint_group_then_floored():
     std = torch.linspace(0.04, 0.13, ACTIONS)
-    out = warm_start_log_std(std.log(), WarmStartConfig(std_scale={"legs": 1.5, "head": 0.5}, std_min=0.05)).exp()
+    out = warm_start_log_std(with_std(std), WarmStartConfig(std_scale={"legs": 1.5, "head": 0.5}, std_min=0.05)).exp()
     legs, head, arms = index("legs"), index("head"), index("arms")
     torch.testing.assert_close(out[legs], torch.clamp(std[legs] * 1.5, min=0.05))
     torch.testing.assert_close(out[head], torch.clamp(std[head] * 0.5, min=0.05))
     torch.testing.assert_close(out[arms], torch.clamp(std[arms], min=0.05))
-    torch.testing.assert_close(warm_start_log_std(std.log(), WarmStartConfig()).exp(), std)
+    torch.testing.assert_close(warm_start_log_std(with_std(std), WarmStartConfig()).exp(), std)
     with pytest.raises(ValueError, match="has 2 actions, not the T1's 23 joints"):
-        warm_start_log_std(torch.zeros(2), WarmStartConfig(std_scale={"legs": 1.5}))
+        warm_start_log_std(with_std(torch.ones(2)), WarmStartConfig(std_scale={"legs": 1.5}))
+
+
+def test_a_warm_start_begins_at_the_std_of_the_students_teacher_or_of_a_named_checkpoint(tmp_path):
+    teacher_std, student_std = torch.linspace(0.05, 0.12, ACTIONS), torch.full((ACTIONS,), 0.135)
+    teacher = tmp_path / "teacher.pt"
+    save_checkpoint(teacher, with_std(teacher_std))
+    student = with_std(student_std, "distill", str(teacher))
+    torch.testing.assert_close(start_std(student, "teacher"), teacher_std)
+    torch.testing.assert_close(start_std(student, str(teacher)), teacher_std)
+    torch.testing.assert_close(start_std(student, ""), student_std)
+    # a checkpoint no teacher distilled (an adapted student, a teacher) keeps its own
+    torch.testing.assert_close(start_std({**student, "stage": "adapt"}, "teacher"), student_std)
+    scaled = warm_start_log_std(student, WarmStartConfig(std_of="teacher", std_scale={"legs": 2.0})).exp()
+    torch.testing.assert_close(scaled[index("legs")], 2 * teacher_std[index("legs")])
+    with pytest.raises(CheckpointError, match="is not here: give --warm-start.std-of"):
+        start_std(with_std(student_std, "distill", str(tmp_path / "gone.pt")), "teacher")
+    save_checkpoint(tmp_path / "two.pt", with_std(torch.ones(2)))
+    with pytest.raises(CheckpointError, match="has 2 actions, the warm start's checkpoint 23"):
+        start_std(student, str(tmp_path / "two.pt"))
 
 
 def test_a_warm_start_from_another_stage_applies_the_std_and_rate_a_resume_or_the_same_stage_does_not():
@@ -125,11 +151,12 @@ def test_the_kl_rules_bounds_are_the_configs():
 
 def test_bad_warm_start_options_are_refused_with_what_is_wrong():
     cfg = stages.default_config("kick", "cpu")
-    cfg.warm_start = WarmStartConfig(std_scale={"tail": 2.0, "legs": 0.0}, std_min=-1.0)
+    cfg.warm_start = WarmStartConfig(std_scale={"tail": 2.0, "legs": 0.0}, std_min=-1.0, std_of="no/such.pt")
     cfg.ppo.learning_rate_bounds = (1e-3, 1e-5)
     problems = "\n".join(field_problems(cfg))
     assert "unknown joint groups ['tail']" in problems and "factors must be > 0, got {'legs': 0.0}" in problems
     assert "warm_start.std_min" in problems and "learning_rate_bounds (0.001, 1e-05)" in problems
+    assert "warm_start.std_of 'no/such.pt' is no file" in problems
 
 
 def test_the_ab_summary_averages_windows_and_reports_each_arms_evaluations(tmp_path):

@@ -325,6 +325,13 @@ class WarmStartConfig:
     previous stage's reward, or a new one, gives advantages that are mostly its own error (kick from
     chase: the first update's KL is 0.037 at the floor rate). adapt: 50, the new cost critic's estimate
     closing about a tenth of its gap per rollout (CPU: 20; smoke runs 5)."""
+    std_of: str = ""
+    """The action std (per joint) the run starts from, before `std_scale` / `std_min`: '' the inherited
+    one; `teacher` that of the teacher that distilled the `--init` student (its `dagger.teacher`; the
+    inherited one for a checkpoint that is no distilled student): what a student distilled with
+    `dagger.copy_teacher_std` samples at anyway, and one distilled before it (the shipped chase student:
+    0.135 on every joint, about twice the chase teacher's legs') starts as it would have; or a
+    checkpoint's path. adapt: `teacher`."""
     std_scale: dict[str, float] = dataclasses.field(default_factory=lambda: dict.fromkeys(JOINT_GROUP_NAMES, 1.0))
     """PPO: joint group (`sim.t1.JOINT_GROUPS`: legs, waist, arms, head) -> factor on the inherited action
     std of its joints (`--warm-start.std-scale.legs 1.5`); 1 (or a group not named) keeps its std."""
@@ -604,6 +611,9 @@ def field_problems(cfg: StageConfig) -> list[str]:
     if w.critic_warmup_iterations < 0 or w.std_min < 0 or w.learning_rate < 0:
         problems.append("warm_start.critic_warmup_iterations, warm_start.std_min and warm_start.learning_rate must be "
                         f">= 0, got {w.critic_warmup_iterations}, {w.std_min}, {w.learning_rate}")
+    if w.std_of not in ("", "teacher") and not Path(w.std_of).is_file():
+        problems.append(f"warm_start.std_of {w.std_of!r} is no file: give a checkpoint, 'teacher' (the --init "
+                        "student's teacher's std) or '' (the inherited std)")
     unknown = sorted(set(w.std_scale) - set(JOINT_GROUP_NAMES))
     if unknown:
         problems.append(f"warm_start.std_scale names unknown joint groups {unknown}; groups: {', '.join(JOINT_GROUP_NAMES)}")

@@ -244,6 +244,10 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
               "ppo.learning_rate": 1e-4,
               # the critics are new: fitted alone first, then at their own rate beside the student's
               "warm_start.critic_warmup_iterations": 50, "ppo.critic_learning_rate": 1e-3,
+              # the student explores at its teacher's std, as one distilled with dagger.copy_teacher_std does
+              # (the shipped chase student predates it: 0.135 on every joint, about twice the teacher's legs',
+              # made the cost limit a budget of exploration noise that never bound)
+              "warm_start.std_of": "teacher",
               "np3o.cost_limit": Measured(COST_LIMIT_RECORDS, "limit"),
               "np3o.cost_limit_source": Measured(COST_LIMIT_RECORDS, "source"),
           }, init_from="distill", practises=("chase", "kick"),

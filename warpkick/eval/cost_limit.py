@@ -14,8 +14,9 @@ scene), so the limit is measured where it will constrain. The cost is N-P3O's (`
 the regularization penalties of the reward table, survival excluded (it is in N-P3O's objective).
 
 Its mean actions get Gaussian noise (`--stochastic`, the default) of the std, per joint, that the
-adapted student samples its own with (`--action-std-of`: the student's checkpoint, or its teacher's,
-whose std a distilled student starts with and, under the MSE loss, keeps; default: the gait's own),
+adapted student samples its own with (`--action-std-of`: the student's checkpoint, at the std its adapt
+run starts it at, `--std-of` as the adapt stage's `warm_start.std_of`: its teacher's, which a student
+distilled now starts with and, under the MSE loss, keeps; default: the gait's own),
 because the constraint is met or not by the student's training rollouts: exploration adds to the
 action-rate, torque and acceleration terms, and a limit measured at another noise would be spent on,
 or leave room for, exploration noise alone. The adapt stage refuses a student whose std is not the
@@ -48,7 +49,7 @@ from warpkick.eval.landscape import driver_policy
 from warpkick.learn.algorithms.np3o import cost_settings, objective_and_cost, survival_per_step
 from warpkick.learn.inherit import take
 from warpkick.learn.checkpoint import current_commit, file_digest, hardware_name, load_checkpoint
-from warpkick.learn.policy import action_std
+from warpkick.learn.policy import start_std
 from warpkick.sim import physics
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
@@ -66,8 +67,11 @@ class CostLimitConfig:
     stochastic: bool = True
     """Add Gaussian noise to the gait's mean actions, as the adapted student's training rollouts sample theirs."""
     action_std_of: str = ""
-    """The checkpoint whose Gaussian std (per joint) the noise has: the student to adapt, or its teacher
-    (a distilled student starts with its teacher's std); '': the gait's own."""
+    """The checkpoint whose Gaussian std (per joint) the noise has: the student to adapt (at the std its
+    adapt run starts it at: `--std-of`), or its teacher; '': the gait's own."""
+    std_of: str | None = None
+    """Where the adapt run takes the student's starting std from (its `warm_start.std_of`: '' the student's
+    own, `teacher` its teacher's, or a checkpoint); default: the adapt stage's (`teacher`)."""
     factor: float = 1.5
     """h = factor x the gait's per-step cost (paper: 1.5)."""
     task: Literal["", "chase", "kick"] = ""
@@ -140,7 +144,8 @@ def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
     ckpt, mean_action = driver_policy(cfg.checkpoint, False, device)
     std_of = (cfg.action_std_of or cfg.checkpoint) if cfg.stochastic else ""
     std_ckpt = load_checkpoint(cfg.action_std_of) if cfg.action_std_of else None
-    std = action_std(load_checkpoint(std_of)) if std_of else torch.zeros_like(ckpt["policy"]["log_std"])
+    std_source = stages.default_config("adapt", "cpu").warm_start.std_of if cfg.std_of is None else cfg.std_of
+    std = start_std(load_checkpoint(std_of), std_source) if std_of else torch.zeros_like(ckpt["policy"]["log_std"])
     gait = StageConfig.from_dict(ckpt["config"])
     task = practised_task(cfg, std_ckpt)
     env = adapt_env(task, std_ckpt, resolve_device(cfg.device))
@@ -157,11 +162,14 @@ def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
     gait_cost = float(per_world.mean())
     limit = cfg.factor * gait_cost
     settings = {**cost_settings(env_cfg), "task": task, "action_std": std.tolist(), "action_std_of": std_of,
+                "warm_start.std_of": std_source if std_of else "",
                 "control.delay_substeps": list(env_cfg.control.delay_substeps),
                 "sim.backend": physics.resolve_backend(env_cfg.sim.backend, str(device)), "worlds": cfg.worlds,
                 "seconds": cfg.seconds, "steps_per_seed": env_cfg.sim.steps(cfg.seconds), "seeds": list(cfg.seeds)}
     command = "python -m warpkick.eval.cost_limit " + shlex.join(sys.argv[1:] if argv is None else argv)
-    noise = f"noise at the std of {std_of}, mean {std.mean():.4f}" if std_of else "no noise"
+    start = f" started at its {std_source}'s" if std_of and std_source and std_ckpt is not None \
+        and std_ckpt["stage"] == "distill" else ""
+    noise = f"noise at the std of {std_of}{start}, mean {std.mean():.4f}" if std_of else "no noise"
     source = (f"{cfg.factor:g} x {gait_cost:.5f}, the per-step penalty cost of {cfg.checkpoint} ({ckpt['stage']}, mean "
               f"actions + {noise}) in the adapt env of the {task} task at dt {env_cfg.sim.dt:g} x {env_cfg.sim.substeps}, {cfg.worlds} "
               f"worlds x {cfg.seconds:g} s x seeds {list(cfg.seeds)}: {command}")

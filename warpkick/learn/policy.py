@@ -134,6 +134,26 @@ def action_std(ckpt: dict) -> torch.Tensor:
     return policy.get("student.log_std", policy.get("log_std")).exp()
 
 
+def start_std(ckpt: dict, std_of: str) -> torch.Tensor:
+    """The std per action a warm start from `ckpt` begins at (`warm_start.std_of`, before its scaling):
+    the checkpoint's own (''), its teacher's ('teacher': a distilled student's `dagger.teacher`; a
+    checkpoint that no teacher distilled keeps its own), or that of the checkpoint at the path `std_of`."""
+    if std_of == "teacher" and ckpt["stage"] != "distill":
+        std_of = ""
+    own = action_std(ckpt)
+    if not std_of:
+        return own
+    path = ckpt["config"]["dagger"]["teacher"] if std_of == "teacher" else std_of
+    if not Path(path).is_file():
+        raise CheckpointError(f"warm_start.std_of {std_of}: {path} (the student's teacher) is not here: give "
+                              "--warm-start.std-of a checkpoint of that teacher, or '' for the student's own std")
+    std = action_std(load_checkpoint(path))
+    if std.shape != own.shape:
+        raise CheckpointError(f"warm_start.std_of {std_of}: {path} has {len(std)} actions, the warm start's "
+                              f"checkpoint {len(own)}")
+    return std.to(own)
+
+
 @dataclasses.dataclass
 class Policy:
     module: nn.Module

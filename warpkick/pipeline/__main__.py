@@ -53,8 +53,9 @@ class Run:
     `critic`, `explore`, `paper`, ...), e.g. --variant kick-teacher explore; a started step changes its
     variant only with --restart."""
     restart: tuple[str, ...] = ()
-    """Training steps to start again from their source (with the stage's defaults and variant now), their
-    legs so far kept in the state's record of earlier attempts; every step after them is started again too."""
+    """Steps to start again: a training step from its source (with the stage's defaults and variant now),
+    its legs so far kept in the state's record of earlier attempts; an evaluation done again, what it
+    wrote kept beside (`<step>-earlier-N/`); every step after them is started again too."""
     only: tuple[str, ...] = ()
     """Work on these steps (and what they need) alone, e.g. --only chase-student-deploy."""
     device: str = "auto"
@@ -115,10 +116,12 @@ def check_steps(cmd: Run) -> None:
     unknown = sorted((set(cmd.gate) | set(cmd.budget)) - set(names))
     if unknown:
         raise PipelineError(f"--gate / --budget name unknown steps {unknown}; steps: {', '.join(names)}")
-    unknown = sorted((set(cmd.variant) | set(cmd.restart)) - set(train))
+    unknown = sorted(set(cmd.variant) - set(train))
     if unknown:
-        raise PipelineError(f"--variant / --restart name steps that do not train {unknown}; training steps: "
-                            f"{', '.join(train)}")
+        raise PipelineError(f"--variant names steps that do not train {unknown}; training steps: {', '.join(train)}")
+    unknown = sorted(set(cmd.restart) - set(names))
+    if unknown:
+        raise PipelineError(f"--restart names unknown steps {unknown}; steps: {', '.join(names)}")
     for name, variant in cmd.variant.items():
         stages.stage(train[name].stage).variant(variant)  # an unknown variant: ValueError with the known ones
 
@@ -132,8 +135,22 @@ def restart(state: State, names: tuple[str, ...], why: str) -> None:
         if name in again:
             print(f"[pipeline] {name}: started again ({why}); its {len(state.steps[name].legs)} legs stay in its record"
                   if name in train else f"[pipeline] {name}: to be done again ({why})")
+            if name not in train:
+                keep_outputs(state, name)
             state.steps[name].restart(why)
     state.save()
+
+
+def keep_outputs(state: State, name: str) -> None:
+    """An evaluation done again writes where it wrote before: what it wrote moves to `<name>-earlier-N/`,
+    and its record's outputs with it."""
+    folder, step = state.root / name, state.steps[name]
+    if not folder.exists():
+        return
+    kept = state.root / f"{name}-earlier-{len(step.earlier) + 1}"
+    folder.rename(kept)
+    step.outputs = [f"{kept.name}/{o.removeprefix(name + '/')}" if o.startswith(name + "/") else o
+                    for o in step.outputs]
 
 
 def start_or_update(cmd: Run) -> State:
@@ -166,7 +183,8 @@ def start_or_update(cmd: Run) -> State:
         state.save()
     if cmd.restart:
         variants = state.options.get("variants", {})  # a state started before variants existed has none
-        why = ", ".join(f"{n} as variant {variants.get(n, 'default')!r}" for n in cmd.restart)
+        train = {s.name for s in run.training_steps()}
+        why = ", ".join(f"{n} as variant {variants.get(n, 'default')!r}" if n in train else n for n in cmd.restart)
         restart(state, cmd.restart, f"restarted by --restart: {why}")
     return state
 

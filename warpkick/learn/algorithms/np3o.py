@@ -73,6 +73,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shlex
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -97,7 +98,7 @@ from warpkick.learn.algorithms.ppo import (
     value_loss,
 )
 from warpkick.learn.modules import EmpiricalNormalization, StudentActorCritic, build_student, mlp
-from warpkick.learn.policy import action_std
+from warpkick.learn.policy import start_std
 from warpkick.learn.storage import RolloutStorage
 from warpkick.stages import Stage
 
@@ -269,7 +270,8 @@ class NP3O:
         self.limits = torch.full((NUM_COSTS,), 0.0 if cfg.cost_limit is None else cfg.cost_limit, device=device)
         self.updates = 0
         """Policy updates so far (the kappa warm-up's position); the critic warm-up's are not counted."""
-        self.critic_warmup = CriticWarmup((warm_start or WarmStartConfig()).critic_warmup_iterations)
+        self.warm_start = warm_start or WarmStartConfig()
+        self.critic_warmup = CriticWarmup(self.warm_start.critic_warmup_iterations)
         self.rate = KLRate(ppo, device)
         self.learners = Learners((policy, cost_critic), (policy.critic, cost_critic), self.rate, ppo.critic_learning_rate)
         self.optimizer = self.learners.optimizer
@@ -363,14 +365,15 @@ class NP3O:
         if measured_record is None or ckpt["stage"] == cfg.stage:
             return []
         path, record = measured_record
-        std = action_std(ckpt)
+        std = start_std(ckpt, cfg.warm_start.std_of)
         measured = torch.tensor(record["settings"]["action_std"], dtype=std.dtype)
         if measured.shape == std.shape and torch.allclose(std, measured, rtol=1e-3, atol=0.0):
             return []
         return [f"np3o.cost_limit {cfg.np3o.cost_limit:.4g} was measured with the gait's actions sampled at "
                 f"{_stds(measured)} (that of {record['settings']['action_std_of'] or 'no policy'}; "
-                f"{path.name}), but {cfg.runner.init} samples its actions at {_stds(std)}: measure the "
-                f"limit at its std (`python -m warpkick.eval.cost_limit --action-std-of {cfg.runner.init}`), or give "
+                f"{path.name}), but {cfg.runner.init} starts sampling its actions at {_stds(std)} (warm_start.std_of "
+                f"{cfg.warm_start.std_of!r}): measure the limit at that std (`python -m warpkick.eval.cost_limit "
+                f"--action-std-of {cfg.runner.init} --std-of {shlex.quote(cfg.warm_start.std_of)}`), or give "
                 "--np3o.cost-limit and --np3o.cost-limit-source"]
 
     fresh_on_warm_start = ("critic", "cost_critic", "critic_normalizer")
@@ -545,13 +548,16 @@ class NP3O:
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
         """A checkpoint's networks; with `warm_start` False (a resumed run) also the optimizer and the
         kappa warm-up's position. A warm start from `distill` takes its student and frame normalizer, at
-        the configured learning rate (the critics are new: the critic warm-up trains them first); one
+        the configured learning rate and the std `warm_start.std_of` names (the critics are new: the critic
+        warm-up trains them first); one
         from `adapt` everything but the optimizer (with its critics, the rest of their warm-up, none
         once done; a checkpoint from before the warm-up has trained critics), and keeps the learning
         rate it reached (as PPO's)."""
         self.normalizers[0].load_state_dict(state["normalizer"])
         if "cost_critic" not in state:  # a distilled student: the critics are new
             self.policy.student.load_state_dict(state["policy"])
+            with torch.no_grad():
+                self.policy.student.log_std.copy_(start_std(state, self.warm_start.std_of).log())
             return
         self.policy.load_state_dict(state["policy"])
         self.cost_critic.load_state_dict(state["cost_critic"])

@@ -31,6 +31,7 @@ from warpkick.learn import distributed
 from warpkick.learn.algorithms.interface import EnvStep, RateFloor
 from warpkick.learn.checkpoint import CheckpointError
 from warpkick.learn.modules import ActorCritic, build_policy
+from warpkick.learn.policy import start_std
 from warpkick.learn.storage import RolloutStorage
 from warpkick.sim.t1 import JOINT_GROUPS, JOINT_NAMES
 from warpkick.stages import Stage
@@ -116,8 +117,10 @@ def group_index(num_actions: int, device: torch.device) -> dict[str, torch.Tenso
     return {g: torch.tensor([JOINT_NAMES.index(n) for n in names], device=device) for g, names in JOINT_GROUPS.items()}
 
 
-def warm_start_log_std(log_std: torch.Tensor, cfg: WarmStartConfig) -> torch.Tensor:
-    """The log-std a warm start samples with: the inherited one, scaled per joint group, raised to the floor."""
+def warm_start_log_std(ckpt: dict, cfg: WarmStartConfig) -> torch.Tensor:
+    """The log-std a warm start from `ckpt` samples with: the inherited one (or `std_of`'s), scaled per joint
+    group, raised to the floor."""
+    log_std = start_std(ckpt, cfg.std_of).log()
     scale = torch.ones_like(log_std)
     index_of = group_index(len(log_std), log_std.device)
     if cfg.scales_std and not index_of:
@@ -384,7 +387,7 @@ class PPO:
         elif state.get("stage") != self.stage:
             w = self.warm_start
             with torch.no_grad():
-                self.policy.log_std.copy_(warm_start_log_std(self.policy.log_std, w))
+                self.policy.log_std.copy_(warm_start_log_std(state, w))
             rate = w.learning_rate or rate
             self.critic_warmup = CriticWarmup(w.critic_warmup_iterations)
         self.set_learning_rate(rate)

@@ -77,7 +77,7 @@ def warm_start(alg, path: str | Path, cfg: StageConfig) -> float:
     for name, model in (("actor", alg.actor), ("critic", alg.critic)):
         state = {f"mlp.{k.removeprefix(name + '.')}": v for k, v in policy.items() if k.startswith(name + ".")}
         if name == "actor":
-            state["distribution.log_std_param"] = warm_start_log_std(policy["log_std"], cfg.warm_start)
+            state["distribution.log_std_param"] = warm_start_log_std(ckpt, cfg.warm_start)
         if "obs_normalizer._mean" in model.state_dict():
             eps = model.obs_normalizer.eps
             std = torch.sqrt(normalizer["var"] + eps ** 2) - eps

@@ -46,6 +46,7 @@ class Args:
     """NAME METRICS_JSONL, once per method."""
     window: float = 0.25e6
     """Env steps per curve point."""
+    title: str = "The chase student adapted by N-P3O, PPO-1.0 and PPO-1.5 (C MuJoCo, 512 worlds, dt 5 ms x 4)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,18 +55,18 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs = {name: read_metrics(path) for name, path in args.run}
-    limits = sorted({r["cost/limit"] for rows in runs.values() for r in rows if "cost/limit" in r})
-    if len(limits) > 1:
-        raise SystemExit(f"the runs were constrained by different limits {limits}: they would not compare")
+    limit_of = {name: next((r["cost/limit"] for r in rows if "cost/limit" in r), None) for name, rows in runs.items()}
     summary = {"command": "python -m benchmarks.chase_adaptation " + shlex.join(argv), "window_env_steps": args.window,
-               "cost_limit": limits[0] if limits else None,
                "runs": [{"name": name, "env_steps": rows[-1]["env_steps"], "iterations": rows[-1]["iteration"],
-                         "wall_time_s": rows[-1]["wall_time_s"], "last_window": window_means(rows, PANELS, rows[-1]["env_steps"], args.window)}
+                         "wall_time_s": rows[-1]["wall_time_s"], "cost_limit": limit_of[name],
+                         "last_window": window_means(rows, PANELS, rows[-1]["env_steps"], args.window)}
                         for name, rows in runs.items()]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    lines = {"cost / step": (limits[0], "h"), "cost estimate (1 - gamma) J_C": (limits[0], "h")} if limits else {}
-    write_curves(out, runs, PANELS, args.window, "The chase student adapted by N-P3O, PPO-1.0 and PPO-1.5 (C MuJoCo, "
-                 "512 worlds, dt 5 ms x 4)", lines=lines)
+    limits = sorted({h for h in limit_of.values() if h is not None})
+    named = [(h, "h" if len(limits) == 1 else f"h {h:.4f} ({', '.join(n for n, v in limit_of.items() if v == h)})")
+             for h in limits]
+    write_curves(out, runs, PANELS, args.window, args.title,
+                 lines={"cost / step": named, "cost estimate (1 - gamma) J_C": named})
     for run in summary["runs"]:
         w = run["last_window"]
         print(f"{run['name']:>8} {run['env_steps'] / 1e6:.2f} M env steps: reward/step {w['reward / step']:.3f}, "

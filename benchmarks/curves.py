@@ -56,7 +56,7 @@ def window_means(rows: list[dict], panels: dict[str, str], end: float, span: flo
 
 
 def write_curves(out: Path, runs: dict[str, list[dict]], panels: dict[str, str], window: float, title: str,
-                 name: str = "runs", lines: dict[str, tuple[float, str]] | None = None) -> None:
+                 name: str = "runs", lines: dict[str, list[tuple[float, str]]] | None = None) -> None:
     """`out`/curves.json (`{"window_env_steps", name: curves_of(...)}`) and `out`/curves.png."""
     (out / "curves.json").write_text(json.dumps({"window_env_steps": window, name: curves_of(runs, panels, window)})
                                      + "\n")
@@ -64,9 +64,9 @@ def write_curves(out: Path, runs: dict[str, list[dict]], panels: dict[str, str],
 
 
 def plot(runs: dict[str, list[dict]], panels: dict[str, str], window: float, title: str, path: Path,
-         columns: int = 3, lines: dict[str, tuple[float, str]] | None = None) -> None:
-    """One panel per logged metric (title -> key), every run in each; `lines`: panel -> (value, label) of a
-    dashed reference line (a limit)."""
+         columns: int = 3, lines: dict[str, list[tuple[float, str]]] | None = None) -> None:
+    """One panel per logged metric (title -> key), every run in each; `lines`: panel -> (value, label) of
+    each dashed reference line (a limit)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -78,9 +78,9 @@ def plot(runs: dict[str, list[dict]], panels: dict[str, str], window: float, tit
         for name, rows in runs.items():
             x, y = windowed(rows, key, window)
             ax.plot(x / 1e6, y, label=name)
-        if panel in (lines or {}):
-            value, label = lines[panel]
-            ax.axhline(value, color="k", linestyle="--", linewidth=1, label=label)
+        for i, (value, label) in enumerate((lines or {}).get(panel, [])):
+            ax.axhline(value, color=f"{0.6 * i / max(len(lines[panel]) - 1, 1):.2f}", linestyle="--", linewidth=1,
+                       label=label)
             ax.legend(fontsize=8)
         ax.set_title(panel)
         ax.set_xlabel("env steps [M]")

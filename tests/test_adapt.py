@@ -374,7 +374,7 @@ def test_the_chase_ablation_plays_the_chase_student_its_adaptation_and_the_teach
     assert rows["np3o"]["config"]["noisy_perception"] and not rows["teacher"]["config"]["noisy_perception"]
 
 
-def test_the_adaptation_curves_put_each_methods_cost_beside_one_limit(tmp_path):
+def test_the_adaptation_curves_put_each_methods_cost_beside_its_limit(tmp_path):
     from benchmarks.chase_adaptation import main as curves_main
 
     def write(name, limit):
@@ -388,8 +388,9 @@ def test_the_adaptation_curves_put_each_methods_cost_beside_one_limit(tmp_path):
     assert curves_main(["--out", str(out), "--run", "N-P3O", write("np3o", 0.13), "--run", "PPO-1.0",
                         write("ppo", None), "--window", "500"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["cost_limit"] == 0.13 and [r["name"] for r in summary["runs"]] == ["N-P3O", "PPO-1.0"]
+    assert [(r["name"], r["cost_limit"]) for r in summary["runs"]] == [("N-P3O", 0.13), ("PPO-1.0", None)]
     assert summary["runs"][0]["last_window"]["reward / step"] == pytest.approx(0.8)  # iterations 6-10
     assert (out / "curves.png").stat().st_size > 0
-    with pytest.raises(SystemExit, match="different limits"):
-        curves_main(["--out", str(out), "--run", "a", write("a", 0.13), "--run", "b", write("b", 0.2)])
+    # a sweep of limits: each run keeps its own
+    assert curves_main(["--out", str(out), "--run", "a", write("a", 0.13), "--run", "b", write("b", 0.2)]) == 0
+    assert [r["cost_limit"] for r in json.loads((out / "summary.json").read_text())["runs"]] == [0.13, 0.2]

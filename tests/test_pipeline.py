@@ -175,6 +175,14 @@ def test_an_evaluation_done_again_keeps_what_it_wrote_and_restarts_the_steps_aft
     assert "restarted by --restart: chase-cost-limit" == measured.earlier[0]["restarted_because"]
     assert adapted.status == "waiting" and adapted.earlier[0]["legs"][0]["run"] == "chase-adapt-np3o/leg-001"
     assert again.steps["kick-teacher"].earlier == []
+    # what the earlier attempts wrote travels with the state
+    (state.root / "chase-adapt-np3o" / "leg-001").mkdir(parents=True)
+    for name in ("checkpoint.pt", "metrics.jsonl"):
+        (state.root / "chase-adapt-np3o" / "leg-001" / name).write_text(name)
+    moved = pack.unpack(pack.pack(state.root, tmp_path / "packed" / "s.tgz", 1.0), tmp_path / "moved")
+    assert moved.path(kept[0]).read_text() == '{"limit": 0.13}'
+    assert moved.path("chase-adapt-np3o/leg-001/checkpoint.pt").read_text() == "checkpoint.pt"
+    assert moved.path("chase-adapt-np3o/leg-001/metrics.jsonl").read_text() == "metrics.jsonl"
 
 
 def summary(root: Path) -> dict:

@@ -2,7 +2,7 @@
 
 `pack` keeps what continuing needs: the state file; each training step's last leg (its checkpoint,
 config, metrics) and best checkpoint; every leg's config, metrics and lineage, without the checkpoint
-history; the gate and evaluation outputs. It writes one gzipped tar in parts of at most `part_mb` MB
+history; the gate and evaluation outputs; the same of each earlier attempt of a restarted step. It writes one gzipped tar in parts of at most `part_mb` MB
 (`<out>.000`, `<out>.001`, ...), each small enough for a transfer with a size limit; `unpack` joins the
 parts (in order) into a state folder that does not hold a pipeline yet.
 """
@@ -20,21 +20,32 @@ CHECKPOINT = "checkpoint.pt"
 SMALL_FILES = ("config.json", "metrics.jsonl", "parent.json", "git.diff")
 
 
+def attempt_files(state: State, legs: list[str], best: str, gate_dirs: list[str]) -> list[Path]:
+    """What one attempt at a training step keeps: every leg's small files, the last leg's checkpoint and
+    the best one, the gates' outputs."""
+    files = [state.path(run) / name for run in legs for name in SMALL_FILES]
+    if legs:
+        files.append(state.path(legs[-1]) / CHECKPOINT)
+        if best:
+            files.append(state.path(best))
+    return files + [f for d in gate_dirs for f in sorted(state.path(d).glob("*")) if f.is_file()]
+
+
 def files_to_pack(state: State) -> list[Path]:
+    """The current attempt of every step and, as its record says they stay, the earlier ones."""
     train, _ = plan()
     files = [state.path(FILE)]
     for step in train:
         s = state.steps[step.name]
-        for leg in s.legs:
-            files += [state.path(leg.run) / name for name in SMALL_FILES]
-        if s.legs:
-            files.append(state.path(s.legs[-1].run) / CHECKPOINT)
-        if s.legs and s.best:
-            files.append(state.path(s.best))
-        files += [f for g in s.gates for f in sorted(state.path(g.eval_dir).glob("*")) if f.is_file()]
+        files += attempt_files(state, [leg.run for leg in s.legs], s.best, [g.eval_dir for g in s.gates])
+        for earlier in s.earlier:
+            files += attempt_files(state, [leg["run"] for leg in earlier.get("legs", [])], earlier.get("best", ""),
+                                   [g["eval_dir"] for g in earlier.get("gates", [])])
     for name, s in state.steps.items():
-        if name not in {t.name for t in train} and s.status == "done":
-            files += [f for f in sorted(state.path(name).rglob("*")) if f.is_file() and f.suffix != ".pt"]
+        if name not in {t.name for t in train}:
+            done = [name] if s.status == "done" else []
+            for folder in [*done, *(f"{name}-earlier-{n}" for n in range(1, len(s.earlier) + 1))]:
+                files += [f for f in sorted(state.path(folder).rglob("*")) if f.is_file() and f.suffix != ".pt"]
     return sorted({f for f in files if f.is_file()})
 
 

@@ -307,6 +307,19 @@ def test_a_short_adapt_run_of_each_method_writes_and_resumes(student, method, tm
     assert policy.module(example_input(policy.metadata, 2)).shape == (2, 23)
 
 
+def test_adapt_starts_a_student_at_its_teachers_std_unless_told_to_keep_its_own(student, tmp_path):
+    flat = load_checkpoint(student)  # a student distilled before it copied its teacher's std
+    flat["policy"]["log_std"] = torch.full_like(flat["policy"]["log_std"], 0.135).log()
+    save_checkpoint(tmp_path / "flat.pt", flat)
+    teacher_std = action_std(load_checkpoint(KICK_TEACHER))
+    for std_of, expected in (("teacher", teacher_std), ("", torch.full_like(teacher_std, 0.135))):
+        assert cli_main(["--stage", "adapt", "--init", str(tmp_path / "flat.pt"), "--iterations", "1",
+                         "--np3o.cost-coefficient", "1.0", "--warm-start.std-of", std_of, *SMALL,
+                         "--runner.log-dir", str(tmp_path), "--runner.run-name", f"from-{std_of or 'own'}"]) == 0
+        adapted = load_checkpoint(tmp_path / f"from-{std_of or 'own'}" / "checkpoint.pt")  # the critic warm-up holds it
+        torch.testing.assert_close(action_std(adapted), expected)
+
+
 def test_adapt_refuses_a_missing_or_wrong_student(tmp_path, capsys):
     assert cli_main(["--stage", "adapt", *SMALL]) == 2
     assert "refines a distilled student: give --init CKPT" in capsys.readouterr().err

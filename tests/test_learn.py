@@ -259,7 +259,7 @@ def test_kick_warm_starts_from_chase_and_refuses_mismatches(chase_run, tmp_path)
     runner = Runner(cfg)
     chase = load_checkpoint(path)
     for k, v in chase["policy"].items():  # every weight; the std as the stage's warm start scales it
-        expected = warm_start_log_std(v, cfg.warm_start) if k == "log_std" else v
+        expected = warm_start_log_std(chase, cfg.warm_start) if k == "log_std" else v
         torch.testing.assert_close(runner.algorithm.policy.state_dict()[k], expected)
     assert cfg.warm_start.scales_std
     assert runner.iteration == 0 and runner.algorithm.learning_rate == chase["learning_rate"]

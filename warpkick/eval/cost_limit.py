@@ -144,8 +144,10 @@ def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
     ckpt, mean_action = driver_policy(cfg.checkpoint, False, device)
     std_of = (cfg.action_std_of or cfg.checkpoint) if cfg.stochastic else ""
     std_ckpt = load_checkpoint(cfg.action_std_of) if cfg.action_std_of else None
+    noise_ckpt = ckpt if std_ckpt is None else std_ckpt
     std_source = stages.default_config("adapt", "cpu").warm_start.std_of if cfg.std_of is None else cfg.std_of
-    std = start_std(load_checkpoint(std_of), std_source) if std_of else torch.zeros_like(ckpt["policy"]["log_std"])
+    std = start_std(noise_ckpt, std_source) if std_of else torch.zeros_like(ckpt["policy"]["log_std"])
+    started_elsewhere = bool(std_of and std_source) and noise_ckpt["stage"] == "distill"  # start_std's only case
     gait = StageConfig.from_dict(ckpt["config"])
     task = practised_task(cfg, std_ckpt)
     env = adapt_env(task, std_ckpt, resolve_device(cfg.device))
@@ -167,8 +169,7 @@ def measure(cfg: CostLimitConfig, argv: list[str] | None = None) -> dict:
                 "sim.backend": physics.resolve_backend(env_cfg.sim.backend, str(device)), "worlds": cfg.worlds,
                 "seconds": cfg.seconds, "steps_per_seed": env_cfg.sim.steps(cfg.seconds), "seeds": list(cfg.seeds)}
     command = "python -m warpkick.eval.cost_limit " + shlex.join(sys.argv[1:] if argv is None else argv)
-    start = f" started at its {std_source}'s" if std_of and std_source and std_ckpt is not None \
-        and std_ckpt["stage"] == "distill" else ""
+    start = f" started at its {std_source}'s" if started_elsewhere else ""
     noise = f"noise at the std of {std_of}{start}, mean {std.mean():.4f}" if std_of else "no noise"
     source = (f"{cfg.factor:g} x {gait_cost:.5f}, the per-step penalty cost of {cfg.checkpoint} ({ckpt['stage']}, mean "
               f"actions + {noise}) in the adapt env of the {task} task at dt {env_cfg.sim.dt:g} x {env_cfg.sim.substeps}, {cfg.worlds} "

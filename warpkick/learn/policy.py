@@ -145,8 +145,9 @@ def start_std(ckpt: dict, std_of: str) -> torch.Tensor:
         return own
     path = ckpt["config"]["dagger"]["teacher"] if std_of == "teacher" else std_of
     if not Path(path).is_file():
-        raise CheckpointError(f"warm_start.std_of {std_of}: {path} (the student's teacher) is not here: give "
-                              "--warm-start.std-of a checkpoint of that teacher, or '' for the student's own std")
+        what = " (the student's teacher)" if std_of == "teacher" else ""
+        raise CheckpointError(f"warm_start.std_of {std_of}: {path}{what} is not here: give --warm-start.std-of a "
+                              "checkpoint that is, or '' for the student's own std")
     std = action_std(load_checkpoint(path))
     if std.shape != own.shape:
         raise CheckpointError(f"warm_start.std_of {std_of}: {path} has {len(std)} actions, the warm start's "

@@ -2,9 +2,10 @@
 
 `pack` keeps what continuing needs: the state file; each training step's last leg (its checkpoint,
 config, metrics) and best checkpoint; every leg's config, metrics and lineage, without the checkpoint
-history; the gate and evaluation outputs; the same of each earlier attempt of a restarted step. It writes one gzipped tar in parts of at most `part_mb` MB
-(`<out>.000`, `<out>.001`, ...), each small enough for a transfer with a size limit; `unpack` joins the
-parts (in order) into a state folder that does not hold a pipeline yet.
+history; the gate and evaluation outputs; the same of each earlier attempt of a restarted step. It
+writes one gzipped tar in parts of at most `part_mb` MB (`<out>.000`, `<out>.001`, ...), each small
+enough for a transfer with a size limit; `unpack` joins the parts (in order) into a state folder that
+does not hold a pipeline yet.
 """
 
 from __future__ import annotations

@@ -548,11 +548,10 @@ class NP3O:
     def load_state_dict(self, state: dict, warm_start: bool = False) -> None:
         """A checkpoint's networks; with `warm_start` False (a resumed run) also the optimizer and the
         kappa warm-up's position. A warm start from `distill` takes its student and frame normalizer, at
-        the configured learning rate and the std `warm_start.std_of` names (the critics are new: the critic
-        warm-up trains them first); one
-        from `adapt` everything but the optimizer (with its critics, the rest of their warm-up, none
-        once done; a checkpoint from before the warm-up has trained critics), and keeps the learning
-        rate it reached (as PPO's)."""
+        the configured learning rate and the std `warm_start.std_of` names (the critics are new: the
+        critic warm-up trains them first); one from `adapt` everything but the optimizer (with its
+        critics, the rest of their warm-up, none once done; a checkpoint from before the warm-up has
+        trained critics), and keeps the learning rate it reached (as PPO's)."""
         self.normalizers[0].load_state_dict(state["normalizer"])
         if "cost_critic" not in state:  # a distilled student: the critics are new
             self.policy.student.load_state_dict(state["policy"])

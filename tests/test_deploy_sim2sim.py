@@ -113,3 +113,12 @@ def test_a_file_that_is_not_an_exported_policy_is_refused_in_one_line(tmp_path, 
         assert deploy_main(["sim", "--policy", str(tmp_path / name), "--out", str(tmp_path / "out")]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith(f"error: {tmp_path / name} is not an exported network") and "\n" not in err
+
+
+def test_the_runtime_drives_the_makers_mjcf(reference_dir, tmp_path, one_thread):
+    maker = str(reference_dir / "T1_serial.xml")
+    cfg = sim2sim.Sim2SimConfig(policy=str(CHASE), trials=2, episode_s=3.0, seed=3, mjcf=maker, self_collisions="full")
+    result = sim2sim.run(cfg, TorchPolicy(), progress=lambda *a, **k: None)
+    assert (result["robot_mjcf"], result["self_collisions"]) == (maker, "full")
+    assert result["summary"]["falls"] == 0
+    assert f"robot `{maker}` with self-collisions full" in sim2sim.summary_markdown(result)

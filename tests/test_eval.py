@@ -16,7 +16,7 @@ from kernel_utils import arr, launch, vec_arr
 
 from warpkick.eval import metrics, report
 from warpkick.eval.__main__ import main as eval_main
-from warpkick.eval.protocol import EvalConfig, make_trials, protocol_stage_config
+from warpkick.eval.protocol import EvalConfig, eval_flags, make_trials, protocol_stage_config
 from warpkick.kernels import evaluation as col
 from warpkick.learn.checkpoint import save_checkpoint
 from warpkick.learn.modules import build_policy
@@ -287,3 +287,26 @@ def test_the_shipped_chase_teacher_evaluates_as_it_did_before_the_refactor(tmp_p
     assert o["energy_j_per_s"] == pytest.approx(140.4604949951172, rel=1e-5)
     assert o["max_angular_velocity"] == pytest.approx(1.9965205192565918, rel=1e-5)
     assert o["max_ball_velocity"] == pytest.approx(0.006177331320941448, rel=1e-4)
+
+
+def test_a_policy_runs_on_the_makers_mjcf_with_full_self_collisions(reference_dir, tmp_path):
+    """`--mjcf` puts the maker's T1 on the field, `--self-collisions` sets its self-contacts; both are recorded
+    and repeated by the evaluation's flags."""
+    chase = Path(__file__).resolve().parents[1] / "checkpoints" / "chase" / "checkpoint.pt"
+    maker = str(reference_dir / "T1_serial.xml")
+    assert eval_main(["--checkpoint", str(chase), "--protocol", "chase", "--trials", "8", "--episode-s", "2",
+                      "--device", "cpu", "--backend", "mujoco", "--mjcf", maker, "--self-collisions", "full",
+                      "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "metrics.json").read_text())
+    sim = result["stage_config"]["sim"]
+    assert (sim["robot_mjcf"], sim["self_collisions"]) == (maker, "full")
+    assert result["overall"]["trials"] == 8 and result["overall"]["fall_rate"] == 0.0
+    assert f"robot `{maker}` with self-collisions full" in (tmp_path / "summary.md").read_text()
+    assert eval_flags(result["config"]).endswith(f"--mjcf {maker} --self-collisions full")
+
+
+def test_a_missing_mjcf_is_refused_before_anything_runs(checkpoint, tmp_path, capsys):
+    assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--mjcf", str(tmp_path / "T1.xml"), "--device",
+                      "cpu", "--out", str(tmp_path / "out")]) == 2
+    assert "T1.xml is no file: give a T1 MJCF" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

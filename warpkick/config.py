@@ -21,6 +21,9 @@ import tyro
 
 
 
+SelfCollisions = Literal["full", "legs", "listed", "none"]
+
+
 def short(flag: str):
     """A field's short command-line form, besides its `--section.field` name."""
     return tyro.conf.arg(aliases=(flag,))
@@ -50,6 +53,13 @@ class SimConfig:
     """Threads that step C MuJoCo's worlds (backend mujoco); 0: one per CPU core this process may use."""
     graph: bool = True
     """On CUDA, capture the whole env step once as a CUDA graph and replay it."""
+    self_collisions: SelfCollisions = "full"
+    """Which of the robot's geoms collide with each other (`warpkick.sim.t1.SELF_COLLISIONS`): 'full' is every
+    pair the real body has (not on one body, not a body and its parent, as Booster's MJCF simulates it);
+    'legs', 'listed' and 'none' are fewer, for speed and ablation studies."""
+    robot_mjcf: str = ""
+    """A T1 MJCF file to simulate instead of warpkick's own model (sim-to-sim: the maker's `T1_serial.xml`, or
+    yours), with the scene's floor, ball and goals around it; '' is warpkick's model (`warpkick.sim.t1`)."""
 
     @property
     def control_dt(self) -> float:
@@ -461,7 +471,23 @@ class StageConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> StageConfig:
-        return _from_dict(cls, data)
+        """A saved config; a field added since it was saved takes the value its run had (`ADDED`)."""
+        return _from_dict(cls, with_added_fields(data))
+
+
+ADDED = {"sim.self_collisions": "listed"}
+"""Fields added after runs were saved, with the value that reproduces what a saved config without them
+ran: the robot of every run before `sim.self_collisions` collided with itself only in the listed pairs."""
+
+
+def with_added_fields(data: dict) -> dict:
+    """A saved config (a dict) with the `ADDED` fields it lacks set to their values for old runs."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for name, value in ADDED.items():
+        section, _, field = name.partition(".")
+        if isinstance(out.get(section), dict):
+            out[section].setdefault(field, value)
+    return out
 
 
 def short_forms() -> dict[str, str]:
@@ -562,6 +588,9 @@ def field_problems(cfg: StageConfig) -> list[str]:
         problems.append(f"sim.dt must be > 0 and sim.substeps >= 1, got {sim.dt} and {sim.substeps}")
     elif not 0.0 < sim.control_dt <= 0.1:
         problems.append(f"control period dt*substeps = {sim.control_dt:.4f} s is outside (0, 0.1]")
+    if sim.robot_mjcf and not Path(sim.robot_mjcf).is_file():
+        problems.append(f"sim.robot_mjcf {sim.robot_mjcf!r} is no file: give a T1 MJCF (the maker's T1_serial.xml) "
+                        "or '' for warpkick's own model")
     lo, hi = cfg.control.delay_substeps
     if sim.substeps >= 1 and not 0 <= lo <= hi < sim.substeps:
         problems.append(f"control.delay_substeps {cfg.control.delay_substeps} must satisfy 0 <= lo <= hi < substeps")

@@ -36,8 +36,11 @@ from warpkick import config
 from warpkick.config import COST_LIMIT_RECORD, MEASURED, StageConfig
 from warpkick.kernels import observations, rewards
 
-RUN_SIM_FIELDS = ("sim.nworld", "sim.device", "sim.backend", "sim.threads", "sim.graph")
-"""The sim fields that stay a run's own whatever it inherits: how many worlds, where, how it is launched."""
+RUN_SIM_FIELDS = ("sim.nworld", "sim.device", "sim.backend", "sim.threads", "sim.graph", "sim.self_collisions",
+                  "sim.robot_mjcf")
+"""The sim fields that stay a run's own whatever it inherits: how many worlds, where, how it is launched,
+and the robot's body (its self-contacts, its model file): a run trains on the body the robot has, also
+from a checkpoint trained on another."""
 
 
 @dataclasses.dataclass(frozen=True)

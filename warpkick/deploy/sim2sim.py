@@ -27,10 +27,12 @@ from typing import Literal
 
 import numpy as np
 
+from warpkick.config import SelfCollisions
 from warpkick.deploy.backends.mujoco_sim import MujocoBackend
 from warpkick.deploy.exported import ExportedPolicy
 from warpkick.deploy.runtime import Command, ManualClock, Runtime
 from warpkick.eval.real_world import REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
+from warpkick.eval.report import robot_description
 from warpkick.learn.checkpoint import current_commit
 
 REACH_DISTANCE = 0.5
@@ -53,6 +55,11 @@ class Sim2SimConfig:
     """Actuation delay range [substeps], drawn per trial; default: the range the policy was trained with."""
     odometry: str = ""
     """Exported odometry (.onnx/.pt); a student needs it for its goal input, beside a teacher it is measured."""
+    mjcf: str = ""
+    """Simulate this T1 MJCF (the maker's `T1_serial.xml`, or yours) instead of warpkick's model, with the scene
+    around it (`sim.robot_mjcf`); '' is the model the policy was trained on."""
+    self_collisions: SelfCollisions | None = None
+    """The robot's self-contacts (`sim.self_collisions`); default: the policy's training config's."""
     seed: int = 0
     out: str = ""
     """Output folder (metrics.json, summary.md, logs/); default: sim2sim-<protocol> beside the policy."""
@@ -179,6 +186,8 @@ def summarize(trials: list[dict], protocol: str, control_dt: float) -> dict:
 def run(cfg: Sim2SimConfig, policy: ExportedPolicy, odometry=None, progress=print) -> dict:
     meta = policy.metadata
     stage_cfg = meta.training_config()
+    stage_cfg.sim.robot_mjcf = cfg.mjcf or stage_cfg.sim.robot_mjcf
+    stage_cfg.sim.self_collisions = cfg.self_collisions or stage_cfg.sim.self_collisions
     delay = tuple(cfg.delay_substeps or meta.delay_substeps)
     if not 0 <= delay[0] <= delay[1] < meta.substeps:
         raise ValueError(f"delay_substeps {delay} must satisfy 0 <= lo <= hi < substeps = {meta.substeps}")
@@ -234,6 +243,7 @@ def run(cfg: Sim2SimConfig, policy: ExportedPolicy, odometry=None, progress=prin
         "hardware": f"cpu ({os.cpu_count()} cores), C MuJoCo, one trial at a time", "episode_s": episode_s,
         "delay_substeps": list(delay), "control_dt": meta.control_dt, "sim_dt": meta.sim_dt,
         "substeps": meta.substeps, "odometry": cfg.odometry or None, "seed": cfg.seed,
+        "robot_mjcf": stage_cfg.sim.robot_mjcf, "self_collisions": stage_cfg.sim.self_collisions,
         "wall_time_s": time.time() - t0, "summary": summary, "trials": trials,
     }
 
@@ -252,7 +262,8 @@ def summary_markdown(result: dict) -> str:
     lines = [f"# Sim-to-sim: `{result['policy']}` ({result['stage']}), {result['protocol']} protocol", "",
              (f"C MuJoCo through the deploy runtime, dt {result['sim_dt']} s x {result['substeps']}, actuation delay "
              f"{result['delay_substeps']} substeps, {result['episode_s']:g} s trials, seed {result['seed']}, "
-             f"commit `{result['commit']}`, {result['hardware']}, {result['wall_time_s']:.0f} s."), "",
+             f"commit `{result['commit']}`, {result['hardware']}, {result['wall_time_s']:.0f} s; robot "
+             f"{robot_description(result)}."), "",
              "| metric | value |", "|---|---|", *[f"| {k} | {v} |" for k, v in rows]]
     return "\n".join(lines) + "\n"
 

@@ -31,6 +31,7 @@ from warpkick.learn.checkpoint import (
 from warpkick.learn.algorithms.np3o import survival_per_step
 from warpkick.learn.run_folder import check_writable
 from warpkick.render import backend, clip
+from warpkick.sim import mjcf
 from warpkick.sim.core import checked_device
 
 VIDEO = "trials.mp4"
@@ -65,6 +66,8 @@ def check_inputs(cfg: EvalConfig, paths: list[str], out: Path) -> None:
     if not (math.isfinite(cfg.episode_s) and cfg.episode_s > 0):
         raise ValueError(f"--episode-s must be a number > 0, got {cfg.episode_s}")
     checked_device(cfg.device)
+    if cfg.mjcf:
+        mjcf.robot_spec(cfg.mjcf)
     checkpoints = {path: load_checkpoint(path) for path in paths}
     check_perception(cfg, {path: ckpt["stage"] for path, ckpt in checkpoints.items()})
     for path, ckpt in checkpoints.items():

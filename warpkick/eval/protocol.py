@@ -29,7 +29,7 @@ import torch
 import warp as wp
 
 from warpkick import stages
-from warpkick.config import StageConfig
+from warpkick.config import SelfCollisions, StageConfig
 from warpkick.eval import metrics
 from warpkick.eval.real_world import KID_SIZE_FIELD, REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
 from warpkick.kernels import evaluation
@@ -72,6 +72,12 @@ class EvalConfig:
     touch_window: int = evaluation.TOUCH_WINDOW
     near_distance: float = 0.5
     """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
+    mjcf: str = ""
+    """Run the trials on this T1 MJCF (sim-to-sim on the maker's `T1_serial.xml`, or yours) instead of warpkick's
+    model, with the scene, ball and goals around it (`sim.robot_mjcf`); '' is the checkpoint's model."""
+    self_collisions: SelfCollisions | None = None
+    """The robot's self-contacts in the trials (`sim.self_collisions`: full, legs, listed, none); default: the
+    checkpoint's (runs saved before the option existed: listed)."""
     video: int = 0
     """Render this many trials of the (first) checkpoint, one after another, to trials.mp4 (the renderer
     of `python -m warpkick.play`, which shows one trial with more options)."""
@@ -85,7 +91,9 @@ def eval_flags(c: dict) -> str:
         flags += f" --trials {c['trials']} --grid-step {c['grid_step']:g}"
     elif c["protocol"] == "chase":
         flags += f" --trials {c['trials']}"
-    return flags + f" --seed {c['seed']}" + (" --noisy-perception" if c.get("noisy_perception") else "")
+    flags += f" --seed {c['seed']}" + (" --noisy-perception" if c.get("noisy_perception") else "")
+    flags += f" --mjcf {c['mjcf']}" if c.get("mjcf") else ""
+    return flags + (f" --self-collisions {c['self_collisions']}" if c.get("self_collisions") else "")
 
 
 @dataclasses.dataclass
@@ -148,6 +156,8 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
     stage_cfg.sim.nworld = nworld
     stage_cfg.sim.device = resolve_device(cfg.device)
     stage_cfg.sim.backend = cfg.backend
+    stage_cfg.sim.robot_mjcf = cfg.mjcf or stage_cfg.sim.robot_mjcf
+    stage_cfg.sim.self_collisions = cfg.self_collisions or stage_cfg.sim.self_collisions
     stage_cfg.runner.seed = cfg.seed
     stage_cfg.task.episode_length_s = cfg.episode_s + 1.0  # trials end by themselves; no time-out resets
     stage_cfg.task.ball_push_interval_s = 0.0

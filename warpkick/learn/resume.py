@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from warpkick import stages
+from warpkick import config, stages
 from warpkick.config import StageConfig
 
 SESSION = ("runner.resume", "runner.init", "runner.run_name", "runner.log_dir", "runner.overwrite", "runner.dry_run",
@@ -52,7 +52,7 @@ def _moved(saved: dict) -> dict:
 def saved_config(ckpt: dict) -> StageConfig:
     """A checkpoint's config, with the stage's defaults for the fields added since it was written (`MOVED`
     fields under their new names)."""
-    saved = _moved(ckpt["config"])
+    saved = config.with_added_fields(_moved(ckpt["config"]))
     defaults = stages.default_config(saved["stage"], "cuda").to_dict()
     return StageConfig.from_dict({k: {**v, **saved.get(k, {})} if isinstance(v, dict) else saved.get(k, v)
                                   for k, v in defaults.items()})

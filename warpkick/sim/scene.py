@@ -3,7 +3,9 @@
 World frame: z up, +x toward the opponent goal at x = +field_length/2. The floor is an infinite plane
 (robots may start past the end lines); field lines are visual only. Every contact is an explicit pair
 (all geoms have contype = conaffinity = 0): the robot's feet, legs, arms, torso and head touch the
-floor; the ball touches the floor (condim 6: rolling friction), the feet, the legs and the goal frames.
+floor; the ball touches the floor (condim 6: rolling friction), the feet, the legs and the goal frames;
+the robot touches itself in the pairs of `sim.self_collisions` (`t1.self_collision_pairs`). The robot is
+warpkick's T1 (`warpkick.sim.t1`) or, with `sim.robot_mjcf`, a user's T1 MJCF (`warpkick.sim.mjcf`).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from __future__ import annotations
 import mujoco
 
 from warpkick.config import SceneConfig, SimConfig
-from warpkick.sim import t1
+from warpkick.sim import mjcf, t1
 
 FLOOR = "floor"
 BALL = "ball"
@@ -28,9 +30,11 @@ _LINE_HALF_WIDTH = 0.025
 
 
 def soccer_spec(scene: SceneConfig, sim: SimConfig | None = None) -> mujoco.MjSpec:
-    """The field, both goals, a ball and a T1. `sim` sets the timestep and solver iterations."""
+    """The field, both goals, a ball and a T1. `sim` sets the timestep, solver iterations, the robot's model
+    and its self-contacts."""
     sim = sim or SimConfig()
-    spec = t1.t1_spec()
+    spec = mjcf.robot_spec(sim.robot_mjcf) if sim.robot_mjcf else t1.t1_spec()
+    robot = spec.copy().compile()
     spec.modelname = "warpkick_soccer"
     spec.option.timestep = sim.dt
     spec.option.iterations = sim.solver_iterations
@@ -56,6 +60,8 @@ def soccer_spec(scene: SceneConfig, sim: SimConfig | None = None) -> mujoco.MjSp
     ball.add_geom(name=BALL, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=(scene.ball_radius, 0.0, 0.0),
                   contype=0, conaffinity=0, rgba=(0.95, 0.95, 0.95, 1.0), density=0.0)
     _add_pairs(spec, scene)
+    for g1, g2 in t1.self_collision_pairs(robot, sim.self_collisions):
+        spec.add_pair(name=f"{g1}__{g2}", geomname1=g1, geomname2=g2, condim=3)
     return spec
 
 

@@ -11,18 +11,20 @@ right arm x4, waist, left leg x6, right leg x6. That is the depth-first order of
 so MuJoCo's qpos/qvel/ctrl order equals it (a test checks this).
 
 Collisions are filtered explicitly: every geom has contype = conaffinity = 0 and the contacts that
-exist are the `<pair>`s listed in `ROBOT_SELF_PAIRS` here and in the scene, so no pair is ever
-generated twice.
+exist are `<pair>`s, so no pair is ever generated twice. The scene adds them: the robot against the
+floor and the ball, and against itself the pairs `self_collision_pairs` picks from the compiled
+robot (by default every pair the real body has, as MuJoCo's own filter would give them).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import typing
 
 import mujoco
 import numpy as np
 
-from warpkick.config import JOINT_GROUP_NAMES
+from warpkick.config import JOINT_GROUP_NAMES, SelfCollisions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,7 +217,11 @@ HEAD_CAMERA = "head_camera"
 # optical centre on the head sphere's front surface at eye height, looking along the head's +x.
 HEAD_CAMERA_POS = (0.09, 0.0, 0.11)
 
-ROBOT_SELF_PAIRS: tuple[tuple[str, str], ...] = (
+COLLISION_GEOMS = (*BODY_GEOMS, *LEG_GEOMS, *FOOT_GEOMS[0], *FOOT_GEOMS[1])
+"""The robot's 15 collision primitives (the reference MJCF's class "collision" geoms), by name: what the
+scene's contact pairs name, in warpkick's model and in a user's T1 MJCF alike."""
+
+LISTED_SELF_PAIRS: tuple[tuple[str, str], ...] = (
     ("left_foot_2", "right_foot_1"),
     ("left_foot_2", "right_calf"),
     ("right_foot_1", "left_calf"),
@@ -230,6 +236,46 @@ ROBOT_SELF_PAIRS: tuple[tuple[str, str], ...] = (
     ("left_hand", "torso_right"),
     ("right_hand", "torso_right"),
 )
+"""The 13 self-contacts of the reference MJCF's `<contact>` list (its right_foot_2 - left_calf read as the
+inner sole capsule, right_foot_1, as its mirror pair has it), of the 100 pairs its geoms can form: the legs
+pass through each other wherever these do not meet. The model of runs saved before
+`sim.self_collisions` existed."""
+
+SELF_COLLISIONS: tuple[str, ...] = typing.get_args(SelfCollisions)
+"""The named sets of robot self-contacts (`sim.self_collisions`):
+- full: every pair of collision geoms that can touch, as MuJoCo's default filter gives them (not on one
+  body, not a body and its parent): the robot's own body, as Booster's MJCF and Booster Gym simulate it;
+- legs: every such pair among the thighs, calves and feet, with the arm pairs as `listed` (fewer pairs);
+- listed: `LISTED_SELF_PAIRS` alone;
+- none: no self-contacts (a speed or ablation study)."""
+
+
+def self_collision_pairs(model: mujoco.MjModel, selection: str) -> tuple[tuple[str, str], ...]:
+    """The self-contact pairs of `selection` (one of `SELF_COLLISIONS`) for the robot in `model`, by geom
+    name, in `COLLISION_GEOMS` order. Whether two geoms can touch follows MuJoCo's collision filter
+    (`filterparent`): not when their bodies are welded together (one weld body), nor when one weld body is
+    the other's parent, unless that parent is the world."""
+    if selection not in SELF_COLLISIONS:
+        raise ValueError(f"self-collisions {selection!r}: choose one of {', '.join(SELF_COLLISIONS)}")
+    if selection == "none":
+        return ()
+    if selection == "listed":
+        return LISTED_SELF_PAIRS
+    weld = model.body_weldid
+
+    def can_touch(a: str, b: str) -> bool:
+        wa, wb = weld[model.geom(a).bodyid[0]], weld[model.geom(b).bodyid[0]]
+        parent_a, parent_b = weld[model.body_parentid[wa]], weld[model.body_parentid[wb]]
+        return wa != wb and not (wa != 0 and wb != 0 and (wa == parent_b or wb == parent_a))
+
+    names = COLLISION_GEOMS
+    full = tuple((a, b) for i, a in enumerate(names) for b in names[i + 1:] if can_touch(a, b))
+    if selection == "full":
+        return full
+    legs = set(LEG_GEOMS) | set(FOOT_GEOMS[0]) | set(FOOT_GEOMS[1])
+    arm_pairs = tuple(p for p in LISTED_SELF_PAIRS if not set(p) <= legs)
+    return tuple(p for p in full if set(p) <= legs) + arm_pairs
+
 
 _COLLISION_RGBA = (0.8, 0.3, 0.2, 0.4)
 _VISUAL_RGBA = (0.75, 0.75, 0.78, 1.0)
@@ -300,17 +346,22 @@ def t1_spec(fixed_base: bool = False) -> mujoco.MjSpec:
     _trunk_visuals(bodies[TRUNK])
     for foot in FEET:
         _foot_visual(bodies[foot])
-    bodies[TRUNK].add_site(name=IMU_SITE, pos=(0.0, 0.0, 0.0))
-    bodies[HEAD].add_site(name=HEAD_CAMERA, pos=HEAD_CAMERA_POS)
+    add_sensors_and_motors(spec)
+    return spec
+
+
+def add_sensors_and_motors(spec: mujoco.MjSpec) -> None:
+    """What the env reads and drives on a T1 body tree: the trunk's IMU site, the head's camera site and
+    camera, and one torque motor per joint in `JOINT_NAMES` order (ctrl = joint torque, range = effort)."""
+    trunk, head = spec.body(TRUNK), spec.body(HEAD)
+    trunk.add_site(name=IMU_SITE, pos=(0.0, 0.0, 0.0))
+    head.add_site(name=HEAD_CAMERA, pos=HEAD_CAMERA_POS)
     # MuJoCo cameras look along their -z with +y up: -z = head +x, +y = head +z.
-    bodies[HEAD].add_camera(name=HEAD_CAMERA, pos=HEAD_CAMERA_POS, quat=_camera_quat(), fovy=70.0)
+    head.add_camera(name=HEAD_CAMERA, pos=HEAD_CAMERA_POS, quat=_camera_quat(), fovy=70.0)
     for j in JOINTS:
         spec.add_actuator(name=j.name, target=j.name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
                           ctrlrange=(-j.effort, j.effort), ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
                           gainprm=[1.0] + [0.0] * 9)
-    for g1, g2 in ROBOT_SELF_PAIRS:
-        spec.add_pair(name=f"{g1}__{g2}", geomname1=g1, geomname2=g2, condim=3)
-    return spec
 
 
 def _camera_quat() -> np.ndarray:

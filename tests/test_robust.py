@@ -333,3 +333,6 @@ def test_a_cpu_training_run_says_what_it_did_and_how_to_continue():
     assert "trained 600,000 env steps on the CPU in 5m00s (2,000 env steps/s" in note
     assert "episodes of 4.0 s, 50 % falls" in note
     assert "continue: python -m warpkick.learn --resume runs/chase-x --max-minutes 60" in note
+    resumed = cpu_run_note("kick", 8_400_000, 2100.0, Path("runs/kick-x"), last, totals=(251_375_616, 2961.0))[0]
+    assert "trained 8,400,000 env steps on the CPU in 35m00s (4,000 env steps/s" in resumed
+    assert "with the run it continues 251,375,616 env steps in 49m21s" in resumed

@@ -121,12 +121,16 @@ def smoke_run_note(stage: str, iterations: int, nworld: int, steps_per_env: int,
              f"MuJoCo that --resume continues; on a CUDA machine {gpu_worlds} worlds)")]
 
 
-def cpu_run_note(stage: str, env_steps: int, wall_s: float, run_dir: Path, last: dict) -> list[str]:
-    """What a CPU training run did, and how to continue it (a teacher needs tens of millions of env steps)."""
+def cpu_run_note(stage: str, env_steps: int, wall_s: float, run_dir: Path, last: dict,
+                 totals: tuple[int, float] | None = None) -> list[str]:
+    """What a CPU training run did, and how to continue it (a teacher needs tens of millions of env steps).
+    `env_steps` and `wall_s` are this session's; `totals` the run's with the runs it continues, if any."""
     rate = env_steps / max(wall_s, 1e-9)
+    in_all = (f"; with the run it continues {totals[0]:,} env steps in {format_duration(totals[1])}"
+              if totals else "")
     return [(f"[{stage}] trained {env_steps:,} env steps on the CPU in {format_duration(wall_s)} ({rate:,.0f} env "
-             f"steps/s; last iteration: {episodes_note(last)}); a teacher needs tens of millions of steps: hours here, "
-             "minutes on a GPU"),
+             f"steps/s; last iteration: {episodes_note(last)}){in_all}; a teacher needs tens of millions of steps: "
+             "hours here, minutes on a GPU"),
             f"[{stage}] continue: python -m warpkick.learn --resume {run_dir} --max-minutes 60"]
 
 
@@ -385,7 +389,7 @@ class Runner:
     def learn(self) -> Path:
         """Train to `runner.iterations` (or the budget, Ctrl-C, SIGTERM) and save; returns the checkpoint."""
         cfg = self.cfg
-        start_iteration = self.iteration
+        start_iteration, start_env_steps, start_wall_s = self.iteration, self.env_steps, self.wall_time_s
         if not distributed.is_main():  # rank 0 alone writes; the others train beside it
             self._train(None)
             return self.run_dir / "checkpoint.pt"
@@ -405,8 +409,11 @@ class Runner:
                 finally:
                     self.logger.close()
             path = self.save()
-        say(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}, {self.env_steps} env steps, "
-              f"{format_duration(self.wall_time_s)})", flush=True)
+        session = (self.env_steps - start_env_steps, self.wall_time_s - start_wall_s)
+        totals = (self.env_steps, self.wall_time_s) if self.lineage else None
+        in_all = f"; {totals[0]:,} env steps, {format_duration(totals[1])} with the runs it continues" if totals else ""
+        say(f"[{cfg.stage}] checkpoint {path} (iteration {self.iteration}: {session[0]:,} env steps in "
+            f"{format_duration(session[1])}{in_all})", flush=True)
         floor = self.algorithm.learning_rate_floor
         if self.lr_floor_updates:
             say(f"[{cfg.stage}] the learning rate sat at {floor.rule}'s floor ({floor.rate:g}) after "
@@ -420,7 +427,7 @@ class Runner:
                                        cfg.runner.steps_per_env, last):
                 say(line, flush=True)
         elif self.device.type == "cpu":
-            for line in cpu_run_note(cfg.stage, self.env_steps, self.wall_time_s, self.run_dir, last):
+            for line in cpu_run_note(cfg.stage, *session, self.run_dir, last, totals):
                 say(line, flush=True)
         return path
 

@@ -21,7 +21,7 @@ from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss, warm_start_log_std
 from warpkick.learn.card import running_mean, write_card
-from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from warpkick.learn.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, with_inputs_where_they_are
 from warpkick.learn.modules import ActorCritic, EmpiricalNormalization
 from warpkick.learn.runner import Runner, seconds_per_iteration
 from warpkick.learn.storage import RolloutStorage, gae
@@ -456,3 +456,22 @@ def test_the_load_is_what_other_work_keeps_busy_while_the_run_waits():
     waited = []
     assert load_of_others(2.0, read=lambda: next(stats), sleep=waited.append) == pytest.approx(1.5)
     assert waited == [2.0]
+
+
+def test_a_checkpoint_of_a_moved_tree_names_its_inputs_where_they_are_now(tmp_path):
+    """A run tree moved as a whole (a packed state unpacked elsewhere): a student's teacher, recorded by the
+    path it had, is taken at its place in the moved tree; an input recorded elsewhere stays as it was."""
+    then = Path("/tmp/trained-here-once")
+    (tmp_path / "kick-teacher" / "leg-002").mkdir(parents=True)
+    (tmp_path / "kick-teacher" / "leg-002" / "checkpoint.pt").write_bytes(b"")
+    student = tmp_path / "kick-student" / "leg-001" / "checkpoint.pt"
+    student.parent.mkdir(parents=True)
+    config = {"runner": {"log_dir": str(then / "kick-student"), "init": "/elsewhere/x.pt", "resume": ""},
+              "dagger": {"teacher": str(then / "kick-teacher" / "leg-002" / "checkpoint.pt")},
+              "warm_start": {"std_of": "teacher"}}
+    moved = with_inputs_where_they_are(config, student)
+    assert moved["dagger"]["teacher"] == str(tmp_path / "kick-teacher" / "leg-002" / "checkpoint.pt")
+    assert moved["runner"]["init"] == "/elsewhere/x.pt" and moved["warm_start"]["std_of"] == "teacher"
+    assert config["dagger"]["teacher"].startswith(str(then))  # the saved config is left as it was
+    relative = {**config, "runner": {**config["runner"], "log_dir": "runs"}}
+    assert with_inputs_where_they_are(relative, student) == relative  # a relative log dir: nothing to match

@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 
 from warpkick import stages
+from warpkick.learn import teacher
+from warpkick.learn.__main__ import parse_config
 from warpkick.learn.runner import Runner
 from warpkick.pipeline import pack, run
 from warpkick.pipeline.__main__ import main as pipeline_main
@@ -270,6 +272,26 @@ def test_a_job_continues_a_packed_state_and_packs_it_again(uninterrupted, tmp_pa
     moved = pack.unpack(sorted(out.glob("state.tgz.*")), tmp_path / "back")
     assert moved.steps["chase-student"].status == "done" and moved.steps["kick-teacher"].legs  # the old work kept
     assert "| chase-student | done |" in (out / "status.md").read_text()
+
+
+def test_a_packed_state_continues_in_another_folder_with_its_first_folder_gone(uninterrupted, tmp_path):
+    """The student's config names its teacher by the path it trained in; unpacked elsewhere, with nothing left
+    where it trained, the cost-limit step (the student's std is its teacher's) and the student's next leg
+    find the teacher in the unpacked state."""
+    parts = pack.pack(uninterrupted, tmp_path / "moved.tgz", part_mb=15.0)
+    copy = pack.unpack(parts, tmp_path / "elsewhere").root
+    away = uninterrupted.with_name(uninterrupted.name + "-away")
+    uninterrupted.rename(away)
+    try:
+        assert pipeline_main(["run", "--state", str(copy), "--device", "cpu", "--only", "cost-limit"]) == 0
+        state = State.load(copy)
+        assert state.steps["cost-limit"].status == "done"
+        leg = state.path(state.steps["kick-student"].legs[-1].run) / "checkpoint.pt"
+        cfg = parse_config(["--stage", "distill", "--resume", str(leg), "--device", "cpu"])
+        assert Path(cfg.dagger.teacher).is_relative_to(copy) and Path(cfg.dagger.teacher).is_file()
+        teacher.load(cfg, stages.stage("distill"))
+    finally:
+        away.rename(uninterrupted)
 
 
 def test_ship_writes_cards_and_never_over_a_card(uninterrupted, tmp_path):

@@ -204,7 +204,43 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if "networks" not in ckpt:
         ckpt["networks"] = teacher_networks(ckpt)
     ckpt.pop("shapes", None)
+    ckpt["config"] = with_inputs_where_they_are(ckpt["config"], path)
     return ckpt
+
+
+INPUT_PATHS = ("dagger.teacher", "runner.init", "runner.resume", "warm_start.std_of")
+"""The config fields that name another checkpoint: a run's inputs."""
+
+
+def with_inputs_where_they_are(config: dict, path: Path) -> dict:
+    """A saved config whose inputs (`INPUT_PATHS`) name where those checkpoints are now. A tree of runs that
+    moved as a whole (a packed pipeline state unpacked in another folder, a copied runs/ folder) keeps
+    its checkpoints where they were relative to each other: an input that is not where it was recorded, but
+    lay below a folder above the run's own (its `runner.log_dir` then), is taken at the same place below
+    the folder that stands there now."""
+    log_dir = Path(config.get("runner", {}).get("log_dir", ""))
+    if not log_dir.is_absolute():
+        return config
+    now = path.resolve().parent
+    then = log_dir / now.name
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in config.items()}
+    for name in INPUT_PATHS:
+        section, field = name.split(".")
+        recorded = out.get(section, {}).get(field) or ""
+        if Path(recorded).is_absolute() and not Path(recorded).exists():
+            out[section][field] = moved(Path(recorded), then, now)
+    return out
+
+
+def moved(recorded: Path, then: Path, now: Path) -> str:
+    """`recorded`, which lay below `then` or one of its folders, at its place below the matching folder above
+    `now`, where that exists; else as recorded (and whoever reads it says it is not there)."""
+    for old, new in zip((then, *then.parents), (now, *now.parents)):
+        if old == new:
+            break
+        if recorded.is_relative_to(old) and (new / recorded.relative_to(old)).exists():
+            return str(new / recorded.relative_to(old))
+    return str(recorded)
 
 
 def teacher_networks(ckpt: dict) -> dict:

@@ -310,3 +310,22 @@ def test_a_missing_mjcf_is_refused_before_anything_runs(checkpoint, tmp_path, ca
                       "cpu", "--out", str(tmp_path / "out")]) == 2
     assert "T1.xml is no file: give a T1 MJCF" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_students_perception_is_changed_at_evaluation_and_recorded(checkpoint, tmp_path, capsys):
+    student = Path(__file__).resolve().parents[1] / "checkpoints" / "chase-student" / "checkpoint.pt"
+    args = ["--checkpoint", str(student), "--noisy-perception", "--protocol", "chase", "--trials", "4",
+            "--episode-s", "0.4", "--device", "cpu", "--backend", "mujoco"]
+    assert eval_main([*args, "--perception.c-vel", "1e9", "--perception.ball-rate-hz", "50",
+                      "--out", str(tmp_path / "a")]) == 0
+    result = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    perception = result["stage_config"]["perception"]
+    assert (perception["c_vel"], perception["ball_rate_hz"], perception["c_min"]) == (1e9, 50.0, 0.02)
+    assert "(changed from training: ball_rate_hz 50, c_vel 1e+09)" in (tmp_path / "a" / "summary.md").read_text()
+    assert "--perception.ball-rate-hz 50 --perception.c-vel 1e+09" in eval_flags(result["config"])
+    assert eval_main([*args, "--out", str(tmp_path / "b")]) == 0
+    trained = json.loads((tmp_path / "b" / "metrics.json").read_text())["stage_config"]["perception"]
+    assert (trained["c_vel"], trained["ball_rate_hz"]) == (10.0, 10.0)
+    assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--perception.c-vel", "20", "--device", "cpu",
+                      "--out", str(tmp_path / "c")]) == 2
+    assert "--perception.c-vel changes what a student sees" in capsys.readouterr().err

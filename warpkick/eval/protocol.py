@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import typing
 from typing import Literal
 
 import numpy as np
@@ -29,7 +30,7 @@ import torch
 import warp as wp
 
 from warpkick import stages
-from warpkick.config import SelfCollisions, StageConfig
+from warpkick.config import PerceptionConfig, SelfCollisions, StageConfig
 from warpkick.eval import metrics
 from warpkick.eval.real_world import KID_SIZE_FIELD, REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
 from warpkick.kernels import evaluation
@@ -39,6 +40,22 @@ from warpkick.render.record import Recorder
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
+
+
+def optional_fields(cls: type, name: str) -> type:
+    """A dataclass with the fields of `cls`, each None unless given: overrides of some of its values."""
+    hints = typing.get_type_hints(cls)
+    return dataclasses.make_dataclass(name, [(f.name, hints[f.name] | None, dataclasses.field(default=None))
+                                             for f in dataclasses.fields(cls)])
+
+
+PerceptionOverrides = optional_fields(PerceptionConfig, "PerceptionOverrides")
+"""`PerceptionConfig`'s fields, each optional: a student's perception changed at evaluation."""
+
+
+def perception_overrides(cfg: EvalConfig) -> dict:
+    """The perception fields the evaluation sets (`--perception.<field>`), by name."""
+    return {k: v for k, v in dataclasses.asdict(cfg.perception).items() if v is not None}
 
 
 @dataclasses.dataclass
@@ -72,6 +89,10 @@ class EvalConfig:
     touch_window: int = evaluation.TOUCH_WINDOW
     near_distance: float = 0.5
     """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
+    perception: PerceptionOverrides = dataclasses.field(default_factory=PerceptionOverrides)
+    """A student's perception in the trials, field by field (`warpkick.config.PerceptionConfig`), e.g.
+    `--perception.c-vel 20` (half the velocity noise) or `--perception.ball-rate-hz 50`; a field not given
+    keeps the value the student trained with. For students only (teachers read the true state)."""
     mjcf: str = ""
     """Run the trials on this T1 MJCF (sim-to-sim on the maker's `T1_serial.xml`, or yours) instead of warpkick's
     model, with the scene, ball and goals around it (`sim.robot_mjcf`); '' is the checkpoint's model."""
@@ -92,6 +113,8 @@ def eval_flags(c: dict) -> str:
     elif c["protocol"] == "chase":
         flags += f" --trials {c['trials']}"
     flags += f" --seed {c['seed']}" + (" --noisy-perception" if c.get("noisy_perception") else "")
+    flags += "".join(f" --perception.{k.replace('_', '-')} {v:g}" for k, v in (c.get("perception") or {}).items()
+                     if v is not None)
     flags += f" --mjcf {c['mjcf']}" if c.get("mjcf") else ""
     return flags + (f" --self-collisions {c['self_collisions']}" if c.get("self_collisions") else "")
 
@@ -158,6 +181,7 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
     stage_cfg.sim.backend = cfg.backend
     stage_cfg.sim.robot_mjcf = cfg.mjcf or stage_cfg.sim.robot_mjcf
     stage_cfg.sim.self_collisions = cfg.self_collisions or stage_cfg.sim.self_collisions
+    stage_cfg.perception = dataclasses.replace(stage_cfg.perception, **perception_overrides(cfg))
     stage_cfg.runner.seed = cfg.seed
     stage_cfg.task.episode_length_s = cfg.episode_s + 1.0  # trials end by themselves; no time-out resets
     stage_cfg.task.ball_push_interval_s = 0.0
@@ -178,6 +202,10 @@ def check_perception(cfg: EvalConfig, checkpoint_stages: dict[str, str]) -> None
         if not cfg.noisy_perception:
             raise CheckpointError(f"{path} is a {stage!r} student, which acts from noisy perception: pass "
                                   "--noisy-perception")
+    if perception_overrides(cfg) and not cfg.noisy_perception:
+        raise CheckpointError(f"--perception.{next(iter(perception_overrides(cfg))).replace('_', '-')} changes what "
+                              "a student sees: it needs a student checkpoint and --noisy-perception (teachers read "
+                              "the true state)")
     if cfg.noisy_perception and not students:
         raise CheckpointError(f"{', '.join(checkpoint_stages)}: teachers, which observe the true ball and goal; "
                               "--noisy-perception needs a student checkpoint (stage distill); evaluate teachers "

@@ -89,6 +89,12 @@ def robot_description(sim: dict) -> str:
     return f"{model} with self-collisions {sim.get('self_collisions', 'listed')}"
 
 
+def perception_note(config: dict) -> str:
+    """The perception fields an evaluation changed from the students' training values, if any."""
+    changed = {k: v for k, v in (config.get("perception") or {}).items() if v is not None}
+    return f" (changed from training: {', '.join(f'{k} {v:g}' for k, v in changed.items())})" if changed else ""
+
+
 def summary_markdown(results: list[dict]) -> str:
     cols = [("success_rate", "Succ."), ("kick_accuracy", "Kick acc."), ("kick_rate", "Kick rate"),
             ("kick_accuracy_all", "Kick acc. (all trials)"), ("max_ball_velocity", "Max ball vel. [m/s]"),
@@ -118,8 +124,8 @@ def summary_markdown(results: list[dict]) -> str:
                   "on for the students, off for the teachers (which read the true state)")
     device = head["device"] + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "")
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
-            f"noisy perception {perception}, device {device}, robot {robot_description(head['stage_config']['sim'])}."
-            "\n\n" + "\n".join(lines) + "\n\n"
+            f"noisy perception {perception}{perception_note(head['config'])}, device {device}, robot "
+            f"{robot_description(head['stage_config']['sim'])}.\n\n" + "\n".join(lines) + "\n\n"
             "Kick accuracy: over the trials with a kick (the paper's metric); kick rate: the fraction of trials "
             "with one; over all trials, a trial without a kick counts 0. Max ball / angular velocity: mean over "
             "trials of each trial's peak. Energy: mean mechanical joint power while the robot is within 0.5 m of "

@@ -162,7 +162,7 @@ def test_a_chase_student_is_adapted_in_the_chase_task_under_the_chase_limit():
         assert cfg.np3o.cost_limit is None
         cfg.runner.init = str(CHASE_STUDENT)
         (problem,) = NP3O.config_problems(cfg)
-        assert "(no benchmarks/results/adapt_cost_limit_chase.json yet)" in problem and "--task chase" in problem
+        assert "(no warpkick/records/adapt_cost_limit_chase.json yet)" in problem and "--task chase" in problem
     # a student whose teacher's stage is unknown is refused, not adapted in a guessed task
     unset = {**chase_student, "config": {**chase_student["config"], "dagger": {
         **chase_student["config"]["dagger"], "teacher_stage": ""}}}

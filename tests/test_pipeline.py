@@ -131,10 +131,13 @@ def test_a_step_trains_a_variant_of_its_stage_and_changes_it_only_by_restarting(
 def test_a_shipped_student_is_its_step_and_the_side_branch_adapts_it_under_its_own_limit(tmp_path):
     state = fake_state(tmp_path)
     steps = {s.name: s for s in training_steps()}
+    state.shipped = tmp_path / "no-checkpoints-here"  # `--shipped`: a folder without the student
+    assert not run.take_shipped(state, steps["chase-student"])
+    state.shipped = Path(__file__).resolve().parents[1] / "checkpoints"
     assert run.take_shipped(state, steps["chase-student"]) and not run.take_shipped(state, steps["kick-student"])
     student = State.load(state.root).steps["chase-student"]
     assert (student.status, student.best) == ("done", "shipped:chase-student") and not student.legs
-    assert run.best(state, "chase-student") == str(run.REPO / "checkpoints" / "chase-student" / "checkpoint.pt")
+    assert run.best(state, "chase-student") == str(state.shipped / "chase-student" / "checkpoint.pt")
     limit = state.path("chase-cost-limit/limit.json")
     limit.parent.mkdir(parents=True)
     limit.write_text(json.dumps({"limit": 0.125, "source": "measured for the test"}))

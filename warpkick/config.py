@@ -364,7 +364,7 @@ class NP3OConfig:
     """h: the per-step regularization cost (the regularization penalties; survival, a bonus, counts in
     the objective: `np3o.objective_and_cost`) the constraint allows. The adapt stage's default is 1.5 x
     the chase gait's per-step cost in its env at the student's action std, measured by `python -m
-    warpkick.eval.cost_limit` into `benchmarks/results/adapt_cost_limit.json` (paper: 1.5 x the
+    warpkick.eval.cost_limit` into `warpkick/records/adapt_cost_limit.json` (paper: 1.5 x the
     per-step average regularization cost of a walking gait); a distilled student that samples at
     another std is refused."""
     cost_limit_source: str = ""
@@ -385,10 +385,10 @@ class NP3OConfig:
     cost_critic_hidden: tuple[int, ...] = (512, 256, 128)
 
 
-MEASURED = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-"""The one home of measured results that are not a shipped checkpoint's (those sit beside its card in
-`checkpoints/<name>/`): benchmarks, experiments, and the measurements a stage's defaults read."""
-COST_LIMIT_RECORD = MEASURED / "adapt_cost_limit.json"
+RECORDS = Path(__file__).resolve().parent / "records"
+"""The measured records that stage defaults read, shipped with the package (benchmarks and experiments,
+which nothing reads by default, are the repository's `benchmarks/results/`)."""
+COST_LIMIT_RECORD = RECORDS / "adapt_cost_limit.json"
 """The adapt stage's measured cost limit in the kick task, its provenance and spread (`python -m
 warpkick.eval.cost_limit`); `stages.COST_LIMIT_RECORDS` names the record of each task."""
 

@@ -33,7 +33,7 @@ from typing import Literal
 import numpy as np
 
 from warpkick import config
-from warpkick.config import COST_LIMIT_RECORD, MEASURED, StageConfig
+from warpkick.config import COST_LIMIT_RECORD, RECORDS, StageConfig
 from warpkick.kernels import observations, rewards
 
 RUN_SIM_FIELDS = ("sim.nworld", "sim.device", "sim.backend", "sim.threads", "sim.graph", "sim.self_collisions",
@@ -187,7 +187,7 @@ ADAPT_TASK_FIELDS = ("task.ball_push_speed",)
 """The task fields that stay the adapt stage's when it takes its student's task: its (smaller) ball pushes.
 The layout of its episodes is the student's task's: the kick task's for a kick student, the chase task's
 (whose ball is not pushed) for a chase student."""
-COST_LIMIT_RECORDS = {"kick": COST_LIMIT_RECORD, "chase": MEASURED / "adapt_cost_limit_chase.json"}
+COST_LIMIT_RECORDS = {"kick": COST_LIMIT_RECORD, "chase": RECORDS / "adapt_cost_limit_chase.json"}
 """The adapt stage's measured cost limit per practised task (`python -m warpkick.eval.cost_limit --task ...`)."""
 
 KICK_WARM_START = {

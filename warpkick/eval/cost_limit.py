@@ -23,7 +23,7 @@ or leave room for, exploration noise alone. The adapt stage refuses a student wh
 recorded one. `--no-stochastic` measures the mean actions' cost, for comparison.
 
 The record (default: the task's record that the adapt stage's defaults read, `stages.COST_LIMIT_RECORDS`:
-benchmarks/results/adapt_cost_limit.json for the kick task, adapt_cost_limit_chase.json for the chase one)
+warpkick/records/adapt_cost_limit.json for the kick task, adapt_cost_limit_chase.json for the chase one)
 holds the limit, the gait's cost, its spread over worlds and seeds, the checkpoint and its hash, the
 settings (which the adapt stage checks its own against, the action std among them), the device and
 the command that reproduces it.

@@ -32,7 +32,7 @@ import tyro
 from warpkick import quiet_warp, stages
 from warpkick.pipeline import pack, run
 from warpkick.pipeline.state import FILE, PipelineError, State
-from warpkick.pipeline.steps import PRESETS
+from warpkick.pipeline.steps import PRESETS, SHIPPED
 
 
 @dataclasses.dataclass
@@ -60,6 +60,9 @@ class Run:
     """Work on these steps (and what they need) alone, e.g. --only chase-student-deploy."""
     device: str = "auto"
     """The device of a new pipeline's runs and evaluations."""
+    shipped: str = SHIPPED
+    """The folder of the shipped checkpoints that steps start from or take (the chase teacher, the chase
+    student, the odometry): the repository's `checkpoints/`, relative to where the command runs."""
 
 
 @dataclasses.dataclass
@@ -97,12 +100,14 @@ class Job:
     only: tuple[str, ...] = ()
     device: str = "auto"
     part_mb: float = 7.0
+    shipped: str = SHIPPED
+    """The folder of the shipped checkpoints (as `run --shipped`)."""
 
 
 @dataclasses.dataclass
 class Ship:
     state: str
-    out: str = str(run.REPO / "checkpoints")
+    out: str = SHIPPED
     """Cards go to <out>/<name>/ (kick, kick-student, adapt-np3o, ...)."""
     only: tuple[str, ...] = ()
     """The training steps to ship (none: every trained one), e.g. a teacher whose gate holds while its
@@ -195,7 +200,7 @@ def job(cmd: Job) -> int:
         pack.unpack([Path(p) for p in cmd.parts], root)
     state = start_or_update(Run(cmd.state, cmd.budget_minutes, cmd.preset, variant=cmd.variant, restart=cmd.restart,
                                 only=cmd.only, device=cmd.device))
-    why = run.run(state.root, cmd.budget_minutes, cmd.only)
+    why = run.run(state.root, cmd.budget_minutes, cmd.only, shipped_dir=Path(cmd.shipped))
     parts = pack.pack(root, out / "state.tgz", cmd.part_mb)
     table = pack.status_table(run.load(root))
     (out / "status.md").write_text(table)
@@ -212,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
             return job(cmd)
         if isinstance(cmd, Run):
             state = start_or_update(cmd)
-            why = run.run(state.root, cmd.budget_minutes, cmd.only)
+            why = run.run(state.root, cmd.budget_minutes, cmd.only, shipped_dir=Path(cmd.shipped))
             print(pack.status_table(run.load(state.root)))
             return 130 if why == "signal" else 0
         if isinstance(cmd, Status):

@@ -32,8 +32,6 @@ from warpkick.pipeline.steps import (
     training_steps,
 )
 
-REPO = Path(__file__).resolve().parents[2]
-ODOMETRY = REPO / SHIPPED / "odometry" / "odometry.onnx"
 
 
 class Interrupted(Exception):
@@ -63,26 +61,27 @@ def needs(step: TrainStep | EvalStep) -> tuple[str, ...]:
     return (*(() if step.source.startswith("shipped:") else (step.source,)), *step.after)
 
 
-def shipped(name: str) -> Path:
-    return REPO / SHIPPED / name / "checkpoint.pt"
+def shipped(state: State, name: str) -> Path:
+    """A shipped checkpoint, `<state.shipped>/<name>/checkpoint.pt`."""
+    return state.shipped / name / "checkpoint.pt"
 
 
 def best_path(state: State, name: str) -> Path:
     """A step's best checkpoint: in the state folder, or `shipped:<folder>` for a step the project ships."""
     best = state.steps[name].best
-    return shipped(best.split(":", 1)[1]) if best.startswith("shipped:") else state.path(best)
+    return shipped(state, best.split(":", 1)[1]) if best.startswith("shipped:") else state.path(best)
 
 
 def source_checkpoint(state: State, step: TrainStep) -> Path:
     if step.source.startswith("shipped:"):
-        return shipped(step.source.split(":", 1)[1])
+        return shipped(state, step.source.split(":", 1)[1])
     return best_path(state, step.source)
 
 
 def take_shipped(state: State, step: TrainStep) -> bool:
     """A step that the project ships (`TrainStep.shipped`) and that has not trained here is done with it."""
     s = state.steps[step.name]
-    if not step.shipped or s.legs or not shipped(step.shipped).is_file():
+    if not step.shipped or s.legs or not shipped(state, step.shipped).is_file():
         return False
     s.status, s.outcome, s.best = "done", f"shipped ({SHIPPED}/{step.shipped}/, not trained here)", f"shipped:{step.shipped}"
     state.save()
@@ -271,7 +270,8 @@ def run_cost_limit(state: State, step: EvalStep) -> list[str]:
     size = PRESETS[state.preset].cost_limit
     out = state.path(f"{step.name}/limit.json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    argv = ["--worlds", str(size.worlds), "--seconds", f"{size.seconds:g}", "--seeds", *map(str, size.seeds),
+    argv = ["--checkpoint", str(shipped(state, "chase")),  # the walking gait whose cost h multiplies
+            "--worlds", str(size.worlds), "--seconds", f"{size.seconds:g}", "--seeds", *map(str, size.seeds),
             "--action-std-of", best(state, step.needs[0]), "--device", state.options.get("device", "auto"),
             "--out", str(out)]
     if cost_limit_main(argv) != 0:
@@ -291,7 +291,7 @@ def run_ablation(state: State, step: EvalStep) -> list[str]:
                     None)
         if name is None and row.stage is not None:
             raise PipelineError(f"the {step.name} step names no {row.option} policy among {step.needs}")
-        argv += [f"--{row.option.replace('_', '-')}", best(state, name) if name else str(shipped(stage))]
+        argv += [f"--{row.option.replace('_', '-')}", best(state, name) if name else str(shipped(state, stage))]
     preset = PRESETS[state.preset]
     size = preset.chase_eval if step.task == "chase" else preset.final_eval
     out = state.path(step.name)
@@ -329,7 +329,8 @@ def run_deploy(state: State, step: EvalStep, protocols: tuple[str, ...]) -> list
     for protocol in protocols:
         out = state.path(f"{step.name}/sim2sim-{protocol}")
         preset = PRESETS[state.preset]
-        argv = ["sim", "--policy", str(export / "policy.onnx"), "--protocol", protocol, "--odometry", str(ODOMETRY),
+        odometry = state.shipped / "odometry" / "odometry.onnx"
+        argv = ["sim", "--policy", str(export / "policy.onnx"), "--protocol", protocol, "--odometry", str(odometry),
                 "--trials", str(preset.deploy_trials), "--episode-s", f"{preset.deploy_episode_s:g}", "--out", str(out),
                 "--overwrite"]
         if deploy_main(argv) != 0:
@@ -383,9 +384,11 @@ def stop_on_signals():
 
 
 def run(root: Path, budget_minutes: float, only: tuple[str, ...] = (), clock: Callable[[], float] = time.time,
-        say: Callable[[str], None] = print) -> str:
-    """Do the next work within `budget_minutes`; returns why it stopped: 'complete', 'budget', 'signal'."""
+        say: Callable[[str], None] = print, shipped_dir: Path = Path(SHIPPED)) -> str:
+    """Do the next work within `budget_minutes`, with the shipped checkpoints in `shipped_dir`; returns why it
+    stopped: 'complete', 'budget', 'signal'."""
     state = load(root)
+    state.shipped = Path(shipped_dir).resolve()
     unknown = sorted(set(only) - set(state.steps))
     if unknown:
         raise PipelineError(f"unknown steps {unknown}; the pipeline's steps: {', '.join(state.steps)}")

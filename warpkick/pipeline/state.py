@@ -92,6 +92,8 @@ class State:
     preset: str
     options: dict
     steps: dict[str, StepState]
+    shipped: Path = Path("checkpoints")
+    """Where this run of the pipeline finds the shipped checkpoints (an option of each run, not saved)."""
 
     @classmethod
     def create(cls, root: Path, preset: str, options: dict, step_names: list[str]) -> State:

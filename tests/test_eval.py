@@ -267,7 +267,9 @@ def test_summary_names_the_gpu_and_each_policy():
 
     summary = report.summary_markdown([result("runs/gpu/kick/checkpoint.pt", 0.4),
                                        result("checkpoints/kick/checkpoint.pt", 0.2)])
-    assert "15 trials per policy, seed 3, noisy perception off, device cuda:0 (NVIDIA H200)." in summary
+    # a result without a stage config (written before the robot was recorded) ran the listed self-contacts
+    assert ("15 trials per policy, seed 3, noisy perception off, device cuda:0 (NVIDIA H200), robot warpkick's T1 "
+            "with self-collisions listed.") in summary
     assert "| gpu/kick/checkpoint.pt (kick) | 40.0 % | - |" in summary
     assert "| checkpoints/kick/checkpoint.pt (kick) | 20.0 % | - |" in summary
     assert "paper:" not in summary  # the paper's rows belong to the grid protocol

@@ -30,7 +30,8 @@ CHASE = "checkpoints/chase/checkpoint.pt"
 NWORLD = 48
 
 
-def kick_config(backend: str, nworld: int = NWORLD, converged: bool = False) -> StageConfig:
+def kick_config(backend: str, nworld: int = NWORLD, converged: bool = False,
+                self_collisions: str = "full") -> StageConfig:
     """The kick task with randomization and pushes on, at the chase teacher's control settings."""
     teacher = StageConfig.from_dict(load_checkpoint(CHASE)["config"])
     cfg = default_config("kick", "cpu", smoke=True)
@@ -38,6 +39,7 @@ def kick_config(backend: str, nworld: int = NWORLD, converged: bool = False) -> 
     cfg.sim.dt, cfg.sim.substeps = teacher.sim.dt, teacher.sim.substeps
     cfg.control.delay_substeps = teacher.control.delay_substeps
     cfg.randomization.push_interval_s = 0.5
+    cfg.sim.self_collisions = self_collisions
     if converged:
         cfg.sim.solver_iterations, cfg.sim.ls_iterations = 50, 50
     return cfg
@@ -45,9 +47,10 @@ def kick_config(backend: str, nworld: int = NWORLD, converged: bool = False) -> 
 
 @pytest.fixture(scope="module")
 def recorded_states():
-    """(qpos, qvel) of NWORLD states from the chase teacher's rollout (with exploration noise) in the kick
-    task: every state in which the ball touched the robot, the rest spread over the rollout."""
-    env = StrikerEnv(kick_config("mujoco", nworld=16))
+    """(qpos, qvel) of NWORLD states from the chase teacher's rollout (with exploration noise, on the listed
+    self-contacts) in the kick task: every state in which the ball touched the robot, the rest spread over
+    the rollout."""
+    env = StrikerEnv(kick_config("mujoco", nworld=16, self_collisions="listed"))
     policy = load_policy(CHASE).module
     env.reset()
     torch.manual_seed(0)
@@ -67,8 +70,9 @@ def recorded_states():
     return np.stack([s[0] for s in states]), np.stack([s[1] for s in states])
 
 
-def one_step(backend: str, qpos: np.ndarray, qvel: np.ndarray, actions: torch.Tensor) -> dict[str, np.ndarray]:
-    env = StrikerEnv(kick_config(backend, converged=True), history=True)
+def one_step(backend: str, qpos: np.ndarray, qvel: np.ndarray, actions: torch.Tensor,
+             self_collisions: str) -> dict[str, np.ndarray]:
+    env = StrikerEnv(kick_config(backend, converged=True, self_collisions=self_collisions), history=True)
     env.reset()
     env.set_state(qpos, qvel)
     obs, reward, done, _ = env.step(actions)
@@ -83,14 +87,19 @@ def one_step(backend: str, qpos: np.ndarray, qvel: np.ndarray, actions: torch.Te
             "torque": core.actuation.torque.numpy().copy(), "power": core.actuation.power_abs.numpy().copy()}
 
 
-def test_one_control_step_is_the_same_on_both_backends(recorded_states):
+@pytest.mark.parametrize(("self_collisions", "qpos_atol"), [("listed", 1e-4), ("full", 5e-4)])
+def test_one_control_step_is_the_same_on_both_backends(recorded_states, self_collisions, qpos_atol):
+    """With the full self-contacts one world of the 48 (self, ball and floor contacts at once) ends its step
+    0.36 mm apart in the ball's height on the two backends, each solver at 50 iterations: the bound is 5e-4
+    there, 1e-4 with the listed pairs."""
     qpos, qvel = recorded_states
     actions = 0.3 * torch.randn(NWORLD, 23, generator=torch.Generator().manual_seed(1))
-    a, b = one_step("mujoco_warp", qpos, qvel, actions), one_step("mujoco", qpos, qvel, actions)
+    a = one_step("mujoco_warp", qpos, qvel, actions, self_collisions)
+    b = one_step("mujoco", qpos, qvel, actions, self_collisions)
     assert a["feet"].sum() > 0 and a["ball_touches"].sum() > 0  # contacts of both kinds: not vacuous
     for name in ("feet", "collisions", "ball_touches", "done"):
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-    np.testing.assert_allclose(a["qpos"], b["qpos"], atol=1e-4)
+    np.testing.assert_allclose(a["qpos"], b["qpos"], atol=qpos_atol)
     np.testing.assert_allclose(a["qvel"], b["qvel"], atol=2e-3)
     np.testing.assert_allclose(a["teacher"], b["teacher"], atol=1e-3)
     np.testing.assert_allclose(a["history"], b["history"], atol=1e-3)

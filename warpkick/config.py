@@ -516,6 +516,13 @@ def _from_dict(cls, data):
     return cls(**kwargs)
 
 
+def robot_description(sim: dict) -> str:
+    """Which body a run simulated, from its saved sim config: the model and its self-contacts (a config saved
+    before `self_collisions` existed: listed)."""
+    model = f"`{sim['robot_mjcf']}`" if sim.get("robot_mjcf") else "warpkick's T1"
+    return f"{model} with self-collisions {sim.get('self_collisions', ADDED['sim.self_collisions'])}"
+
+
 CPU_WORLDS = 512
 """Worlds of the CPU configuration: C MuJoCo's rate per world is about the same from 256 to 1024 worlds on
 2 cores (benchmarks/RESULTS.md), and 512 x 24 steps make PPO minibatches of 3072."""

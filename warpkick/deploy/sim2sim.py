@@ -27,12 +27,11 @@ from typing import Literal
 
 import numpy as np
 
-from warpkick.config import SelfCollisions
+from warpkick.config import SelfCollisions, robot_description
 from warpkick.deploy.backends.mujoco_sim import MujocoBackend
 from warpkick.deploy.exported import ExportedPolicy
 from warpkick.deploy.runtime import Command, ManualClock, Runtime
 from warpkick.eval.real_world import REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
-from warpkick.eval.report import robot_description
 from warpkick.learn.checkpoint import current_commit
 
 REACH_DISTANCE = 0.5

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from warpkick import stages
+from warpkick.config import robot_description
 from warpkick.eval.metrics import PAPER_ROWS
 
 HEATMAPS = (("success_rate", "success rate", (0.0, 1.0)), ("kick_accuracy", "kick accuracy", (0.0, 1.0)),
@@ -83,12 +84,6 @@ def bearing_table(results: list[dict]) -> list[str]:
     return lines
 
 
-def robot_description(sim: dict) -> str:
-    """Which body the trials simulated: the model and its self-contacts (a saved config without the field: listed)."""
-    model = f"`{sim['robot_mjcf']}`" if sim.get("robot_mjcf") else "warpkick's T1"
-    return f"{model} with self-collisions {sim.get('self_collisions', 'listed')}"
-
-
 def perception_note(config: dict) -> str:
     """The perception fields an evaluation changed from the students' training values, if any."""
     changed = {k: v for k, v in (config.get("perception") or {}).items() if v is not None}
@@ -125,7 +120,7 @@ def summary_markdown(results: list[dict]) -> str:
     device = head["device"] + (f" ({head['hardware']})" if head["hardware"] != "cpu" else "")
     return (f"# Evaluation: {head['protocol']} protocol\n\n{trials} trials per policy, seed {head['config']['seed']}, "
             f"noisy perception {perception}{perception_note(head['config'])}, device {device}, robot "
-            f"{robot_description(head['stage_config']['sim'])}.\n\n" + "\n".join(lines) + "\n\n"
+            f"{robot_description(head.get('stage_config', {}).get('sim', {}))}.\n\n" + "\n".join(lines) + "\n\n"
             "Kick accuracy: over the trials with a kick (the paper's metric); kick rate: the fraction of trials "
             "with one; over all trials, a trial without a kick counts 0. Max ball / angular velocity: mean over "
             "trials of each trial's peak. Energy: mean mechanical joint power while the robot is within 0.5 m of "

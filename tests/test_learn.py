@@ -329,7 +329,7 @@ def test_the_readme_main_job_runs_to_completion(tmp_path, capsys):
     assert list(tmp_path.glob("chase-*/checkpoint.pt"))
     last = capsys.readouterr().out.splitlines()[-2:]  # what it showed, and what to run next
     assert "this was a smoke run (10 iterations x 32 worlds x 24 steps" in last[0]
-    assert "python -m warpkick.eval --checkpoint checkpoints/chase/checkpoint.pt" in last[1]
+    assert "next: train without --smoke" in last[1]
 
 
 def test_time_per_iteration_leaves_out_the_compiling_first_iteration():

@@ -5,6 +5,7 @@ what a resumed run keeps of them."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import torch
 
 from warpkick import stages
 from warpkick.config import PPOConfig, WarmStartConfig, field_problems
+from warpkick.learn.__main__ import parse_config
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.ppo import PPO, adapt_learning_rate, warm_start_log_std
 from warpkick.learn.checkpoint import CheckpointError, save_checkpoint
@@ -194,3 +196,15 @@ def test_the_kick_stage_warm_starts_as_the_ab_winner_and_its_arms_are_variants()
     assert not critic.warm_start.scales_std and critic.warm_start.critic_warmup_iterations == 20
     # other stages keep every std (N-P3O refuses a scaled one)
     assert not stages.default_config("adapt", "cpu").warm_start.scales_std
+
+
+def test_a_run_from_a_checkpoint_of_the_old_body_trains_on_the_full_one_and_a_resume_keeps_its_own():
+    """`sim.self_collisions` is a run's own: a kick run warm-started from the shipped chase teacher (saved
+    before the option existed: the listed pairs) trains with the full self-contacts; resuming that teacher
+    keeps the listed ones unless the option is given."""
+    chase = str(Path(__file__).resolve().parents[1] / "checkpoints" / "chase" / "checkpoint.pt")
+    warm = parse_config(["--stage", "kick", "--init", chase, "--device", "cpu"])
+    assert warm.sim.self_collisions == "full" and warm.sim.dt == 0.005  # its gait's physics, the robot's body
+    assert parse_config(["--stage", "chase", "--resume", chase, "--device", "cpu"]).sim.self_collisions == "listed"
+    resumed = parse_config(["--stage", "chase", "--resume", chase, "--device", "cpu", "--sim.self-collisions", "full"])
+    assert resumed.sim.self_collisions == "full"

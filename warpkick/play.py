@@ -30,11 +30,11 @@ import tyro
 
 from warpkick import quiet_warp
 from warpkick.common.checkpoint import CheckpointError, checkpoint_path
+from warpkick.common.grid import grid_points
 from warpkick.eval.protocol import (
     EvalConfig,
     eval_stage_config,
     evaluated_policy,
-    grid_points,
     make_trials,
     protocol_stage_config,
 )

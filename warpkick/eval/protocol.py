@@ -32,6 +32,7 @@ import warp as wp
 from warpkick import stages
 from warpkick.common import policy as policies
 from warpkick.common.checkpoint import CheckpointError, load_checkpoint
+from warpkick.common.grid import GRID_ROBOT_ANNULUS, GRID_STEP, GRID_X, GRID_Y, KICK_TRIAL_S, grid_positions
 from warpkick.common.real_world import KID_SIZE_FIELD, REAL_WORLD_BALLS, REAL_WORLD_ROBOT_DISTANCE
 from warpkick.config import PerceptionConfig, SelfCollisions, StageConfig
 from warpkick.eval import metrics
@@ -65,12 +66,12 @@ class EvalConfig:
     compare: tuple[str, ...] = ()
     """More checkpoints evaluated with the same trials and put side by side in summary.md."""
     protocol: Literal["grid", "real", "chase"] = "grid"
-    grid_x: tuple[float, float] = (-1.5, 6.5)
-    grid_y: tuple[float, float] = (-4.0, 4.0)
-    grid_step: float = 1.0
+    grid_x: tuple[float, float] = GRID_X
+    grid_y: tuple[float, float] = GRID_Y
+    grid_step: float = GRID_STEP
     trials: int = 50
     """Trials per ball position (grid), or in all (chase); the real-world protocol uses 3."""
-    episode_s: float = 20.0
+    episode_s: float = KICK_TRIAL_S
     """Time limit of a trial [s] (chase: 10 s, the criterion's horizon)."""
     seed: int = 0
     noisy_perception: bool = False
@@ -130,11 +131,6 @@ class Trials:
     grid_shape: tuple[int, int] | None  # (nx, ny) for the grid
 
 
-def grid_points(lo: float, hi: float, step: float) -> np.ndarray:
-    n = int(round((hi - lo) / step)) + 1
-    return lo + step * np.arange(n)
-
-
 def make_trials(cfg: EvalConfig, stage_cfg: StageConfig) -> Trials:
     half_l, half_w = stage_cfg.scene.field_length / 2, stage_cfg.scene.field_width / 2
     if cfg.trials < 1:
@@ -146,10 +142,9 @@ def make_trials(cfg: EvalConfig, stage_cfg: StageConfig) -> Trials:
         if x0 < -half_l or x1 > half_l or y0 < -half_w or y1 > half_w:
             raise ValueError(f"grid x {cfg.grid_x}, y {cfg.grid_y} leaves the {stage_cfg.scene.field_length} x "
                              f"{stage_cfg.scene.field_width} m field (x in +-{half_l}, y in +-{half_w})")
-        xs, ys = grid_points(x0, x1, cfg.grid_step), grid_points(y0, y1, cfg.grid_step)
-        positions = np.array([(x, y) for x in xs for y in ys], dtype=np.float32)
+        positions, shape = grid_positions(cfg.grid_x, cfg.grid_y, cfg.grid_step)
         position = np.repeat(np.arange(len(positions)), cfg.trials)
-        return Trials(positions[position], None, position, positions, (len(xs), len(ys)))
+        return Trials(positions[position], None, position, positions, shape)
     if cfg.protocol == "real":
         goal_x = stage_cfg.scene.goal_x
         positions = np.array([(goal_x - d, y) for d, y in REAL_WORLD_BALLS], dtype=np.float32)
@@ -190,7 +185,7 @@ def eval_stage_config(cfg: EvalConfig, base: StageConfig, nworld: int) -> StageC
     if cfg.protocol == "chase":
         stage_cfg.task.robot_annulus = (0.5, 4.0)
     else:
-        stage_cfg.task.robot_annulus = (0.5, 2.0)
+        stage_cfg.task.robot_annulus = GRID_ROBOT_ANNULUS
     return stage_cfg
 
 

@@ -50,10 +50,11 @@ def test_pd_torque_and_actuation_delay_as_in_training(sim, delay):
     saturated = []
     for k in range(4):
         q, qd = d.qpos[backend.joint_qposadr].copy(), d.qvel[backend.joint_dofadr].copy()
-        backend.substep()
+        power = backend.substep()
         target = old if k < delay else new  # the first `delay` substeps still track the previous target
         expected = np.clip(t1.KP * (target - q) - t1.KD * qd, -t1.EFFORT_LIMIT, t1.EFFORT_LIMIT)
         np.testing.assert_allclose(d.ctrl, expected, rtol=1e-6, atol=1e-6)
+        assert power == pytest.approx(np.abs(expected * qd).sum(), rel=1e-5, abs=1e-9)  # the env's power_abs term
         saturated.append(bool(np.any(np.abs(d.ctrl) == t1.EFFORT_LIMIT)))
     assert saturated[delay]  # the first substep on the new target: 0.3 rad x 200 N m/rad saturates the legs
     backend.damp()

@@ -1,6 +1,7 @@
 """Run an exported policy through the deploy runtime.
 
     python -m warpkick.deploy sim --policy exports/chase/policy.onnx --protocol chase --trials 200
+    python -m warpkick.deploy sim --policy exports/kick/policy.onnx --protocol grid --trials 200
     python -m warpkick.deploy sim --policy exports/student/policy.onnx --protocol real \\
         --odometry checkpoints/odometry/odometry.onnx
     python -m warpkick.deploy robot --policy exports/student/policy.onnx --odometry checkpoints/odometry/odometry.onnx \\

@@ -6,7 +6,8 @@ field, solver), so it is the scene training used, with nominal dynamics. Time is
 (a `ManualClock`): `read_state` first steps the physics until it has caught up with the clock, one
 substep at a time with the PD law of `warpkick.kernels.control.pd_torque`: tau = kp (q* - q) - kd q',
 clipped to the effort limits, where for the first `delay_substeps` substeps after a new target the
-previous one still acts (the actuation delay). `damp()` is the robot's damping mode: kp = 0.
+previous one still acts (the actuation delay). `damp()` is the robot's damping mode: kp = 0. After a
+`read_state`, `power_abs` is the mean over its substeps of sum_j |tau_j qdot_j| [W], as the env's actuation has it.
 
 State as `warpkick.kernels.state.extract_state` reads it: joints in the SDK order, the IMU's gravity
 direction and gyro in the trunk frame, and for a teacher the privileged parts of its observation
@@ -106,13 +107,17 @@ class MujocoBackend:
         self.images.clear()
         self.next_detection_tick = min(int(self.rng.uniform() * self.ball_period_ticks), self.ball_period_ticks - 1)
         self.ball_robot_contact = False
+        self.power_abs = 0.0
 
     # --- the backend interface -----------------------------------------------------------------
 
     def read_state(self) -> RobotState:
         dt = self.model.opt.timestep
+        power, substeps = 0.0, 0
         while self.data.time + dt <= self.clock.now() - self.t0 + 1e-9:  # every whole substep up to now
-            self.substep()
+            power += self.substep()
+            substeps += 1
+        self.power_abs = power / max(substeps, 1)
         self.ball_robot_contact = self._ball_touches_robot()
         detections = self._detect() if self.detector else ()
         self.ticks_read += 1
@@ -133,13 +138,16 @@ class MujocoBackend:
 
     # --- physics -------------------------------------------------------------------------------
 
-    def substep(self) -> None:
+    def substep(self) -> float:
+        """One physics substep; returns its mechanical joint power sum_j |tau_j qdot_j| [W]."""
         d = self.data
         target = self.target_prev if self.substeps_since_target < self.delay_substeps else self.target
         q, qd = d.qpos[self.joint_qposadr], d.qvel[self.joint_dofadr]
         d.ctrl[:] = np.clip(self.kp * (target - q) - self.kd * qd, -self.effort_limit, self.effort_limit)
+        power = float(np.abs(d.ctrl * qd).sum())
         mujoco.mj_step(self.model, d)
         self.substeps_since_target += 1
+        return power
 
     def _ball_touches_robot(self) -> bool:
         d = self.data

@@ -19,13 +19,7 @@ from warpkick.deploy.backends.mujoco_sim import MujocoBackend, robot_state
 from warpkick.deploy.frames import yaw_of
 from warpkick.deploy.odometry.model import features
 from warpkick.deploy.runtime import ManualClock, Runtime
-from warpkick.deploy.trials import CHASE_ROBOT_ANNULUS, REACH_DISTANCE, sample_command
-
-
-def annulus_point(rng: np.random.Generator, center: np.ndarray, r_min: float, r_max: float) -> np.ndarray:
-    r = math.sqrt(rng.uniform(r_min**2, r_max**2))
-    phi = rng.uniform(-math.pi, math.pi)
-    return center + r * np.array([math.cos(phi), math.sin(phi)])
+from warpkick.deploy.trials import CHASE_ROBOT_ANNULUS, REACH_DISTANCE, annulus_point, sample_command
 
 
 def record(policy: ExportedPolicy, trajectories: int, cycles: int, seed: int, cycle_s: float = 10.0,

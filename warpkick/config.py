@@ -494,6 +494,9 @@ class RunnerConfig:
     update_graphs: bool = True
     """On a GPU, each minibatch's gradient step as a replay of a captured CUDA graph (`learn.graphs`): the
     same arithmetic without dispatching its kernels one by one from Python."""
+    rollout_graphs: bool = False
+    """On a GPU, each rollout step's acting (normalizer, networks, sampling) and storing of the env's answer
+    as replays of CUDA graphs captured per step index (`learn.graphs`), between the env's own replays."""
     update_precision: Literal["fp32", "tf32", "bf16"] = "fp32"
     """The update's arithmetic on a GPU: fp32; tf32 (matrix products on the tensor cores with a 10-bit
     mantissa); bf16 (the forward passes under bf16 autocast, losses and optimizer state in fp32). The

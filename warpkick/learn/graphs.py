@@ -1,17 +1,24 @@
-"""An update's gradient steps as CUDA graph replays (`runner.update_graphs`).
+"""Steps of an update or a rollout as CUDA graph replays (`runner.update_graphs`, `runner.rollout_graphs`).
 
 A minibatch's step (its gather, forward, backward, clip and Adam step) is a few hundred small kernels,
-and dispatching them from Python takes several times their GPU time. Each distinct step (`key`: a
-critic warm-up's or a full one) runs eagerly twice (the optimizer's state and the libraries' workspaces
-are made), is then captured, and every later step of that key copies its minibatch's indices into the
-graph's inputs and replays it. Whatever a step reads must therefore live at a fixed address: the
-storage's fields, the learners' rate and coefficients are updated in place, never re-assigned.
+and dispatching them from Python takes several times their GPU time; so is a rollout step's acting
+(normalizer, networks, sampling) and storing. Each distinct step (`key`: a critic warm-up's or a full
+one, a rollout's step index) runs eagerly twice (the optimizer's state and the libraries' workspaces
+are made), is then captured, and every later step of that key copies its `inputs` (a minibatch's
+indices) into the graph's own and replays it; its `fixed` inputs (the env's views, another step's
+outputs) it reads where they are, so a replay refuses ones at another address. Whatever else a step
+reads must live at a fixed address too: the storage's fields, the learners' rate and coefficients,
+beta and the buffer's slot are updated in place, never re-assigned, and nothing of the host (a Python
+counter, a branch) may change between a key's replays. A step's outputs are its graph's tensors,
+overwritten by the next replay of its key. Random draws replay fresh: torch's CUDA generator advances
+over a graph as over its kernels run eagerly.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
+from typing import Any
 
 import torch
 
@@ -21,22 +28,34 @@ EAGER_STEPS = 2
 """Eager steps of a key before it is captured."""
 
 
+def _addresses(tensors: Mapping[str, torch.Tensor]) -> dict[str, tuple]:
+    return {name: (t.data_ptr(), t.dtype, tuple(t.shape), t.stride()) for name, t in tensors.items()}
+
+
 @dataclasses.dataclass
 class _Step:
     inputs: dict[str, torch.Tensor]
     eager_steps: int = 0
     graph: torch.cuda.CUDAGraph | None = None
+    output: Any = None
+    fixed: dict[str, tuple] = dataclasses.field(default_factory=dict)
+    """Where the fixed inputs the graph reads were at its capture."""
 
 
 class GraphedSteps:
-    """Runs `step(inputs)` for each minibatch: eagerly on a CPU (or with `enabled` False, or several
-    ranks), as replays of one captured CUDA graph per key on a GPU."""
+    """Runs `step(inputs | fixed)` for each minibatch or rollout step: eagerly on a CPU (or with `enabled`
+    False, or several ranks), as replays of one captured CUDA graph per key on a GPU."""
 
     def __init__(self, device: torch.device, enabled: bool = True):
         self.device = device
         self.enabled = enabled and device.type == "cuda" and not distributed.active()
         self._steps: dict[Hashable, _Step] = {}
         self._accumulators: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    @property
+    def captured(self) -> int:
+        """How many keys run as graph replays now."""
+        return sum(entry.graph is not None for entry in self._steps.values())
 
     def accumulators(self, key: Hashable, parts: int) -> tuple[torch.Tensor, torch.Tensor]:
         """An update's running sums of its `parts` logged values and whether every step was finite, zeroed:
@@ -47,29 +66,37 @@ class GraphedSteps:
         finite.fill_(True)
         return totals, finite
 
-    def run(self, key: Hashable, step: Callable[[dict[str, torch.Tensor]], None],
-            inputs: dict[str, torch.Tensor]) -> None:
+    def run(self, key: Hashable, step: Callable[[dict[str, torch.Tensor]], Any],
+            inputs: Mapping[str, torch.Tensor] | None = None, fixed: Mapping[str, torch.Tensor] | None = None) -> Any:
+        """`step`'s output on `inputs` (copied into the key's own tensors) and `fixed` (read where they are)."""
+        inputs, fixed = inputs or {}, fixed or {}
         if not self.enabled:
-            step(inputs)
-            return
+            return step({**inputs, **fixed})
         entry = self._steps.get(key)
         if entry is None:
             entry = self._steps[key] = _Step({name: value.clone() for name, value in inputs.items()})
         for name, value in inputs.items():
             entry.inputs[name].copy_(value)
         if entry.graph is not None:
+            if _addresses(fixed) != entry.fixed:
+                moved = sorted(n for n, a in _addresses(fixed).items() if entry.fixed.get(n) != a)
+                raise ValueError(f"the captured step {key!r} reads its fixed inputs where they were at its capture, "
+                                 f"and {moved or sorted(entry.fixed)} are elsewhere now: give it the same tensors "
+                                 "every step (overwritten in place), or run without CUDA graphs")
             entry.graph.replay()
-            return
+            return entry.output
+        arguments = {**entry.inputs, **fixed}
         if entry.eager_steps < EAGER_STEPS:
             side = torch.cuda.Stream(self.device)
             side.wait_stream(torch.cuda.current_stream(self.device))
             with torch.cuda.stream(side):
-                step(entry.inputs)
+                output = step(arguments)
             torch.cuda.current_stream(self.device).wait_stream(side)
             entry.eager_steps += 1
-            return
+            return output
         graph = torch.cuda.CUDAGraph()
         with torch.cuda.graph(graph):
-            step(entry.inputs)
-        entry.graph = graph
+            entry.output = step(arguments)
+        entry.graph, entry.fixed = graph, _addresses(fixed)
         graph.replay()
+        return entry.output

@@ -51,6 +51,12 @@ class RolloutStorage:
 
     def add(self, **values: torch.Tensor) -> None:
         """One step of every declared field."""
+        self.write(**values)
+        self.step += 1
+
+    def write(self, **values: torch.Tensor) -> None:
+        """`add` without moving on to the next step: the device's part, which a captured rollout step
+        (`learn.graphs`) replays into the rows of its step; its caller then moves on (`step += 1`)."""
         if self.step >= self.num_steps:
             raise RuntimeError("rollout storage is full: call clear() after each update")
         if values.keys() != self.fields.keys():
@@ -60,7 +66,6 @@ class RolloutStorage:
                 self.frame_stores[name].add(self.step, value)
             else:
                 self.data[name][self.step].copy_(value)
-        self.step += 1
 
     def clear(self) -> None:
         self.step = 0
@@ -191,8 +196,12 @@ class HistoryBuffer:
         self.data = {name: torch.zeros(self.steps, num_envs, *shape, device=device) for name, shape in fields.items()}
         self.time = 0
         """Steps added so far; step t is in slot t % steps."""
-        self._first = torch.zeros(num_envs, dtype=torch.long, device=device)
+        self._time = torch.zeros((), dtype=torch.long, device=device)
+        """`time` on the device, where `write` reads it (a captured step writes each replay to the next slot)."""
+        self._first = torch.full((num_envs,), -(history_length - 1), dtype=torch.long, device=device)
+        """Per world: the time of its episode's first frame (the env's history before the first step: -(H - 1))."""
         self._history = torch.arange(history_length, device=device)
+        self._frames_by_slot = self.frames[:self.zero_row].view(self.steps, num_envs, frame_dim)
 
     @property
     def size(self) -> int:
@@ -201,20 +210,30 @@ class HistoryBuffer:
     def add(self, history: torch.Tensor, started: torch.Tensor, **values: torch.Tensor) -> None:
         """One step of every world: its (N, H, F) history (the first step's older frames are stored too),
         whether its observation is a new episode's first (N,) and every declared field (N, *shape)."""
+        self.write(history, started, **values)
+        self.advance(history)
+
+    def write(self, history: torch.Tensor, started: torch.Tensor, **values: torch.Tensor) -> None:
+        """`add`'s device part: the step's newest frames, episode starts and fields into the slot of the
+        device's count of steps, which it advances (what a captured rollout step replays)."""
         if values.keys() != self.fields.keys():
             raise ValueError(f"samples must give every field: {sorted(self.fields)}, got {sorted(values)}")
-        n = self.num_envs
-        if self.time == 0:  # the env's history before the first step: times -(H - 1) .. -1
+        slot = (self._time % self.steps).reshape(1)
+        self._frames_by_slot.index_copy_(0, slot, history[:, -1].to(self.frames.dtype).unsqueeze(0))
+        self._first.copy_(torch.where(started, self._time, self._first))
+        self.first.index_copy_(0, slot, self._first.unsqueeze(0))
+        for name, value in values.items():
+            self.data[name].index_copy_(0, slot, value.to(self.data[name].dtype).unsqueeze(0))
+        self._time += 1
+
+    def advance(self, history: torch.Tensor) -> None:
+        """`add`'s host part, after `write`: the host's count of steps and, at the first step, the env's
+        history before it (times -(H - 1) .. -1)."""
+        if self.time == 0:
+            n = self.num_envs
             for k in range(self.history_length - 1):
                 slot = (k - (self.history_length - 1)) % self.steps
                 self.frames[slot * n:(slot + 1) * n].copy_(history[:, k])
-            self._first.fill_(-(self.history_length - 1))
-        slot = self.time % self.steps
-        self.frames[slot * n:(slot + 1) * n].copy_(history[:, -1])
-        self._first = torch.where(started, self.time, self._first)
-        self.first[slot].copy_(self._first)
-        for name, value in values.items():
-            self.data[name][slot].copy_(value)
         self.time += 1
 
     def rows(self, samples: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -83,9 +83,9 @@ class DAgger:
     def __init__(self, student: Student, normalizer: nn.Module, teacher: nn.Module, teacher_identity: dict,
                  cfg: DAggerConfig, storage: RolloutStorage, buffer: HistoryBuffer,
                  groups: tuple[str, str] = ("history", "teacher"), action_clip: float | None = None,
-                 graphs: GraphedSteps | None = None):
-        """`action_clip`: the env's clip of the actions, applied to the labels (`dagger.clip_labels`); `graphs`:
-        how the update's steps run."""
+                 graphs: GraphedSteps | None = None, rollout_graphs: GraphedSteps | None = None):
+        """`action_clip`: the env's clip of the actions, applied to the labels (`dagger.clip_labels`); `graphs`
+        and `rollout_graphs`: how the update's and the rollout's steps run."""
         self.student, self.normalizer, self.teacher = student, normalizer.eval(), teacher.eval()
         self.student_group, self.teacher_group = groups
         self.teacher.requires_grad_(False)
@@ -94,6 +94,7 @@ class DAgger:
         self.storage, self.buffer = storage, buffer
         self.device = storage.device
         self.graphs = graphs or GraphedSteps(self.device, enabled=False)
+        self.rollout_graphs = rollout_graphs or GraphedSteps(self.device, enabled=False)
         self.optimizer = torch.optim.Adam(student.parameters(), lr=cfg.learning_rate, fused=True,
                                           capturable=self.graphs.enabled)
         self.updates = 0
@@ -102,9 +103,11 @@ class DAgger:
         self.action_clip = action_clip if cfg.clip_labels else None
         self.joint_weights = joint_weights(cfg.loss_weights, self.device)
         self._started = torch.zeros(storage.num_envs, dtype=torch.bool, device=self.device)
+        self._beta = torch.zeros((), device=self.device)
+        """`beta` where the rollout steps read it."""
         self.group_index = {g: torch.tensor([t1.JOINT_NAMES.index(n) for n in names], device=self.device)
                             for g, names in t1.JOINT_GROUPS.items()}
-        self._pending: tuple | None = None
+        self._pending: dict[str, torch.Tensor] | None = None
 
     # --- built for a stage ---------------------------------------------------------------------------
 
@@ -173,7 +176,7 @@ class DAgger:
             "student_actions": (num_actions,), "labels": (num_actions,), "teacher_acted": (), "rewards": ()}, device)
         return cls(student.to(device), normalizer.to(device), teacher.module.to(device), teachers.identity(teacher),
                    cfg.dagger, storage, buffer, (group, teacher_group), cfg.control.action_clip,
-                   GraphedSteps(device, cfg.runner.update_graphs))
+                   GraphedSteps(device, cfg.runner.update_graphs), GraphedSteps(device, cfg.runner.rollout_graphs))
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
@@ -191,24 +194,35 @@ class DAgger:
     @torch.no_grad()
     def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
         history = observations[self.student_group]
+        self._beta.fill_(self.beta)
+        self._pending = self.rollout_graphs.run(("act", self.storage.step), self._act, fixed={
+            "history": history, "teacher": observations[self.teacher_group]})
+        self.buffer.advance(history)
+        return self._pending["actions"]
+
+    def _act(self, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        history = inputs["history"]
         if isinstance(self.normalizer, EmpiricalNormalization):
             self.normalizer.update(history[:, -1])
         student = self.student(self.normalizer(history))
-        labels = self.teacher(observations[self.teacher_group])
+        labels = self.teacher(inputs["teacher"])
         if self.action_clip is not None:
             labels = labels.clamp(-self.action_clip, self.action_clip)
-        teacher_acts = torch.rand(history.shape[0], device=self.device) < self.beta
-        self.buffer.add(history, self._started, labels=labels)
-        self._pending = (student, labels, teacher_acts)
-        return torch.where(teacher_acts[:, None], labels, student)
+        teacher_acts = torch.rand(history.shape[0], device=self.device) < self._beta
+        self.buffer.write(history, self._started, labels=labels)
+        return {"student_actions": student, "labels": labels, "teacher_acted": teacher_acts,
+                "actions": torch.where(teacher_acts[:, None], labels, student)}
 
     @torch.no_grad()
     def process_env_step(self, step: EnvStep) -> None:
-        student, labels, teacher_acts = self._pending
-        self.storage.add(student_actions=student, labels=labels, teacher_acted=teacher_acts.float(),
-                         rewards=step.reward)
-        self._started = step.done.bool()  # the next observation of these worlds is a new episode's first
+        self.rollout_graphs.run(("store", self.storage.step), self._store, fixed={**self._pending, **step.tensors()})
+        self.storage.step += 1
         self._pending = None
+
+    def _store(self, inputs: dict[str, torch.Tensor]) -> None:
+        self.storage.write(student_actions=inputs["student_actions"], labels=inputs["labels"],
+                           teacher_acted=inputs["teacher_acted"].float(), rewards=inputs["reward"])
+        self._started.copy_(inputs["done"])  # the next observation of these worlds is a new episode's first
 
     def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:
         """Nothing to bootstrap: DAgger learns from the teacher's actions, not from returns."""

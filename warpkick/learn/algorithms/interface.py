@@ -5,6 +5,8 @@ Per iteration the runner calls, for `steps_per_env` env steps:
     actions = algorithm.act(env.observations)   sampled for exploration; keeps what the update needs
     algorithm.process_env_step(step)            the env's answer (`EnvStep`)
 
+(the observations and the step's tensors are the env's views, the same tensors every step: a rollout
+step captured as a CUDA graph, `runner.rollout_graphs`, reads them where they are),
 then `compute_returns(env.observations)` (bootstrap, returns, advantages), `rollout_reward()` (the
 rollout's mean step reward, for the log) and `update()`, whose `Stats` say whether everything stayed
 finite (`finite`), what to log (`logged()`) and what the progress line shows of it (`summary()`). The
@@ -37,6 +39,11 @@ class EnvStep:
     task_reward: torch.Tensor | None = None
     regularization_reward: torch.Tensor | None = None
     """The regularization terms' weighted sum (<= 0 for the default weights): N-P3O's cost is its negation."""
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        """Its tensors but the observations, by field name (a captured rollout step reads them where they are)."""
+        names = ("reward", "done", "time_out", "task_reward", "regularization_reward")
+        return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
 
 
 @dataclasses.dataclass(frozen=True)

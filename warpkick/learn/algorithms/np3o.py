@@ -187,17 +187,54 @@ class UpdateStats:
 
 class StudentRefinement(KLRateLearning):
     """What the adapt stage's learners share (N-P3O and PPO with fixed coefficients): the student's rate
-    (the KL rule's) and the observations of the actor's group (by its frozen normalizer) and the critics'."""
+    (the KL rule's), the observations of the actor's group (by its frozen normalizer) and the critics', and
+    a rollout step: acting (`_act`) and storing the env's answer (the learner's `_store`), each a step of
+    `rollout_graphs`."""
 
     actor_group: str
     critic_group: str
     normalizers: tuple[nn.Module, nn.Module]
+    policy: nn.Module
+    storage: RolloutStorage
+    rollout_graphs: GraphedSteps
+    _pending: dict[str, torch.Tensor] | None
 
     def _observe(self, observations: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         actor_obs = self.normalizers[0](observations[self.actor_group])
         if self.critic_group == self.actor_group:
             return actor_obs, actor_obs
         return actor_obs, self.normalizers[1](observations[self.critic_group])
+
+    @property
+    def _observed(self) -> tuple[str, ...]:
+        """The observation groups it stores: the actor's and the critics' (one where they are the same)."""
+        return tuple(dict.fromkeys((self.actor_group, self.critic_group)))
+
+    @torch.no_grad()
+    def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        self._pending = self.rollout_graphs.run(("act", self.storage.step), self._act,
+                                                fixed={group: observations[group] for group in self._observed})
+        return self._pending["actions"]
+
+    def _act(self, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The observations as stored, the sampled actions, their log-probability and distribution, the value."""
+        actor_obs, critic_obs = self._observe(inputs)
+        dist = self.policy.distribution(actor_obs)
+        actions = dist.sample()
+        return {self.actor_group: actor_obs, self.critic_group: critic_obs, "actions": actions,
+                "log_prob": dist.log_prob(actions).sum(-1), "mean": dist.mean, "std": dist.stddev,
+                "values": self.policy.evaluate(critic_obs)}
+
+    @torch.no_grad()
+    def process_env_step(self, step: EnvStep) -> None:
+        self.rollout_graphs.run(("store", self.storage.step), self._store, fixed={**self._pending, **step.tensors()})
+        self.storage.step += 1
+        self._pending = None
+
+    def _acted(self, inputs: dict[str, torch.Tensor], *names: str) -> dict[str, torch.Tensor]:
+        """What `_act` gave that the storage keeps as it was, and the other `names`."""
+        return {name: inputs[name] for name in (*self._observed, "actions", "log_prob", "mean", "std", "values",
+                                                *names)}
 
 
 def student_and_critic(cfg: StageConfig, groups: tuple[str, str], dims: Mapping[str, tuple[int, ...]],
@@ -223,13 +260,15 @@ class NP3O(StudentRefinement):
     def __init__(self, policy: nn.Module, cost_critic: nn.Module, cfg: NP3OConfig, ppo: PPOConfig,
                  storage: RolloutStorage, groups: tuple[str, str] = ("teacher", "teacher"),
                  normalizers: tuple[nn.Module, nn.Module] | None = None, survival_reward: float = 0.0,
-                 warm_start: WarmStartConfig | None = None, graphs: GraphedSteps | None = None):
+                 warm_start: WarmStartConfig | None = None, graphs: GraphedSteps | None = None,
+                 rollout_graphs: GraphedSteps | None = None):
         """`policy`: distribution(actor observation), evaluate(critic observation) -> (B,), action_std;
         `cost_critic`: critic observation -> (B, K); `groups`: the actor's and the critics' observation
         groups; `normalizers`: theirs, the actor's frozen, the critics' learning during rollouts (where
         the groups are the same, the actor's normalizes both); `survival_reward`: survival's per-step
         reward, moved from the env's regularization sum to the objective (`objective_and_cost`); `warm_start`:
-        how many updates train the critics alone first; `graphs`: how the update's steps run."""
+        how many updates train the critics alone first; `graphs` and `rollout_graphs`: how the update's and
+        the rollout's steps run."""
         if cfg.cost_limit is None:
             raise ValueError("N-P3O needs a cost limit (np3o.cost_limit)")
         self.policy, self.cost_critic = policy, cost_critic
@@ -246,6 +285,7 @@ class NP3O(StudentRefinement):
         self.critic_warmup = CriticWarmup(self.warm_start.critic_warmup_iterations)
         self.rate = KLRate(ppo, device)
         self.graphs = graphs or GraphedSteps(device, enabled=False)
+        self.rollout_graphs = rollout_graphs or GraphedSteps(device, enabled=False)
         self.learners = Learners((policy, cost_critic), (policy.critic, cost_critic), self.rate, ppo.critic_learning_rate,
                                  self.graphs.enabled)
         self._kappa = torch.zeros((), device=device)
@@ -253,7 +293,7 @@ class NP3O(StudentRefinement):
         self._violation = torch.zeros(NUM_COSTS, device=device)
         self._cost_advantage_mean = torch.zeros(NUM_COSTS, device=device)
         self._cost_sum = torch.zeros(NUM_COSTS, device=device)
-        self._pending: tuple | None = None
+        self._pending = None
 
     # --- built for a stage ---------------------------------------------------------------------------
 
@@ -354,7 +394,8 @@ class NP3O(StudentRefinement):
         cost_critic = new_cost_critic(dims[groups[1]][0], cfg.np3o.cost_critic_hidden).to(device)
         storage = refinement_storage(cfg, groups, cls.fields(groups, dims, num_actions), num_envs, device)
         return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer),
-                   survival_per_step(cfg), cfg.warm_start, GraphedSteps(device, cfg.runner.update_graphs))
+                   survival_per_step(cfg), cfg.warm_start, GraphedSteps(device, cfg.runner.update_graphs),
+                   GraphedSteps(device, cfg.runner.rollout_graphs))
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
@@ -362,28 +403,19 @@ class NP3O(StudentRefinement):
         """V_C (B, K), from the cost critic's (1 - gamma) V_C (`new_cost_critic`)."""
         return self.cost_critic(critic_obs).float() / (1.0 - self.ppo.gamma)
 
-    @torch.no_grad()
-    def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        actor_obs, critic_obs = self._observe(observations)
-        dist = self.policy.distribution(actor_obs)
-        actions = dist.sample()
-        self._pending = (actor_obs, critic_obs, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev,
-                         self.policy.evaluate(critic_obs), self._cost_values(critic_obs))
-        return actions
+    def _act(self, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        acted = super()._act(inputs)
+        return {**acted, "cost_values": self._cost_values(acted[self.critic_group])}
 
-    @torch.no_grad()
-    def process_env_step(self, step: EnvStep) -> None:
-        actor_obs, critic_obs, actions, log_prob, mean, std, values, cost_values = self._pending
-        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward, self.survival_reward)
-        time_out = step.time_out.float()
+    def _store(self, inputs: dict[str, torch.Tensor]) -> None:
+        objective, cost = objective_and_cost(inputs["task_reward"], inputs["regularization_reward"],
+                                             self.survival_reward)
+        time_out, values, cost_values = inputs["time_out"].float(), inputs["values"], inputs["cost_values"]
         self._cost_sum += cost.sum()
-        observed = {self.actor_group: actor_obs, self.critic_group: critic_obs}
-        set_zero_frames(self.storage, self.normalizers[0], actor_obs)
-        self.storage.add(**observed, actions=actions, log_prob=log_prob, mean=mean, std=std, values=values,
-                         rewards=objective + self.ppo.gamma * values * time_out,
-                         costs=cost[:, None] + self.ppo.gamma * cost_values * time_out[:, None],
-                         cost_values=cost_values, dones=step.done.float())
-        self._pending = None
+        set_zero_frames(self.storage, self.normalizers[0], inputs[self.actor_group])
+        self.storage.write(**self._acted(inputs, "cost_values"), rewards=objective + self.ppo.gamma * values * time_out,
+                           costs=cost[:, None] + self.ppo.gamma * cost_values * time_out[:, None],
+                           dones=inputs["done"].float())
 
     @torch.no_grad()
     def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:
@@ -439,8 +471,7 @@ class NP3O(StudentRefinement):
             surrogate, penalty, entropy, kl = policy_parts
             return loss, torch.stack([surrogate, v_loss.detach(), c_loss.detach(), penalty, entropy, kl])
 
-        observed = tuple(dict.fromkeys((self.actor_group, self.critic_group)))
-        names = (*observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages", "cost_values",
+        names = (*self._observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages", "cost_values",
                  "cost_returns", "cost_advantages")
         means, finite = minibatch_epochs(self.storage, names, ppo, self.optimizer, (self.policy, self.cost_critic),
                                          loss_of, 6, self.graphs, ("np3o", warmup))

@@ -265,9 +265,10 @@ class KLRateLearning:
 class PPO(KLRateLearning):
     def __init__(self, policy: ActorCritic, cfg: PPOConfig, storage: RolloutStorage,
                  normalizer: nn.Module | None = None, group: str = "teacher", stage: str = "",
-                 warm_start: WarmStartConfig | None = None, graphs: GraphedSteps | None = None):
+                 warm_start: WarmStartConfig | None = None, graphs: GraphedSteps | None = None,
+                 rollout_graphs: GraphedSteps | None = None):
         """`stage`: the stage it trains, and `warm_start` what a warm start from another stage's checkpoint
-        does (`load_state_dict`)."""
+        does (`load_state_dict`); `graphs` and `rollout_graphs`: how the update's and the rollout's steps run."""
         self.policy = policy
         self.cfg = cfg
         self.storage = storage
@@ -276,12 +277,13 @@ class PPO(KLRateLearning):
         self.stage, self.warm_start = stage, warm_start or WarmStartConfig()
         self.rate = KLRate(cfg, storage.device)
         self.graphs = graphs or GraphedSteps(storage.device, enabled=False)
+        self.rollout_graphs = rollout_graphs or GraphedSteps(storage.device, enabled=False)
         self.learners = Learners((policy,), (policy.critic,), self.rate, cfg.critic_learning_rate,
                                  self.graphs.enabled)
         self.optimizer = self.learners.optimizer
         self.critic_warmup = CriticWarmup()
         self.group_index = group_index(len(policy.log_std), storage.device)
-        self._pending: tuple | None = None
+        self._pending: dict[str, torch.Tensor] | None = None
 
     # --- built for a stage ---------------------------------------------------------------------------
 
@@ -321,26 +323,33 @@ class PPO(KLRateLearning):
         normalizer.to(device)
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, cls.fields(group, (dim,), num_actions), device)
         return cls(policy, cfg.ppo, storage, normalizer, group, cfg.stage, cfg.warm_start,
-                   GraphedSteps(device, cfg.runner.update_graphs))
+                   GraphedSteps(device, cfg.runner.update_graphs), GraphedSteps(device, cfg.runner.rollout_graphs))
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
     @torch.no_grad()
     def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        obs = self.normalizer(observations[self.group])
+        self._pending = self.rollout_graphs.run(("act", self.storage.step), self._act,
+                                                fixed={"obs": observations[self.group]})
+        return self._pending["actions"]
+
+    def _act(self, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        obs = self.normalizer(inputs["obs"])
         dist = self.policy.distribution(obs)
         actions = dist.sample()
-        values = self.policy.evaluate(obs)
-        self._pending = (obs, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev, values)
-        return actions
+        return {self.group: obs, "actions": actions, "log_prob": dist.log_prob(actions).sum(-1), "mean": dist.mean,
+                "std": dist.stddev, "values": self.policy.evaluate(obs)}
 
     @torch.no_grad()
     def process_env_step(self, step: EnvStep) -> None:
-        obs, actions, log_prob, mean, std, values = self._pending
-        rewards = step.reward + self.cfg.gamma * values * step.time_out.float()
-        self.storage.add(**{self.group: obs}, actions=actions, log_prob=log_prob, mean=mean, std=std, values=values,
-                         rewards=rewards, dones=step.done.float())
+        self.rollout_graphs.run(("store", self.storage.step), self._store, fixed={**self._pending, **step.tensors()})
+        self.storage.step += 1
         self._pending = None
+
+    def _store(self, inputs: dict[str, torch.Tensor]) -> None:
+        acted = {name: inputs[name] for name in (self.group, "actions", "log_prob", "mean", "std", "values")}
+        rewards = inputs["reward"] + self.cfg.gamma * inputs["values"] * inputs["time_out"].float()
+        self.storage.write(**acted, rewards=rewards, dones=inputs["done"].float())
 
     @torch.no_grad()
     def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:

@@ -24,7 +24,6 @@ from warpkick.common import distributed
 from warpkick.common.cost import objective_and_cost, survival_per_step
 from warpkick.common.policy import start_std
 from warpkick.config import PPOConfig, PPOFixedConfig, StageConfig, WarmStartConfig
-from warpkick.learn.algorithms.interface import EnvStep
 from warpkick.learn.algorithms.np3o import (
     NP3O,
     StudentRefinement,
@@ -84,11 +83,11 @@ class PPOFixed(StudentRefinement):
     def __init__(self, policy: nn.Module, cfg: PPOFixedConfig, ppo: PPOConfig, storage: RolloutStorage,
                  groups: tuple[str, str] = ("teacher", "teacher"), normalizers: tuple[nn.Module, nn.Module] | None = None,
                  survival_reward: float = 0.0, warm_start: WarmStartConfig | None = None, clip_reward: bool = False,
-                 graphs: GraphedSteps | None = None):
+                 graphs: GraphedSteps | None = None, rollout_graphs: GraphedSteps | None = None):
         """`policy`: distribution(actor observation), evaluate(critic observation) -> (B,), action_std;
         `groups`, `normalizers`, `survival_reward` and `warm_start` as N-P3O's; `clip_reward`: the folded
-        reward is clipped at zero, as the task clips its own (`task.only_positive_rewards`); `graphs`: how the
-        update's steps run."""
+        reward is clipped at zero, as the task clips its own (`task.only_positive_rewards`); `graphs` and
+        `rollout_graphs`: how the update's and the rollout's steps run."""
         self.policy, self.cfg, self.ppo, self.storage = policy, cfg, ppo, storage
         self.survival_reward, self.clip_reward = survival_reward, clip_reward
         self.actor_group, self.critic_group = groups
@@ -98,10 +97,11 @@ class PPOFixed(StudentRefinement):
         self.critic_warmup = CriticWarmup(self.warm_start.critic_warmup_iterations)
         self.rate = KLRate(ppo, storage.device)
         self.graphs = graphs or GraphedSteps(storage.device, enabled=False)
+        self.rollout_graphs = rollout_graphs or GraphedSteps(storage.device, enabled=False)
         self.learners = Learners((policy,), (policy.critic,), self.rate, ppo.critic_learning_rate, self.graphs.enabled)
         self.optimizer = self.learners.optimizer
         self._cost_sum = torch.zeros((), device=storage.device)
-        self._pending: tuple | None = None
+        self._pending = None
 
     # --- built for a stage ---------------------------------------------------------------------------
 
@@ -142,30 +142,18 @@ class PPOFixed(StudentRefinement):
         storage = refinement_storage(cfg, groups, cls.fields(groups, dims, num_actions), num_envs, device)
         return cls(policy, cfg.ppo_fixed, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer),
                    survival_per_step(cfg), cfg.warm_start, cfg.task.only_positive_rewards,
-                   GraphedSteps(device, cfg.runner.update_graphs))
+                   GraphedSteps(device, cfg.runner.update_graphs), GraphedSteps(device, cfg.runner.rollout_graphs))
 
     # --- the algorithm interface ---------------------------------------------------------------------
 
-    @torch.no_grad()
-    def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        actor_obs, critic_obs = self._observe(observations)
-        dist = self.policy.distribution(actor_obs)
-        actions = dist.sample()
-        self._pending = (actor_obs, critic_obs, actions, dist.log_prob(actions).sum(-1), dist.mean, dist.stddev,
-                         self.policy.evaluate(critic_obs))
-        return actions
-
-    @torch.no_grad()
-    def process_env_step(self, step: EnvStep) -> None:
-        actor_obs, critic_obs, actions, log_prob, mean, std, values = self._pending
-        objective, cost = objective_and_cost(step.task_reward, step.regularization_reward, self.survival_reward)
+    def _store(self, inputs: dict[str, torch.Tensor]) -> None:
+        objective, cost = objective_and_cost(inputs["task_reward"], inputs["regularization_reward"],
+                                             self.survival_reward)
         reward = folded_reward(objective, cost, self.cfg.cost_coefficient, self.clip_reward)
         self._cost_sum += cost.sum()
-        observed = {self.actor_group: actor_obs, self.critic_group: critic_obs}
-        set_zero_frames(self.storage, self.normalizers[0], actor_obs)
-        self.storage.add(**observed, actions=actions, log_prob=log_prob, mean=mean, std=std, values=values,
-                         rewards=reward + self.ppo.gamma * values * step.time_out.float(), dones=step.done.float())
-        self._pending = None
+        set_zero_frames(self.storage, self.normalizers[0], inputs[self.actor_group])
+        self.storage.write(**self._acted(inputs), rewards=reward + self.ppo.gamma * inputs["values"] * inputs["time_out"].float(),
+                           dones=inputs["done"].float())
 
     @torch.no_grad()
     def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:
@@ -195,8 +183,7 @@ class PPOFixed(StudentRefinement):
             loss = surrogate + ppo.value_loss_coef * v_loss - ppo.entropy_coef * entropy
             return loss, torch.stack([surrogate, v_loss, entropy, kl]).detach()
 
-        observed = tuple(dict.fromkeys((self.actor_group, self.critic_group)))
-        names = (*observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages")
+        names = (*self._observed, "actions", "log_prob", "mean", "std", "values", "returns", "advantages")
         means, finite = minibatch_epochs(self.storage, names, ppo, self.optimizer, (self.policy,), loss_of, 4,
                                          self.graphs, ("ppo_fixed", warmup))
         cost_per_step = self._cost_sum / (self.storage.num_steps * self.storage.num_envs)

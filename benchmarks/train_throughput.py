@@ -1,12 +1,14 @@
 """End-to-end training throughput of a stage on the GPU (rollout + update) against its env alone.
 
     python -m benchmarks.train_throughput --stage adapt --args "--init STUDENT --np3o.cost-limit 0.05" \
-        --variant "before=--runner.no-update-graphs" --variant graphs= --variant "bf16=--runner.update-precision bf16"
+        --variant "before=--runner.no-update-graphs" --variant graphs= --variant "bf16=--runner.update-precision bf16" \
+        --variant "rollout-graphs=--runner.rollout-graphs"
 
 Each variant (its options added to the stage's `--args`, as `python -m warpkick.learn` takes them) builds
 the stage's runner and runs its own iterations (`steps_per_env` env steps of every world with the
-algorithm acting, then its update) after two warm-up ones; the env alone is the same env stepped with
-zero actions, in the same call. `--profile` adds, per variant, the torch profiler's table of one update
+algorithm acting, then its update) after warm-up ones (those in which CUDA graphs are captured: a rollout
+step's in the third, `--runner.rollout-graphs`); the env alone is the same env stepped with zero actions,
+in the same call. `--profile` adds, per variant, the torch profiler's table of one update
 (the kernels by GPU time) to `--out`'s folder.
 """
 
@@ -23,6 +25,7 @@ import torch
 
 from warpkick import quiet_warp
 from warpkick.learn.__main__ import parse_config
+from warpkick.learn.graphs import EAGER_STEPS
 from warpkick.learn.precision import update_precision
 from warpkick.learn.runner import Runner
 
@@ -64,7 +67,8 @@ def bench(argv: list[str], iterations: int, profile: Path | None) -> tuple[dict,
         runner = Runner(cfg)
     runner.env.reset()
     rollout_s = update_s = 0.0
-    for i in range(iterations + 2):
+    warmup = EAGER_STEPS + 1  # a rollout step's graph is captured at its third call
+    for i in range(iterations + warmup):
         synchronize()
         t0 = time.perf_counter()
         runner.rollout()
@@ -74,13 +78,14 @@ def bench(argv: list[str], iterations: int, profile: Path | None) -> tuple[dict,
             runner.algorithm.update()
         synchronize()
         t2 = time.perf_counter()
-        if i >= 2:
+        if i >= warmup:
             rollout_s += t1 - t0
             update_s += t2 - t1
     steps = iterations * cfg.runner.steps_per_env * runner.env.nworld
     row = {"stage": cfg.stage, "nworld": runner.env.nworld, "dt": cfg.sim.dt, "substeps": cfg.sim.substeps,
            "iterations": iterations, "update_precision": cfg.runner.update_precision,
-           "frame_store": cfg.student.frame_store, "train_env_steps_per_s": steps / (rollout_s + update_s),
+           "frame_store": cfg.student.frame_store, "rollout_graphs": cfg.runner.rollout_graphs,
+           "train_env_steps_per_s": steps / (rollout_s + update_s),
            "rollout_env_steps_per_s": steps / rollout_s, "update_fraction": update_s / (rollout_s + update_s),
            "update_s_per_iteration": update_s / iterations,
            "peak_gpu_memory_gb": torch.cuda.max_memory_allocated() / 1e9 if torch.cuda.is_available() else 0.0}

@@ -239,6 +239,22 @@ def test_the_student_learns_to_imitate_a_scripted_teacher_within_a_few_cpu_updat
     assert blind > 0.5 * label_variance
 
 
+def test_each_step_draws_the_mixture_at_the_beta_the_anneal_has_reached():
+    """beta lives on the device (where a captured rollout step reads it), set from the anneal at every step:
+    a step's teacher-acted worlds are torch.rand(N) < beta as the anneal has it then."""
+    cfg = student_config(256, beta_start=1.0, beta_end=0.0, beta_anneal_iterations=4)
+    dagger = algorithms.build(cfg, stage("distill"), StrikerEnv.observation_shapes, 23, 256, torch.device("cpu"))
+    shapes, no, zero = StrikerEnv.observation_shapes, torch.zeros(256, dtype=torch.bool), torch.zeros(256)
+    obs = {g: torch.randn(256, *shapes[g]) for g in ("history", "teacher")}
+    for t, anneal in enumerate((0, 1, 3, 2, 4)):  # beta 1, 0.75, 0.25, 0.5, 0
+        dagger.anneal_updates = anneal
+        torch.manual_seed(t)
+        dagger.act(obs)
+        dagger.process_env_step(EnvStep(obs, zero, no, no))
+        torch.manual_seed(t)
+        assert torch.equal(dagger.storage["teacher_acted"][t].bool(), torch.rand(256) < beta_at(cfg.dagger, anneal))
+
+
 def test_the_labels_are_the_teachers_actions_on_the_states_the_mixture_visits():
     cfg = student_config(beta_start=0.5, beta_end=0.5)
     env = StrikerEnv(cfg)

@@ -71,6 +71,45 @@ def test_dagger_buffer_of_frames_gives_back_the_newest_histories_across_iteratio
         assert held["labels"][:, 0].tolist() == [float(s) for s in range(t + 1 - kept, t + 1) for _ in range(3)]
 
 
+class SlicedBuffer:
+    """The aggregation buffer's writes as they were, at host slices of a Python step count: the reference
+    of `HistoryBuffer.write`'s, at the slot of a device count (which a captured rollout step replays)."""
+
+    def __init__(self, buffer: HistoryBuffer):
+        self.n, self.h, self.steps = buffer.num_envs, buffer.history_length, buffer.steps
+        self.frames, self.first = torch.zeros_like(buffer.frames), torch.zeros_like(buffer.first)
+        self.labels = torch.zeros_like(buffer.data["labels"])
+        self.time, self._first = 0, torch.zeros(self.n, dtype=torch.long)
+
+    def add(self, history: torch.Tensor, started: torch.Tensor, labels: torch.Tensor) -> None:
+        n = self.n
+        if self.time == 0:
+            for k in range(self.h - 1):
+                slot = (k - (self.h - 1)) % self.steps
+                self.frames[slot * n:(slot + 1) * n] = history[:, k]
+            self._first.fill_(-(self.h - 1))
+        slot = self.time % self.steps
+        self.frames[slot * n:(slot + 1) * n] = history[:, -1]
+        self._first = torch.where(started, self.time, self._first)
+        self.first[slot] = self._first
+        self.labels[slot] = labels
+        self.time += 1
+
+
+def test_the_buffers_writes_at_its_device_count_land_where_host_slices_put_them():
+    buffer = HistoryBuffer(4 * 7, 4, 5, 3, {"labels": (2,)}, torch.device("cpu"))  # a ring of 7 + 4 steps
+    sliced = SlicedBuffer(buffer)
+    data = torch.Generator().manual_seed(0)
+    for t in range(40):  # the ring turns over three times
+        history, labels = torch.randn(4, 5, 3, generator=data), torch.randn(4, 2, generator=data)
+        started = torch.rand(4, generator=data) < 0.2
+        buffer.add(history, started, labels=labels)
+        sliced.add(history, started, labels)
+        assert buffer.time == int(buffer._time) == t + 1
+        assert torch.equal(buffer.frames, sliced.frames) and torch.equal(buffer.first, sliced.first)
+        assert torch.equal(buffer.data["labels"], sliced.labels)
+
+
 def test_a_student_reads_histories_as_frames_as_it_reads_them_whole():
     torch.manual_seed(0)
     student = Student(F, H, 23, StudentConfig())

@@ -152,8 +152,8 @@ class PPOFixed(StudentRefinement):
         reward = folded_reward(objective, cost, self.cfg.cost_coefficient, self.clip_reward)
         self._cost_sum += cost.sum()
         set_zero_frames(self.storage, self.normalizers[0], inputs[self.actor_group])
-        self.storage.write(**self._acted(inputs), rewards=reward + self.ppo.gamma * inputs["values"] * inputs["time_out"].float(),
-                           dones=inputs["done"].float())
+        bootstrap = self.ppo.gamma * inputs["values"] * inputs["time_out"].float()
+        self.storage.write(**self._acted(inputs), rewards=reward + bootstrap, dones=inputs["done"].float())
 
     @torch.no_grad()
     def compute_returns(self, observations: Mapping[str, torch.Tensor]) -> None:

@@ -37,7 +37,7 @@ from warpkick.learn.algorithms.ppo import (
 from warpkick.learn.runner import Runner, seconds_per_iteration
 from warpkick.learn.storage import RolloutStorage, gae
 from warpkick.stages import default_config
-from warpkick.tools.card import running_mean, write_card
+from warpkick.tools.card import CardError, evaluation_stems, running_mean, write_card
 
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 SHIPPED_CHASE = CHECKPOINTS / "chase" / "checkpoint.pt"
@@ -349,6 +349,13 @@ def test_time_per_iteration_leaves_out_the_compiling_first_iteration():
     assert seconds_per_iteration(90.0 + 4 * 0.25, 90.0, 5) == pytest.approx(0.25)
     # a 3-minute budget after a 90 s first iteration: the next iteration is projected at 0.25 s, not 45 s
     assert 91.0 + seconds_per_iteration(91.0, 90.0, 5) < 180.0
+
+
+def test_a_cards_second_evaluation_of_a_protocol_keeps_its_own_files():
+    dirs = [Path("a/eval50"), Path("a/paper-perception"), Path("b/chase")]
+    assert evaluation_stems(dirs, ["grid", "grid", "chase"]) == ["eval-grid", "eval-grid-paper-perception", "eval-chase"]
+    with pytest.raises(CardError, match="different names"):
+        evaluation_stems([Path("a/x"), Path("b/x"), Path("c/x")], ["grid", "grid", "grid"])
 
 
 def test_a_card_reproduces_an_evaluation_with_the_options_its_protocol_reads():

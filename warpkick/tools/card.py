@@ -95,6 +95,19 @@ def cli_command(cfg: StageConfig) -> str:
     return "python -m warpkick.learn " + shlex.join(args)
 
 
+def evaluation_stems(eval_dirs: list[Path], protocols: list[str]) -> list[str]:
+    """The card's file stem of each evaluation: `eval-<protocol>`, and for each later one of a protocol
+    already given (e.g. the same grid under other perception) `eval-<protocol>-<its folder's name>`."""
+    stems, seen = [], set()
+    for eval_dir, protocol in zip(eval_dirs, protocols):
+        stem = f"eval-{protocol}" if protocol not in seen else f"eval-{protocol}-{eval_dir.name}"
+        if stem in stems:
+            raise CardError(f"two evaluations would be written as {stem}-*: give their folders different names")
+        seen.add(protocol)
+        stems.append(stem)
+    return stems
+
+
 def read_evaluation(eval_dir: Path, ckpt_path: Path, ckpt: dict) -> dict:
     """An evaluation's metrics.json, refused unless it evaluated `ckpt_path`: by the file's digest, or, for
     evaluations that predate the digest, by the checkpoint's commit, iteration and env steps."""
@@ -154,7 +167,8 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "",
         "| metric | value |", "|---|---|",
         *[f"| {k} | {v:.4g} |" for k, v in sorted(last.items()) if isinstance(v, (int, float))], "",
     ]
-    for eval_dir, result in zip(eval_dirs, results):
+    stems = evaluation_stems(eval_dirs, [result["protocol"] for result in results])
+    for eval_dir, result, stem in zip(eval_dirs, results, stems):
         o = result["overall"]
         c = result["config"]
         lines += [f"## Evaluation: {result['protocol']} protocol ({o['trials']} trials, {result['hardware']})", "",
@@ -162,11 +176,11 @@ def write_card(run_dir: Path, out: Path, eval_dirs: list[Path], notes: str = "",
                   "| metric | value |", "|---|---|", *[f"| {k} | {v:.4g} |" for k, v in o.items()], ""]
         for name in ("heatmaps.png", "summary.md"):
             if (eval_dir / name).exists():
-                dest = out / f"eval-{result['protocol']}-{name}"
+                dest = out / f"{stem}-{name}"
                 shutil.copy(eval_dir / name, dest)
                 lines += [f"![{name}]({dest.name})" if name.endswith(".png") else f"Table: [{dest.name}]({dest.name})",
                           ""]
-        shutil.copy(eval_dir / "metrics.json", out / f"eval-{result['protocol']}-metrics.json")
+        shutil.copy(eval_dir / "metrics.json", out / f"{stem}-metrics.json")
     if notes:
         lines += ["## Notes", "", notes, ""]
     lines += ["## Config (changed from the stage defaults)", "", "```json",

@@ -1,5 +1,5 @@
-"""Stage 4 on the chase student (issue 31): the training curves of its N-P3O, PPO-1.0 and PPO-1.5
-adaptations side by side, a plot, and `summary.json`.
+"""Stage 4 (a chase or kick student): the training curves of its N-P3O, PPO-1.0 and PPO-1.5 adaptations
+(and N-P3O at other limits) side by side, a plot, and `summary.json`.
 
     python -m benchmarks.chase_adaptation --out benchmarks/results/chase-adaptation \\
         --run N-P3O runs/pipeline-cpu/chase-adapt-np3o/leg-001/metrics.jsonl \\
@@ -9,8 +9,8 @@ A run is a training run's `metrics.jsonl` (a resumed run's holds its whole histo
 means over windows of `--window` env steps: the reward per step, N-P3O's cost per step against the
 limit h (the cost of the PPO runs is folded into their reward at the fixed coefficient; it is logged
 the same way), the constraint's estimate of it, mu (the mean cost advantage), kappa, the learning rate,
-reach within 10 s, falls and the action std. The summary holds, per run, its env steps, wall time and
-the means of the last window.
+reach within 10 s, goals and falls per episode and the action std. The summary holds, per run, its env
+steps, wall time and the means of the last window.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ PANELS = {
     "kappa": "cost/kappa",
     "learning rate": "policy/learning_rate",
     "reach within 10 s / episode": "episode/reached_ball_10s",
+    "goals / episode": "episode/goals",
     "falls / episode": "episode/fell",
     "action std": "policy/action_std",
 }

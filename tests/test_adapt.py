@@ -218,13 +218,14 @@ def test_the_figure_data_window_sees_the_future_beyond_it():
 def fake_result(success: float, trials: int = 18) -> dict:
     overall = {"trials": trials, "success_rate": success, "kick_accuracy": 0.9, "max_ball_velocity": 1.2,
                "max_angular_velocity": 2.5, "energy_j_per_s": 150.0}
-    return {"overall": overall}
+    return {"overall": overall, "stage_config": {"np3o": {"cost_limit": 0.05}},
+            "by_start_bearing": [{"bearing_deg": [0.0, 55.0], "trials": trials, "success_rate": success, "kick_accuracy": 0.9}]}
 
 
 def test_the_tables_put_every_metric_beside_the_papers_and_mark_rows_not_run():
     md = ablation.tables_markdown({"np3o": fake_result(0.5), "teacher": fake_result(0.75)}, "# header")
-    rl, adapt = md.split("## ")[1:]
-    assert "| N-P3O | 50.0 % | 79.5 % | 0.900 | - | 1.20 | 1.05 | 2.50 | 2.13 | 150.00 | 108.60 |" in rl
+    rl, adapt, _ = md.split("## ")[1:]
+    assert "| N-P3O | 50.0 % | 79.5 % | 0.900 | - | 1.20 | 1.05 | 2.50 | 2.13 | 150.00 | 108.60 | - | - | 0.0500 |" in rl
     assert "| PPO-1.0 | not run | 64.8 % |" in rl and "| PPO-1.5 | not run | 43.4 % |" in rl
     assert "| student after adaptation | 50.0 % | 79.5 % | 0.900 | 0.956 |" in adapt
     assert "| student before adaptation | not run | 52.3 % | not run | 0.807 |" in adapt

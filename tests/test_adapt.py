@@ -26,7 +26,7 @@ from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.stages import default_config
 
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
-CHASE, KICK_TEACHER = CHECKPOINTS / "chase" / "checkpoint.pt", CHECKPOINTS / "kick-paper" / "checkpoint.pt"
+CHASE, KICK_TEACHER = CHECKPOINTS / "chase" / "checkpoint.pt", CHECKPOINTS / "kick" / "checkpoint.pt"
 CHASE_STUDENT = CHECKPOINTS / "chase-student" / "checkpoint.pt"
 
 

@@ -33,7 +33,7 @@ from typing import Literal
 import numpy as np
 
 from warpkick import config
-from warpkick.config import COST_LIMIT_RECORD, RECORDS, StageConfig
+from warpkick.config import COST_LIMIT_RECORD, RECORDS, ROBOT_PERCEPTION, StageConfig
 from warpkick.kernels import observations, rewards
 
 RUN_SIM_FIELDS = ("sim.nworld", "sim.device", "sim.backend", "sim.threads", "sim.graph", "sim.self_collisions",
@@ -224,6 +224,16 @@ stage's default before the A/B), `critic` its critic warm-up and rate alone, `ex
 TEACHER = {"actor": "teacher", "critic": "teacher"}
 GRID = ("--protocol", "grid", "--trials", "50")
 
+STUDENT_DEFAULTS = {
+    # the perception the deploy stack delivers, not the paper's noise law: its student scores higher under
+    # its own perception and through the deploy runtime (benchmarks/results/kick-student/)
+    **{f"perception.{field}": value for field, value in ROBOT_PERCEPTION.items()},
+    # a slower hand-over from the teacher and a buffer of 40 iterations, the head's error (a ball the student
+    # may not see) weighted down (the same A/B)
+    "dagger.beta_anneal_iterations": 150, "dagger.buffer_size": 3932160, "dagger.loss_weights": {"head": 0.25},
+}
+"""The distill stage's student settings: the winner of the kick-student A/B (issue 38)."""
+
 TEACHER_PRECISION, STUDENT_PRECISION = "tf32", "bf16"
 """The GPU update's arithmetic (`runner.update_precision`) that trained fastest for the teachers' MLPs and
 the students' history network, with the same results (benchmarks/RESULTS.md); a CPU's is fp32."""
@@ -249,7 +259,8 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
           }),
     Stage("distill", "student (noisy perception, 50-frame history): imitate a chase or kick teacher", "dagger",
           {"actor": "history", "teacher": "teacher"}, None,
-          {"runner.iterations": 1000, "runner.update_precision": STUDENT_PRECISION}, teachers=("chase", "kick"),
+          {"runner.iterations": 1000, "runner.update_precision": STUDENT_PRECISION, **STUDENT_DEFAULTS},
+          teachers=("chase", "kick"),
           # the student practises the teacher's task with its domain randomization, control and physics, so
           # that the teacher's labels are actions for the robot it learned to drive
           inherits=Inheritance("teacher", "learns from a teacher", ("scene", "control", "randomization", "task", "sim"))),

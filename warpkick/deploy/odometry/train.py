@@ -4,7 +4,7 @@ Training samples windows of `WINDOW - 1 + K` frames (K consecutive ticks, each w
 history; the frames before a trajectory's start are copies of its first, standing, frame) and
 minimizes `odometry_losses` with Adam and a cosine learning-rate decay. The evaluation integrates the
 exported network through `GoalTracker`, tick by tick from the true start pose, over held-out
-trajectories of four chase cycles, and reports the trunk position error at their end (mean +- std),
+trajectories (of one task's cycles, chase or kick), and reports the trunk position error at their end (mean +- std),
 its growth over time (the plot) and the goal-estimate error.
 """
 

@@ -17,7 +17,7 @@ from deploy_recording import CHASE
 from warpkick.common.exported import ObservationField
 from warpkick.common.policy import load_policy
 from warpkick.common.real_world import KID_SIZE_FIELD
-from warpkick.deploy import sim2sim
+from warpkick.deploy import sim2sim, trials
 from warpkick.deploy.odometry.model import FEATURE_DIM, WINDOW
 from warpkick.kernels import observations
 
@@ -113,7 +113,7 @@ class ScriptedBackend:
 def test_the_recorder_scores_kicks_goals_and_energy_as_the_evaluation_does():
     cfg = load_policy(KICK).metadata.training_config()
     backend = ScriptedBackend(cfg)
-    recorder = sim2sim.TrialRecorder(backend, horizon=100)
+    recorder = trials.TrialRecorder(backend, horizon=100)
     tick = SimpleNamespace(tick_index=1)
 
     def record(k, **state):

@@ -7,7 +7,7 @@ A trajectory is `cycles` cycles of one task from a standing start; when a cycle 
   direction); a cycle ends when the robot comes within 0.5 m of the ball.
 - `kick`: as the grid protocol starts a trial, the first ball uniform over the grid's region and the
   robot 0.5-2 m from it with any heading; each next ball 0.5-2 m from the robot inside the grid's
-  region. A cycle ends when the ball, kicked (the evaluation's kick, `sim2sim.TrialRecorder`), has
+  region. A cycle ends when the ball, kicked (the evaluation's kick, `trials.TrialRecorder`), has
   stopped, scored or left the field.
 
 The command and the actuation delay are drawn per trajectory as in the chase protocol. Every tick
@@ -28,8 +28,13 @@ from warpkick.deploy.backends.mujoco_sim import MujocoBackend, robot_state
 from warpkick.deploy.frames import yaw_of
 from warpkick.deploy.odometry.model import features
 from warpkick.deploy.runtime import ManualClock, Runtime
-from warpkick.deploy.sim2sim import TrialRecorder
-from warpkick.deploy.trials import CHASE_ROBOT_ANNULUS, REACH_DISTANCE, annulus_point, sample_command
+from warpkick.deploy.trials import (
+    CHASE_ROBOT_ANNULUS,
+    REACH_DISTANCE,
+    TrialRecorder,
+    annulus_point,
+    sample_command,
+)
 
 TASKS = ("chase", "kick")
 BALL_STOPPED = 0.1

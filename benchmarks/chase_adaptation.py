@@ -23,7 +23,7 @@ from pathlib import Path
 
 import tyro
 
-from benchmarks.curves import Repeated, read_metrics, window_means, write_curves
+from benchmarks.curves import RunsArgs, read_metrics, window_means, write_curves
 
 PANELS = {
     "reward / step": "train/mean_step_reward",
@@ -41,10 +41,7 @@ PANELS = {
 
 
 @dataclasses.dataclass
-class Args:
-    out: str
-    run: Repeated[list[tuple[str, str]]]
-    """NAME METRICS_JSONL, once per method."""
+class Args(RunsArgs):
     window: float = 0.25e6
     """Env steps per curve point."""
     title: str = "The chase student adapted by N-P3O, PPO-1.0 and PPO-1.5 (C MuJoCo, 512 worlds, dt 5 ms x 4)"

@@ -3,6 +3,7 @@ their means over windows of env steps, and one figure of panels, run beside run.
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 from pathlib import Path
@@ -14,6 +15,17 @@ import tyro
 T = TypeVar("T")
 Repeated = Annotated[T, tyro.conf.UseAppendAction]
 """A CLI option given once per item (`--run A a.jsonl --run B b.jsonl`), not the last one kept."""
+
+
+@dataclasses.dataclass
+class RunsArgs:
+    """The command line of a figure of runs side by side: its folder, the runs and the curves' window."""
+
+    out: str
+    run: Repeated[list[tuple[str, str]]]
+    """NAME METRICS_JSONL, once per run."""
+    window: float = 2e6
+    """Env steps per curve point."""
 LOG_SCALE = ("policy/learning_rate", "loss/value")
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import tyro
 
-from benchmarks.curves import Repeated, read_metrics, window_means, write_curves
+from benchmarks.curves import RunsArgs, read_metrics, window_means, write_curves
 
 PANELS = {
     "imitation loss": "loss/imitation",
@@ -32,12 +32,7 @@ PANELS = {
 
 
 @dataclasses.dataclass
-class Args:
-    out: str
-    run: Repeated[list[tuple[str, str]]]
-    """NAME METRICS_JSONL, once per arm."""
-    window: float = 2e6
-    """Env steps per curve point."""
+class Args(RunsArgs):
     title: str = "Kick students by DAgger from the kick teacher (one H100, 4096 worlds)"
 
 

@@ -478,3 +478,24 @@ def test_labels_are_clipped_as_the_env_clips_actions_and_beta_waits_for_the_stud
     dagger.update()
     # the student's error is far above 1e-12: the anneal holds beta where it started
     assert dagger.updates == 1 and dagger.anneal_updates == 0 and dagger.beta == 1.0
+
+
+def test_the_kick_student_curves_put_each_joint_groups_error_beside_the_arms(tmp_path, capsys):
+    from benchmarks.kick_student import main as curves_main
+
+    def write(name, head_mse):
+        rows = [{"iteration": i, "env_steps": 100 * i, "loss/imitation": 0.1 / i, "dagger/action_mse/head": head_mse,
+                 "dagger/beta": max(0.0, 1 - i / 5)} for i in range(1, 11)]
+        path = tmp_path / f"{name}.jsonl"
+        path.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+        return str(path)
+
+    out = tmp_path / "out"
+    assert curves_main(["--out", str(out), "--run", "a", write("a", 0.2), "--run", "b", write("b", 0.1),
+                        "--window", "500"]) == 0
+    curves = json.loads((out / "curves.json").read_text())
+    assert curves["window_env_steps"] == 500 and set(curves["runs"]) == {"a", "b"}
+    assert curves["runs"]["b"]["head MSE"] == [[500.0, 1000.0], [0.1, 0.1]]
+    assert curves["runs"]["a"]["beta"][1] == pytest.approx([0.4, 0.0])  # iterations 1-5, then 6-10
+    assert "legs MSE" not in capsys.readouterr().out  # a run prints only the panels it logs
+    assert (out / "curves.png").stat().st_size > 0

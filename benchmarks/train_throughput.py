@@ -125,6 +125,7 @@ def main() -> None:
             torch.cuda.empty_cache()
     device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
     if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps({"device": device, "stage": args.stage, "args": args.args, "rows": rows}, indent=1))
     print(f"\n{device}, stage {args.stage}, {args.iterations} timed iterations\n")
     print("| variant | env steps/s end to end | env alone | ratio | update share | update s/iteration |")

@@ -241,7 +241,7 @@ def test_the_student_learns_to_imitate_a_scripted_teacher_within_a_few_cpu_updat
 
 def test_each_step_draws_the_mixture_at_the_beta_the_anneal_has_reached():
     """beta lives on the device (where a captured rollout step reads it), set from the anneal at every step:
-    a step's teacher-acted worlds are torch.rand(N) < beta as the anneal has it then."""
+    a step's teacher-acted worlds are torch.rand(N) < beta as the anneal has it then, drawn before the step."""
     cfg = student_config(256, beta_start=1.0, beta_end=0.0, beta_anneal_iterations=4)
     dagger = algorithms.build(cfg, stage("distill"), StrikerEnv.observation_shapes, 23, 256, torch.device("cpu"))
     shapes, no, zero = StrikerEnv.observation_shapes, torch.zeros(256, dtype=torch.bool), torch.zeros(256)
@@ -253,6 +253,9 @@ def test_each_step_draws_the_mixture_at_the_beta_the_anneal_has_reached():
         dagger.process_env_step(EnvStep(obs, zero, no, no))
         torch.manual_seed(t)
         assert torch.equal(dagger.storage["teacher_acted"][t].bool(), torch.rand(256) < beta_at(cfg.dagger, anneal))
+    state = torch.get_rng_state()  # the draw is made before the step a graph captures, which draws nothing
+    acted = dagger._act({**obs, "uniform": torch.linspace(0, 0.99, 256)})
+    assert torch.equal(torch.get_rng_state(), state) and int(acted["teacher_acted"].sum()) == 0  # beta 0 now
 
 
 def test_the_labels_are_the_teachers_actions_on_the_states_the_mixture_visits():

@@ -106,9 +106,9 @@ class Feed:
         self.regularization.copy_(-self.reward.abs())
 
 
-def rollouts(cfg, iterations: int, draws=None):
-    """A learner of `cfg` trained `iterations` rollouts and updates on a `Feed` (`draws(generator)` before each
-    step: the fixed draws' values); the learner, each update's logged values and each rollout as stored."""
+def rollouts(cfg, iterations: int):
+    """A learner of `cfg` trained `iterations` rollouts and updates on a `Feed`; the learner, each update's
+    logged values and each rollout as stored."""
     device = torch.device("cuda")
     torch.manual_seed(0)
     algorithm = algorithms.build(cfg, stage(cfg.stage), StrikerEnv.observation_shapes, StrikerEnv.num_actions,
@@ -117,8 +117,6 @@ def rollouts(cfg, iterations: int, draws=None):
     for _ in range(iterations):
         for _ in range(STEPS):
             feed.observe()
-            if draws is not None:
-                draws(feed.data)
             algorithm.act(feed.observations)
             feed.answer()
             algorithm.process_env_step(feed.step)
@@ -155,40 +153,16 @@ def numbers(algorithm) -> dict[str, torch.Tensor]:
     return out
 
 
-@pytest.fixture
-def fixed_draws(monkeypatch):
-    """The rollout's random draws from tensors the test fills before each step: a Gaussian's sample is its
-    mean + std x `noise`, DAgger's torch.rand(worlds) is `uniform` (read where they are, as a captured step
-    reads them), so an eager and a graphed learner draw the same, whatever torch's generator does under a
-    graph. Returns what fills them."""
-    device = torch.device("cuda")
-    noise = torch.zeros(ENVS, StrikerEnv.num_actions, device=device)
-    uniform = torch.zeros(ENVS, device=device)
-    rand = torch.rand
-
-    def fixed_rand(*size, generator=None, **kwargs):
-        return uniform if generator is None and size == (ENVS,) else rand(*size, generator=generator, **kwargs)
-
-    monkeypatch.setattr(torch.distributions.Normal, "sample",
-                        lambda self, sample_shape=(): self.loc + self.scale * noise)
-    monkeypatch.setattr(torch, "rand", fixed_rand)
-
-    def fill(generator: torch.Generator) -> None:
-        noise.copy_(torch.randn(noise.shape, device=device, generator=generator))
-        uniform.copy_(rand(ENVS, device=device, generator=generator))
-
-    return fill
-
-
 @pytest.mark.parametrize("name", ["chase", "adapt", "adapt-frames", "adapt-fixed", "distill", "distill-gru"])
-def test_captured_rollout_steps_act_and_store_as_eager_ones(name, fixed_draws):
-    """Five iterations: two eager, the captures, two of replays. beta anneals over them (DAgger), so the
-    replays read a beta and a buffer slot that change on the device."""
+def test_captured_rollout_steps_act_and_store_as_eager_ones(name):
+    """Five iterations from one seed: two eager, the captures, two of replays. The steps read their draws
+    (`GraphedSteps.draws`, made eagerly), so both learners act on the same numbers. beta anneals over them
+    (DAgger), so the replays read a beta and a buffer slot that change on the device."""
     cfgs = [config(name, rollout_graphs=graphed) for graphed in (False, True)]
     for cfg in cfgs:
         cfg.dagger.beta_anneal_iterations = 4  # beta 1, 0.75, 0.5, 0.25, 0
         cfg.ppo.schedule = "fixed"  # no branch of the KL rule to turn a rounding difference into a rate's
-    (eager, eager_logged, _), (graphed, graphed_logged, _) = (rollouts(cfg, 5, fixed_draws) for cfg in cfgs)
+    (eager, eager_logged, _), (graphed, graphed_logged, _) = (rollouts(cfg, 5) for cfg in cfgs)
     assert eager.rollout_graphs.captured == 0 and graphed.rollout_graphs.captured == 2 * STEPS
     assert graphed.graphs.captured > 0  # beside the update's graphs
     expected, got = numbers(eager), numbers(graphed)

@@ -421,6 +421,40 @@ def test_the_stage_resolves_its_algorithm_and_ppo_through_the_interface_makes_th
         "critic.2.weight": 0.30217645480297506, "critic.2.bias": 0.014946438372135162}, rel=1e-5)
 
 
+def test_a_rollout_step_acts_on_draws_made_before_it():
+    """Captured rollout steps draw nothing themselves (learn/graphs.py): PPO's sampling noise of a step,
+    (action - mean) / std as stored, is the one standard-normal draw of torch's generator made for it, new
+    each step, in a tensor that stays where it is (a captured step reads it there)."""
+    from warpkick import stages
+    from warpkick.learn import algorithms
+    from warpkick.learn.graphs import GraphedSteps
+
+    cfg = default_config("chase", "cpu", smoke=True)
+    cfg.ppo = PPOConfig(actor_hidden=(32,), critic_hidden=(32,), normalize_observations=False)
+    algorithm = algorithms.build(cfg, stages.stage("chase"), {"teacher": (4,)}, 2, 16, torch.device("cpu"))
+    noise = []
+    for seed in (5, 6):
+        torch.manual_seed(seed)
+        algorithm.act({"teacher": torch.zeros(16, 4)})
+        algorithm.process_env_step(env_step(torch.zeros(16), torch.zeros(16, dtype=torch.bool),
+                                            torch.zeros(16, dtype=torch.bool)))
+        k = algorithm.storage.step - 1
+        noise.append((algorithm.storage["actions"][k] - algorithm.storage["mean"][k]) / algorithm.storage["std"][k])
+        torch.manual_seed(seed)
+        torch.testing.assert_close(noise[-1], torch.randn(16, 2), rtol=1e-5, atol=1e-5)
+    assert not torch.allclose(noise[0], noise[1])
+    state = torch.get_rng_state()
+    acted = algorithm._act({"obs": torch.zeros(16, 4), "noise": torch.ones(16, 2)})  # the step a graph captures
+    assert torch.equal(torch.get_rng_state(), state)  # draws nothing itself
+    torch.testing.assert_close(acted["actions"], acted["mean"] + acted["std"])
+    draws = GraphedSteps(torch.device("cpu"))
+    first = draws.draws("u", (4096,), law="uniform")
+    values = first.clone()
+    again = draws.draws("u", (4096,), law="uniform")
+    assert again.data_ptr() == first.data_ptr() and not torch.equal(again, values)
+    assert 0 <= float(again.min()) and float(again.max()) < 1 and abs(float(again.mean()) - 0.5) < 0.02
+
+
 def test_storage_keeps_named_fields_and_refuses_a_partial_step():
     s = RolloutStorage(2, 3, {"history": (5, 4), "teacher_actions": (2,), "costs": ()}, torch.device("cpu"))
     assert s["history"].shape == (2, 3, 5, 4) and s["costs"].shape == (2, 3)

@@ -10,8 +10,11 @@ outputs) it reads where they are, so a replay refuses ones at another address. W
 reads must live at a fixed address too: the storage's fields, the learners' rate and coefficients,
 beta and the buffer's slot are updated in place, never re-assigned, and nothing of the host (a Python
 counter, a branch) may change between a key's replays. A step's outputs are its graph's tensors,
-overwritten by the next replay of its key. Random draws replay fresh: torch's CUDA generator advances
-over a graph as over its kernels run eagerly.
+overwritten by the next replay of its key. A step draws no random numbers itself: `draws` refills a
+tensor of its own eagerly before each step, which the step reads as a fixed input (on an H200 with
+torch 2.11, rollout steps that sampled from torch's generator inside the capture invalidated it, while the
+same steps reading their draws captured and matched eager ones: tests/test_graphs.py, 2026-12-25). Eager
+and captured steps therefore draw the same numbers from the same seed.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ class GraphedSteps:
         self.enabled = enabled and device.type == "cuda" and not distributed.active()
         self._steps: dict[Hashable, _Step] = {}
         self._accumulators: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._draws: dict[str, torch.Tensor] = {}
 
     @property
     def captured(self) -> int:
@@ -65,6 +69,14 @@ class GraphedSteps:
         totals.zero_()
         finite.fill_(True)
         return totals, finite
+
+    def draws(self, name: str, shape: tuple[int, ...], law: str = "normal") -> torch.Tensor:
+        """The tensor `name` (the same one every call) refilled with fresh draws from torch's generator:
+        standard normal (`law` 'normal') or uniform on [0, 1) ('uniform'), for a step to read as a fixed input."""
+        drawn = self._draws.get(name)
+        if drawn is None or tuple(drawn.shape) != tuple(shape):
+            drawn = self._draws[name] = torch.empty(shape, device=self.device)
+        return drawn.normal_() if law == "normal" else drawn.uniform_()
 
     def run(self, key: Hashable, step: Callable[[dict[str, torch.Tensor]], Any],
             inputs: Mapping[str, torch.Tensor] | None = None, fixed: Mapping[str, torch.Tensor] | None = None) -> Any:

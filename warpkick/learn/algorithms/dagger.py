@@ -196,7 +196,8 @@ class DAgger:
         history = observations[self.student_group]
         self._beta.fill_(self.beta)
         self._pending = self.rollout_graphs.run(("act", self.storage.step), self._act, fixed={
-            "history": history, "teacher": observations[self.teacher_group]})
+            "history": history, "teacher": observations[self.teacher_group],
+            "uniform": self.rollout_graphs.draws("uniform", (history.shape[0],), law="uniform")})
         self.buffer.advance(history)
         return self._pending["actions"]
 
@@ -208,7 +209,7 @@ class DAgger:
         labels = self.teacher(inputs["teacher"])
         if self.action_clip is not None:
             labels = labels.clamp(-self.action_clip, self.action_clip)
-        teacher_acts = torch.rand(history.shape[0], device=self.device) < self._beta
+        teacher_acts = inputs["uniform"] < self._beta
         self.buffer.write(history, self._started, labels=labels)
         return {"student_actions": student, "labels": labels, "teacher_acted": teacher_acts,
                 "actions": torch.where(teacher_acts[:, None], labels, student)}

@@ -212,15 +212,16 @@ class StudentRefinement(KLRateLearning):
 
     @torch.no_grad()
     def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        self._pending = self.rollout_graphs.run(("act", self.storage.step), self._act,
-                                                fixed={group: observations[group] for group in self._observed})
+        fixed = {group: observations[group] for group in self._observed}
+        fixed["noise"] = self.rollout_graphs.draws("noise", tuple(self.storage["actions"].shape[1:]))
+        self._pending = self.rollout_graphs.run(("act", self.storage.step), self._act, fixed=fixed)
         return self._pending["actions"]
 
     def _act(self, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """The observations as stored, the sampled actions, their log-probability and distribution, the value."""
         actor_obs, critic_obs = self._observe(inputs)
         dist = self.policy.distribution(actor_obs)
-        actions = dist.sample()
+        actions = dist.loc + dist.scale * inputs["noise"]
         return {self.actor_group: actor_obs, self.critic_group: critic_obs, "actions": actions,
                 "log_prob": dist.log_prob(actions).sum(-1), "mean": dist.mean, "std": dist.stddev,
                 "values": self.policy.evaluate(critic_obs)}

@@ -329,14 +329,16 @@ class PPO(KLRateLearning):
 
     @torch.no_grad()
     def act(self, observations: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        obs = observations[self.group]
+        noise = self.rollout_graphs.draws("noise", tuple(self.storage["actions"].shape[1:]))
         self._pending = self.rollout_graphs.run(("act", self.storage.step), self._act,
-                                                fixed={"obs": observations[self.group]})
+                                                fixed={"obs": obs, "noise": noise})
         return self._pending["actions"]
 
     def _act(self, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         obs = self.normalizer(inputs["obs"])
         dist = self.policy.distribution(obs)
-        actions = dist.sample()
+        actions = dist.loc + dist.scale * inputs["noise"]
         return {self.group: obs, "actions": actions, "log_prob": dist.log_prob(actions).sum(-1), "mean": dist.mean,
                 "std": dist.stddev, "values": self.policy.evaluate(obs)}
 

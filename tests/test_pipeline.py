@@ -39,6 +39,9 @@ def test_the_steps_follow_the_stage_registry(monkeypatch):
     assert evals["chase-ablation"].shipped_reads == ("chase",)  # the chase teacher, which no step trains
     assert evals["ablation"].task == "kick" and "kick-teacher" in evals["ablation"].inputs
     assert evals["chase-adapt-np3o-deploy"].kind == "deploy-chase"
+    # each student through the deploy runtime with the odometry trained on its task's motions
+    assert evals["deploy"].shipped_reads == ("odometry-kick",)
+    assert evals["chase-adapt-np3o-deploy"].shipped_reads == evals["chase-student-deploy"].shipped_reads == ("odometry",)
     budgets = run.PRESETS["cpu"].budgets
     assert budgets["chase-adapt-np3o"] == budgets["chase-adapt-ppo-1.0"] == budgets["chase-adapt-ppo-1.5"]
     assert {steps[n].source for n in ("adapt-np3o", "adapt-ppo-1.0", "adapt-ppo-1.5")} == {"kick-student"}
@@ -362,4 +365,4 @@ def test_the_whole_tiny_pipeline_runs_to_the_end(tmp_path):
     assert "# Chase ablation" in chase and "DAgger student" in chase
     assert state.steps["chase-student"].best == "shipped:chase-student"
     deploy = json.loads((root / "deploy" / "sim2sim-real" / "metrics.json").read_text())
-    assert deploy["summary"]["trials"] == 15
+    assert deploy["summary"]["trials"] == 15 and deploy["odometry"].endswith("odometry-kick/odometry.onnx")

@@ -29,7 +29,7 @@ from warpkick.learn.__main__ import parse_config
 from warpkick.learn.policy import main as export_main
 from warpkick.learn.runner import Runner
 from warpkick.pipeline.state import GateResult, Leg, PipelineError, State, shipped_best, shipped_name
-from warpkick.pipeline.steps import ODOMETRY, PRESETS, SHIPPED, Preset, Step, pipeline_steps, training_steps
+from warpkick.pipeline.steps import KICK_ODOMETRY, ODOMETRY, PRESETS, SHIPPED, Preset, Step, pipeline_steps, training_steps
 
 
 class Interrupted(Exception):
@@ -312,7 +312,7 @@ def run_deploy(state: State, step: Step, protocols: tuple[str, ...]) -> list[str
     for protocol in protocols:
         out = state.path(f"{step.name}/sim2sim-{protocol}")
         preset = PRESETS[state.preset]
-        odometry = state.shipped / ODOMETRY / "odometry.onnx"
+        odometry = state.shipped / next(n for n in step.shipped_inputs if n in (ODOMETRY, KICK_ODOMETRY)) / "odometry.onnx"
         argv = ["sim", "--policy", str(export / "policy.onnx"), "--protocol", protocol, "--odometry", str(odometry),
                 "--trials", str(preset.deploy_trials), "--episode-s", f"{preset.deploy_episode_s:g}", "--out", str(out),
                 "--overwrite"]

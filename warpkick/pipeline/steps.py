@@ -123,8 +123,9 @@ COST_LIMIT = "cost-limit"
 """The step that measures h for the constrained stage's students (`python -m warpkick.eval.cost_limit`):
 the chase gait in the adapt env, sampled at the std of the student to adapt, which the stage checks;
 a side branch's is `<task>-cost-limit`."""
-ODOMETRY = "odometry"
-"""The shipped odometry network a deploy run uses (`<--shipped>/odometry/odometry.onnx`)."""
+ODOMETRY, KICK_ODOMETRY = "odometry", "odometry-kick"
+"""The shipped odometry networks a deploy run uses (`<--shipped>/<name>/odometry.onnx`): a chase student's
+trained on chase rollouts, a kick student's on chase and kick ones (the chase one errs metres over kicks)."""
 
 GATES = {
     "kick": Gate("success_rate", 0.811, "grid", "the paper's kick teacher, 81.1 %"),
@@ -209,7 +210,7 @@ def eval_steps(train: tuple[Step, ...]) -> tuple[Step, ...]:
            Step("ablation", "ablation", policies=tuple(dict.fromkeys(rows)), task="kick",
                 shipped_inputs=tuple(row_stage(r, "kick") for r in ROWS if row_stage(r, "kick") not in trained)),
            Step("real-world", "real", policies=(final, teacher)),
-           Step("deploy", "deploy-real", policies=(final,), shipped_inputs=(ODOMETRY,))]
+           Step("deploy", "deploy-real", policies=(final,), shipped_inputs=(KICK_ODOMETRY,))]
     for step in train:
         if step.side_branch and step.taught:
             out += [Step(f"{step.name}-eval", "chase", policies=(step.name,), shipped_inputs=step.shipped_reads,

@@ -305,6 +305,13 @@ def test_cli_options_and_short_forms():
     assert parse_config(["--stage", "chase", "--device", "cpu", "--smoke"]).sim.nworld == 32  # the smoke configuration
     cpu = parse_config(["--stage", "chase", "--device", "cpu"])  # the CPU training configuration: bounded
     assert (cpu.sim.nworld, cpu.runner.max_minutes, cpu.runner.smoke) == (CPU_WORLDS, CPU_MINUTES, False)
+    # named weights are NAME WEIGHT pairs whatever the default holds (the student's default weights the head)
+    student = ["--stage", "distill", "--device", "cpu", "--teacher", str(CHECKPOINTS / "kick" / "checkpoint.pt")]
+    assert parse_config(student).dagger.loss_weights == {"head": 0.25}
+    assert parse_config([*student, "--dagger.loss-weights", "legs", "2", "head", "0.5"]).dagger.loss_weights == {
+        "legs": 2.0, "head": 0.5}
+    with pytest.raises(SystemExit):
+        parse_config([*student, "--dagger.loss-weights", "legs"])
 
 
 def test_cli_refuses_bad_input_with_a_message(tmp_path, capsys):

@@ -29,6 +29,20 @@ def short(flag: str):
     return tyro.conf.arg(aliases=(flag,))
 
 
+def _weights_from_args(args: list[str]) -> dict[str, float]:
+    if len(args) % 2:
+        raise ValueError(f"expected NAME WEIGHT pairs, got {' '.join(args)!r}")
+    return {name: float(weight) for name, weight in zip(args[::2], args[1::2])}
+
+
+NamedWeights = Annotated[dict[str, float], tyro.constructors.PrimitiveConstructorSpec(
+    nargs="*", metavar="NAME WEIGHT ...", instance_from_str=_weights_from_args,
+    is_instance=lambda value: isinstance(value, dict),
+    str_from_instance=lambda weights: [text for name, w in weights.items() for text in (name, f"{w:g}")])]
+"""A dict of weights given as `--field NAME WEIGHT ...` pairs, whatever its default holds (tyro would make a
+dict default's keys fixed fields of their own)."""
+
+
 @dataclasses.dataclass
 class SimConfig:
     nworld: Annotated[int, short("--nworld")] = 4096
@@ -261,7 +275,7 @@ class TaskConfig:
     """Credit the ball's velocity only this long [s] after a robot touch (0: always, as the paper).
     kick: 2 s, most of a kick's roll into the goal, so that the random ball pushes (a disturbance, not
     the robot's doing) teach nothing (docs/kick.md)."""
-    reward_weights: dict[str, float] = dataclasses.field(default_factory=dict)
+    reward_weights: NamedWeights = dataclasses.field(default_factory=dict)
     """Overrides of the reward table's weights for this stage, by term name."""
 
 
@@ -375,7 +389,7 @@ class DAggerConfig:
     """> 0: the anneal advances only after rollouts where the student's action MSE (on the states it met, its
     own actions against the labels) is at most this, so the teacher hands over no faster than the student
     keeps up; 0: by the update count alone."""
-    loss_weights: dict[str, float] = dataclasses.field(default_factory=dict)
+    loss_weights: NamedWeights = dataclasses.field(default_factory=dict)
     """Weight of each joint group's squared error in the imitation loss (groups of `JOINT_GROUP_NAMES`, 1 where
     not named): the head follows a ball the student may not see, and its error can outweigh the legs'."""
     clip_labels: bool = True

@@ -336,3 +336,25 @@ def test_a_students_perception_is_changed_at_evaluation_and_recorded(checkpoint,
     assert eval_main(["--checkpoint", str(checkpoint / "kick.pt"), "--perception.c-vel", "20", "--device", "cpu",
                       "--out", str(tmp_path / "c")]) == 2
     assert "--perception.c-vel changes what a student sees" in capsys.readouterr().err
+
+
+def test_finished_trials_stop_being_stepped_on_c_mujoco_and_the_results_do_not_change(monkeypatch):
+    """An evaluation tells the env which trials have ended (`idle_worlds`); C MuJoCo stops stepping those worlds,
+    and every trial's record is what it is when all worlds step to the end."""
+    from warpkick.eval.protocol import run_trials
+
+    kick = Path(__file__).resolve().parents[1] / "checkpoints" / "kick" / "checkpoint.pt"
+    cfg = EvalConfig(protocol="grid", grid_step=4.0, trials=1, episode_s=4.0, device="cpu", backend="mujoco", seed=0)
+    idled = []
+    idle = StrikerEnv.idle_worlds
+
+    def counted(env, worlds):
+        idled.append(int(worlds.sum()))
+        idle(env, worlds)
+
+    monkeypatch.setattr(StrikerEnv, "idle_worlds", counted)
+    skipping = run_trials(str(kick), cfg)
+    assert max(idled) > 0  # some trials ended and their worlds stopped
+    monkeypatch.setattr(StrikerEnv, "idle_worlds", lambda env, worlds: None)
+    stepping = run_trials(str(kick), cfg)
+    np.testing.assert_array_equal(skipping["record"], stepping["record"])

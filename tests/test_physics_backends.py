@@ -148,3 +148,25 @@ def test_the_chase_teacher_reaches_the_ball_as_often_on_both_backends(tmp_path):
         reach[backend] = overall["reach_10s"]
         assert overall["fall_rate"] <= 0.02
     assert abs(reach["mujoco"] - reach["mujoco_warp"]) <= 0.02, reach
+
+
+def test_c_mujoco_leaves_idle_worlds_as_they_are_and_steps_the_others_as_before():
+    """`idle_worlds` (an evaluation's finished trials): C MuJoCo stops stepping those worlds; the others move
+    exactly as they do in an env where every world steps."""
+    envs = []
+    for idle in (np.array([True, False, True, False]), None):
+        cfg = default_config("kick", "cpu", smoke=True)
+        cfg.sim.nworld, cfg.sim.backend = 4, "mujoco"
+        env = StrikerEnv(cfg)
+        env.reset()
+        start = env.core.physics.view.qpos.numpy().copy()
+        if idle is not None:
+            env.idle_worlds(idle)
+        for _ in range(5):
+            env.step(torch.zeros(4, StrikerEnv.num_actions))
+        envs.append((start, env.core.physics.view.qpos.numpy().copy()))
+    (start, idled), (start_all, stepped) = envs
+    np.testing.assert_array_equal(start, start_all)
+    assert (np.abs(stepped - start_all).max(axis=1) > 1e-3).all()  # every world moves where none is idle
+    np.testing.assert_array_equal(idled[[0, 2]], start[[0, 2]])
+    np.testing.assert_array_equal(idled[[1, 3]], stepped[[1, 3]])

@@ -43,6 +43,10 @@ from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
 
 
+IDLE_EVERY = 10
+"""Control steps between telling the env which trials have finished (C MuJoCo then stops stepping them)."""
+
+
 def optional_fields(cls: type, name: str) -> type:
     """A dataclass with the fields of `cls`, each None unless given: overrides of some of its values."""
     hints = typing.get_type_hints(cls)
@@ -244,6 +248,10 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
                                   stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window, cfg.near_distance, record)
             if recorder:
                 recorder.capture()
+            if step % IDLE_EVERY == 0:
+                finished = record.numpy()[:, evaluation.ACTIVE] == 0
+                finished[:record_worlds] = False  # a recording goes on to its end
+                env.idle_worlds(finished)
             if step % 50 == 0:
                 active = int(record.numpy()[:, evaluation.ACTIVE].sum())
                 rate = step * n / (time.time() - t0)

@@ -121,6 +121,11 @@ class StrikerEnv:
             self.core.reset(mask, qpos, qvel)
             self.task.observe()
 
+    def idle_worlds(self, worlds: np.ndarray) -> None:
+        """The worlds where `worlds` (bool, nworld) is True are no longer read: the C MuJoCo backend stops
+        stepping them (they keep their last state), mujoco-warp steps them anyway. An evaluation's finished trials."""
+        self.core.physics.idle(worlds)
+
     def fix_placements(self, ball_xy: np.ndarray, robot_pose: np.ndarray | None = None) -> None:
         """Every following reset puts world w's ball at ball_xy[w] and, if given, the robot at
         robot_pose[w] = (x, y, yaw); otherwise the robot is drawn around the ball as in training."""

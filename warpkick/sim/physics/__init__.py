@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import Protocol
 
 import mujoco
+import numpy as np
 import warp as wp
 
 from warpkick.config import SimConfig
@@ -54,6 +55,11 @@ class Physics(Protocol):
     def settle(self, mask: wp.array, actuation: Actuation) -> None:
         """After a reset wrote the masked worlds' qpos / qvel and drew their episode's gains: their
         frames in the view, and their actuators' gains."""
+
+    def idle(self, worlds: np.ndarray) -> None:
+        """A hint: the worlds where `worlds` (bool, nworld) is True are no longer read (an evaluation's finished
+        trials), so `step` may leave them as they are; a backend that steps every world at the same cost
+        (mujoco-warp's kernels) goes on stepping them."""
 
 
 def resolve_backend(name: str, device: str) -> str:

@@ -154,9 +154,7 @@ class CMujocoPhysics:
         self.values = wp.zeros((nworld, sim.substeps, variant.nsensordata), dtype=float, device="cpu")
         self.threads = sim.threads or len(os.sched_getaffinity(0))
         self.pool = ThreadPoolExecutor(self.threads, thread_name_prefix="mujoco")
-        n_chunks = min(nworld, self.threads * CHUNKS_PER_THREAD)
-        bounds = np.linspace(0, nworld, n_chunks + 1).astype(int)
-        self.chunks = list(zip(bounds[:-1], bounds[1:]))
+        self.idle(np.zeros(nworld, dtype=bool))
         self._settle_worlds(np.arange(nworld))
 
     def set_const(self) -> None:
@@ -170,15 +168,22 @@ class CMujocoPhysics:
         physics.targets_per_substep(actuation, self.targets)
         wrench = np.concatenate([pushes.push_force.numpy(), pushes.push_torque.numpy()], axis=1)
         delay = actuation.delay_substeps.numpy()
-        list(self.pool.map(lambda chunk: self._step_worlds(*chunk, wrench, delay), self.chunks))
+        list(self.pool.map(lambda chunk: self._step_worlds(chunk, wrench, delay), self.chunks))
         physics.from_sensors(self.layout, self.values, contacts, actuation)
         self._refresh_frames()
 
-    def _step_worlds(self, first: int, end: int, wrench: np.ndarray, delay: np.ndarray) -> None:
+    def idle(self, worlds: np.ndarray) -> None:
+        """Step only the other worlds from now on, in chunks of equal counts of them (the rest keep their state,
+        sensors and frames)."""
+        stepped = np.flatnonzero(~worlds)
+        bounds = np.linspace(0, len(stepped), min(len(stepped), self.threads * CHUNKS_PER_THREAD) + 1).astype(int)
+        self.chunks = [stepped[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+
+    def _step_worlds(self, worlds, wrench: np.ndarray, delay: np.ndarray) -> None:
         qpos, qvel, overflow = self.view.qpos.numpy(), self.view.qvel.numpy(), self.view.overflow.numpy()
         targets, values, frames = self.targets.numpy(), self.values.numpy(), self.kinematics.rows()
         models, datas, io, substeps, step = self.models, self.datas, self.io, self.substeps, mujoco.mj_step
-        for w in range(first, end):
+        for w in worlds:
             model, data = models[w], datas[w]
             data_qpos, data_qvel, ctrl, sensors, trunk_wrench, warnings, data_frames = io[w]
             data_qpos[:], data_qvel[:], trunk_wrench[:] = qpos[w], qvel[w], wrench[w]

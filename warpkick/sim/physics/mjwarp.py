@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import mujoco
 import mujoco_warp as mjw
+import numpy as np
 import warp as wp
 
 from warpkick.config import SimConfig
@@ -56,6 +57,9 @@ class MjWarpPhysics:
             contacts.add_ball_touches(m, d, contact_counts)
         contacts.classify(m, d, contact_counts)
         self.refresh_frames()
+
+    def idle(self, worlds: np.ndarray) -> None:
+        """Every world is stepped anyway: the kernels cost the same for all of them."""
 
     def restart(self, mask: wp.array) -> None:
         mjw.reset_data(self.model, self.data, mask)

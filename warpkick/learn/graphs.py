@@ -13,8 +13,10 @@ counter, a branch) may change between a key's replays. A step's outputs are its 
 overwritten by the next replay of its key. A step draws no random numbers itself: `draws` refills a
 tensor of its own eagerly before each step, which the step reads as a fixed input (on an H200 with
 torch 2.11, rollout steps that sampled from torch's generator inside the capture invalidated it, while the
-same steps reading their draws captured and matched eager ones: tests/test_graphs.py, 2026-12-25). Eager
-and captured steps therefore draw the same numbers from the same seed.
+same steps reading their draws captured and matched eager ones: tests/test_graphs.py, 2026-12-25; torch
+allocates a generator's capture state at its first draw inside a capture, on the default stream, which
+pytorch/pytorch#193993 reports invalidating captures). Eager and captured steps therefore draw the same
+numbers from the same seed.
 """
 
 from __future__ import annotations

@@ -358,3 +358,8 @@ def test_finished_trials_stop_being_stepped_on_c_mujoco_and_the_results_do_not_c
     monkeypatch.setattr(StrikerEnv, "idle_worlds", lambda env, worlds: None)
     stepping = run_trials(str(kick), cfg)
     np.testing.assert_array_equal(skipping["record"], stepping["record"])
+    # mujoco-warp steps every world anyway: no host read of the records to tell it
+    monkeypatch.setattr(StrikerEnv, "idle_worlds", counted)
+    idled.clear()
+    run_trials(str(kick), dataclasses.replace(cfg, backend="mujoco_warp", episode_s=0.4))
+    assert idled == []

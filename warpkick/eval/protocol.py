@@ -248,7 +248,7 @@ def run_trials(path: str, cfg: EvalConfig, record_worlds: int = 0) -> dict:
                                   stage_cfg.sim.control_dt, cfg.kick_speed, cfg.touch_window, cfg.near_distance, record)
             if recorder:
                 recorder.capture()
-            if step % IDLE_EVERY == 0:
+            if env.skips_idle_worlds and step % IDLE_EVERY == 0:  # on a GPU, no host read for nothing
                 finished = record.numpy()[:, evaluation.ACTIVE] == 0
                 finished[:record_worlds] = False  # a recording goes on to its end
                 env.idle_worlds(finished)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Hashable, Mapping
-from typing import Any
+from typing import Any, Literal
 
 import torch
 
@@ -72,13 +72,13 @@ class GraphedSteps:
         finite.fill_(True)
         return totals, finite
 
-    def draws(self, name: str, shape: tuple[int, ...], law: str = "normal") -> torch.Tensor:
+    def draws(self, name: str, shape: tuple[int, ...], law: Literal["normal", "uniform"] = "normal") -> torch.Tensor:
         """The tensor `name` (the same one every call) refilled with fresh draws from torch's generator:
-        standard normal (`law` 'normal') or uniform on [0, 1) ('uniform'), for a step to read as a fixed input."""
+        standard normal or uniform on [0, 1), for a step to read as a fixed input."""
         drawn = self._draws.get(name)
         if drawn is None or tuple(drawn.shape) != tuple(shape):
             drawn = self._draws[name] = torch.empty(shape, device=self.device)
-        return drawn.normal_() if law == "normal" else drawn.uniform_()
+        return {"normal": drawn.normal_, "uniform": drawn.uniform_}[law]()
 
     def run(self, key: Hashable, step: Callable[[dict[str, torch.Tensor]], Any],
             inputs: Mapping[str, torch.Tensor] | None = None, fixed: Mapping[str, torch.Tensor] | None = None) -> Any:

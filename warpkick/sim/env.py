@@ -121,6 +121,11 @@ class StrikerEnv:
             self.core.reset(mask, qpos, qvel)
             self.task.observe()
 
+    @property
+    def skips_idle_worlds(self) -> bool:
+        """Whether `idle_worlds` spares work (C MuJoCo); mujoco-warp steps every world anyway."""
+        return self.core.physics.skips_idle
+
     def idle_worlds(self, worlds: np.ndarray) -> None:
         """The worlds where `worlds` (bool, nworld) is True are no longer read: the C MuJoCo backend stops
         stepping them (they keep their last state), mujoco-warp steps them anyway. An evaluation's finished trials."""

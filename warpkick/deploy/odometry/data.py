@@ -36,7 +36,6 @@ from warpkick.deploy.trials import (
     sample_command,
 )
 
-TASKS = ("chase", "kick")
 BALL_STOPPED = 0.1
 """A kicked ball slower than this [m/s] has stopped."""
 
@@ -99,6 +98,7 @@ class KickCycles:
 
 
 CYCLES = {"chase": ChaseCycles, "kick": KickCycles}
+TASKS = tuple(CYCLES)
 
 
 def record(policy: ExportedPolicy, trajectories: int, cycles: int, seed: int, task: str = "chase",

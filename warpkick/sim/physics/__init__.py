@@ -40,6 +40,8 @@ class Physics(Protocol):
     """What the bits of `view.overflow` mean."""
     model_fields: ModelFields
     """The per-world model fields that randomization writes (then `set_const`)."""
+    skips_idle: bool
+    """Whether `idle` spares the idle worlds' physics (else it is a no-op and not worth telling)."""
 
     def set_const(self) -> None:
         """Put `model_fields` into every world's model and recompute the derived constants."""
@@ -58,8 +60,8 @@ class Physics(Protocol):
 
     def idle(self, worlds: np.ndarray) -> None:
         """A hint: the worlds where `worlds` (bool, nworld) is True are no longer read (an evaluation's finished
-        trials), so `step` may leave them as they are; a backend that steps every world at the same cost
-        (mujoco-warp's kernels) goes on stepping them."""
+        trials), so `step` may leave them as they are (`skips_idle`); a backend that steps every world at the
+        same cost (mujoco-warp's kernels) goes on stepping them."""
 
 
 def resolve_backend(name: str, device: str) -> str:

@@ -134,6 +134,7 @@ class ModelArrays:
 class CMujocoPhysics:
     name = "mujoco"
     overflow_bits = OVERFLOW_BITS
+    skips_idle = True
 
     def __init__(self, spec: mujoco.MjSpec, mjd: mujoco.MjData, m: RobotModel, sim: SimConfig, nworld: int):
         variant = pd_sensor_spec(spec).compile()
@@ -176,8 +177,7 @@ class CMujocoPhysics:
         """Step only the other worlds from now on, in chunks of equal counts of them (the rest keep their state,
         sensors and frames)."""
         stepped = np.flatnonzero(~worlds)
-        bounds = np.linspace(0, len(stepped), min(len(stepped), self.threads * CHUNKS_PER_THREAD) + 1).astype(int)
-        self.chunks = [stepped[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+        self.chunks = np.array_split(stepped, max(1, min(len(stepped), self.threads * CHUNKS_PER_THREAD)))
 
     def _step_worlds(self, worlds, wrench: np.ndarray, delay: np.ndarray) -> None:
         qpos, qvel, overflow = self.view.qpos.numpy(), self.view.qvel.numpy(), self.view.overflow.numpy()

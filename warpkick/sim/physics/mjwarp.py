@@ -30,6 +30,7 @@ OVERFLOW_BITS = OverflowBits(constraints=int(mjw.OverflowType.NEFC | mjw.Overflo
 class MjWarpPhysics:
     name = "mujoco_warp"
     overflow_bits = OVERFLOW_BITS
+    skips_idle = False
 
     def __init__(self, mjm: mujoco.MjModel, mjd: mujoco.MjData, m: RobotModel, sim: SimConfig, nworld: int,
                  device: str):

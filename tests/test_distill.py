@@ -98,6 +98,30 @@ def test_the_gru_students_frame_by_frame_states_equal_its_whole_history_outputs(
         assert (student(history.flip(1)) - actions).abs().max() > 1e-3
 
 
+def test_the_conv_layers_as_matrix_products_give_cudnns_numbers_and_gradients_and_deploy_builds_conv1d():
+    torch.manual_seed(0)
+    conv = Student(F, H, 23, StudentConfig())
+    matmul = Student(F, H, 23, StudentConfig(conv_matmul=True))
+    matmul.load_state_dict(conv.state_dict())  # the same parameters: checkpoints move between the two
+    history = torch.randn(64, H, F)
+    torch.testing.assert_close(matmul.encode_time(history), conv.encode_time(history), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(matmul(history), conv(history), rtol=1e-5, atol=1e-6)
+    grads = []
+    for student in (conv, matmul):
+        student(history).square().sum().backward()
+        grads.append({name: p.grad for name, p in student.named_parameters() if p.grad is not None})
+    assert grads[0].keys() == grads[1].keys() and "conv.0.weight" in grads[1]
+    for name in grads[0]:
+        torch.testing.assert_close(grads[1][name], grads[0][name], rtol=1e-4, atol=1e-5)
+    cfg = StageConfig()
+    cfg.student.conv_matmul = True
+    ckpt = {"config": cfg.to_dict(), "policy": conv.state_dict(),
+            "networks": {"actor": {"input_shape": [H, F], "output_shape": [23]}}}
+    deployed = policies.actor_network(ckpt, policies.PolicyKind("history"))
+    assert not deployed.conv_matmul
+    torch.testing.assert_close(deployed(history), conv(history))
+
+
 def test_an_unknown_encoder_is_refused_with_the_ones_there_are():
     with pytest.raises(ValueError, match="student.encoder 'lstm' is not one this code builds: give 'conv' or 'gru'"):
         Student(F, H, 23, StudentConfig(encoder="lstm"))

@@ -140,6 +140,7 @@ class Student(nn.Module):
     def __init__(self, frame_dim: int, history_length: int, num_actions: int, cfg: StudentConfig):
         super().__init__()
         self.history_length = history_length
+        self.conv_matmul = cfg.conv_matmul
         self.embed = nn.Sequential(nn.Linear(frame_dim, cfg.frame_embedding), nn.ELU())
         if cfg.encoder == "conv":
             self.gru = None
@@ -161,14 +162,29 @@ class Student(nn.Module):
         embedded = self.embed(history)
         if self.gru is not None:
             return self.gru(embedded)[0].transpose(1, 2)
-        return self.conv(embedded.transpose(1, 2))
+        return self.convolve(embedded)
+
+    def convolve(self, embedded: torch.Tensor) -> torch.Tensor:
+        """The Conv1d layers over embedded histories (batch, H, E) -> (batch, channels, positions), by cuDNN
+        on (batch, E, H), or (`conv_matmul`) as one matrix product per layer over its unfolded windows in
+        (batch, time, channels): a window's (channel, tap) order is the weight's (out, in, tap) one."""
+        if not self.conv_matmul:
+            return self.conv(embedded.transpose(1, 2))
+        x = embedded
+        for layer in self.conv:
+            if isinstance(layer, nn.Conv1d):
+                windows = x.unfold(1, layer.kernel_size[0], layer.stride[0])  # (batch, positions, C_in, k)
+                x = nn.functional.linear(windows.flatten(2), layer.weight.flatten(1), layer.bias)
+            else:
+                x = layer(x)
+        return x.transpose(1, 2)
 
     def encode(self, embedded: torch.Tensor) -> torch.Tensor:
         """The latent (batch, latent_dim) of embedded histories (batch, H, E)."""
         if self.gru is not None:
             _, state = self.gru(embedded)  # (layers, batch, gru_hidden) after the newest frame
             return self.project(state[-1])
-        return self.project(self.conv(embedded.transpose(1, 2)).flatten(1))
+        return self.project(self.convolve(embedded).flatten(1))
 
     def forward(self, history: torch.Tensor) -> torch.Tensor:
         return self.head(self.encode(self.embed(history)), history[:, -1])

@@ -114,7 +114,7 @@ def actor_network(ckpt: dict, kind: PolicyKind) -> nn.Module:
     if kind.reads_history:
         history_length, frame_dim = actor["input_shape"]
         network = Student(frame_dim, history_length, actor["output_shape"][0],
-                          StageConfig.from_dict(ckpt["config"]).student)
+                          dataclasses.replace(StageConfig.from_dict(ckpt["config"]).student, conv_matmul=False))
         weights = actor_weights(ckpt, "student.") or ckpt["policy"]
     else:
         network = mlp(actor["input_shape"][0], tuple(actor["hidden"]), actor["output_shape"][0])

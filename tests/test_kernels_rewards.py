@@ -52,6 +52,8 @@ def random_state(seed: int) -> dict[str, np.ndarray]:
     s["joint_pos"] = t1.DEFAULT_JOINT_POS + rng.normal(scale=1.0, size=(N, NUM_JOINTS))
     s["feet_yaw"] = rng.uniform(-np.pi, np.pi, (N, 2))
     s["ball_vel"] *= 4.0
+    s["power_abs"] = rng.uniform(0.0, 800.0, N)
+    s["ball_pos"][: N // 4, :2] = s["base_pos"][: N // 4, :2] + rng.uniform(-0.35, 0.35, (N // 4, 2))  # near the ball
     return s
 
 
@@ -106,6 +108,8 @@ def test_every_term_equals_its_formula(seed, params):
     np.testing.assert_allclose(task.numpy(), got[:, is_task] @ weights[is_task], rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(regu.numpy(), got[:, ~is_task] @ weights[~is_task], rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(total.numpy(), task.numpy() + regu.numpy(), rtol=1e-5, atol=1e-6)
+    near = got[:, rewards.TERM_NAMES.index("power_near_ball")]
+    assert (near > 0).any() and (near == 0).any()  # both sides of the 0.5 m radius were drawn
 
 
 def test_only_positive_clips_the_total_not_the_parts():
@@ -133,7 +137,7 @@ def test_weights_are_the_papers_scaled_by_dt_and_overridable():
         rewards.step_weights(KICK, DT, {"ball_speed": 1.0})
     with pytest.raises(ValueError, match="stage 'distill' scores with its teacher's reward weights"):
         stages.stage("distill").scoring_stage()
-    assert len(rewards.REWARD_TABLE) == 25 and "| `ball_velocity` | task | 0 | 4 |" in stages.reward_table_markdown()
+    assert len(rewards.REWARD_TABLE) == 26 and "| `ball_velocity` | task | 0 | 4 |" in stages.reward_table_markdown()
 
 
 SMOOTH = {"chase_lin_vel": ["base_lin_vel_world"], "chase_ang_vel": ["base_ang_vel_base"],

@@ -22,6 +22,7 @@ from warpkick.common.modules import ActorCritic, EmpiricalNormalization
 from warpkick.config import CPU_MINUTES, CPU_WORLDS, PPOConfig
 from warpkick.eval.__main__ import main as eval_main
 from warpkick.eval.protocol import eval_flags
+from warpkick.kernels.rewards import TERM_NAMES
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.__main__ import parse_config
 from warpkick.learn.algorithms import EnvStep
@@ -183,7 +184,7 @@ def test_a_short_chase_run_writes_a_checkpoint_and_logs(chase_run):
     assert all(t.device.type == "cpu" for t in ckpt["policy"].values())  # loads on any machine
     assert ckpt["config"]["sim"]["nworld"] == 4 and ckpt["commit"]
     # the reward weights it trained with, per second, in full (the config holds only overrides)
-    assert ckpt["reward_weights"]["feet_swing"] == pytest.approx(3.0) and len(ckpt["reward_weights"]) == 25
+    assert ckpt["reward_weights"]["feet_swing"] == pytest.approx(3.0) and list(ckpt["reward_weights"]) == list(TERM_NAMES)
     rows = [json.loads(line) for line in (tmp / "chase" / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2] and rows[-1]["perf/env_steps_per_s"] > 0
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp / "chase").iterdir())

@@ -10,6 +10,7 @@ from torch import nn
 from warpkick.common.cost import cost_settings, objective_and_cost, survival_per_step
 from warpkick.common.modules import ActorCritic
 from warpkick.config import NP3OConfig, PPOConfig, WarmStartConfig
+from warpkick.kernels import rewards
 from warpkick.learn.algorithms import EnvStep
 from warpkick.learn.algorithms.np3o import (
     NP3O,
@@ -244,3 +245,58 @@ def test_the_critic_warm_up_fits_the_critics_alone_until_the_cost_estimate_meets
     after = iteration()  # then the student learns, and kappa's warm-up starts
     assert not after.critic_warmup and after.kappa == NP3OConfig().kappa_initial and algo.updates == 1
     assert not torch.equal(algo.policy.actor[0].weight, actor["0.weight"])
+
+
+def term_limited_learner(term_limits: dict[str, float], steps: int, envs: int) -> NP3O:
+    ppo_cfg = PPOConfig(schedule="fixed", gamma=0.9, lam=0.9)
+    torch.manual_seed(0)
+    cfg = NP3OConfig(cost_limit=0.1, term_limits=term_limits, kappa=1.0, kappa_initial=1.0, kappa_warmup_iterations=0)
+    channels = 1 + len(term_limits)
+    storage = RolloutStorage(steps, envs, NP3O.fields(("teacher", "teacher"), {"teacher": (4,)}, 2, channels),
+                             torch.device("cpu"))
+    return NP3O(ActorCritic(4, 4, 2, (16,), (16,), 0.5), new_cost_critic(4, (16,), channels), cfg, ppo_cfg, storage)
+
+
+def test_a_term_limit_is_a_cost_channel_of_its_own_that_lowers_its_term_where_it_binds():
+    """No regularization cost (channel 0 holds at h = 0.1) and a term, power near the ball, of 10 (1 + a_0) W a
+    step: limited to 1 W it lowers action 0 within five updates; without the limit nothing pushes it. The
+    channel is logged in the term's units."""
+    steps, envs = 16, 64
+    column = rewards.TERM_NAMES.index("power_near_ball")
+    probe = torch.randn(256, 4, generator=torch.Generator().manual_seed(5))
+    drops = []
+    for limits in ({"power_near_ball": 1.0}, {}):
+        learner = term_limited_learner(limits, steps, envs)
+        assert learner.cost_critic[-1].out_features == 1 + len(limits)
+        before = learner.policy.actor(probe)[:, 0].mean().item()
+        observations, no, zero = torch.Generator().manual_seed(7), torch.zeros(envs, dtype=torch.bool), torch.zeros(envs)
+        torch.manual_seed(11)
+        history = []
+        for _ in range(5):
+            for _ in range(steps):
+                actions = learner.act({"teacher": torch.randn(envs, 4, generator=observations)})
+                terms = torch.zeros(envs, rewards.NUM_TERMS)
+                terms[:, column] = 10.0 * (1.0 + actions[:, 0])
+                learner.process_env_step(EnvStep({}, zero, no, no, zero, zero, terms))
+            learner.compute_returns({"teacher": torch.randn(envs, 4, generator=observations)})
+            history.append(learner.update())
+            assert history[-1].finite
+        drops.append(before - learner.policy.actor(probe)[:, 0].mean().item())
+        if limits:
+            first, last = history[0], history[-1]
+            (term,) = first.term_costs
+            assert term.name == "power_near_ball" and term.limit == 1.0 and term.active
+            assert 8.0 < term.per_step < 12.0 and first.cost_per_step == 0.0 and not first.active
+            assert last.term_costs[0].per_step < term.per_step - 2.0  # ~10 (1 + a_0) W, a_0 pushed down
+            logged = first.logged()
+            assert logged["cost/power_near_ball/per_step"] == term.per_step and logged["cost/power_near_ball/active"] == 1.0
+            assert "power_near_ball" in first.summary()
+    print(f"action 0's mean fell by {drops[0]:.3f} with the term's limit, by {drops[1]:.3f} without")
+    assert drops[0] > 0.2 and drops[0] > drops[1] + 0.2 and history[-1].term_costs == ()
+
+
+def test_a_term_limit_on_no_reward_term_or_not_positive_is_refused():
+    with pytest.raises(ValueError, match=r"np3o.term_limits names \['power_near'\], not reward-table terms"):
+        term_limited_learner({"power_near": 1.0}, 4, 4)
+    with pytest.raises(ValueError, match="np3o.term_limits must be per-step values > 0"):
+        term_limited_learner({"power_near_ball": 0.0}, 4, 4)

@@ -92,6 +92,9 @@ def test_a_run_selects_it_as_a_baseline_of_its_stage():
     assert set(networks) == {"actor", "normalizer", "critic", "critic_normalizer"}  # no cost critic
     cfg.runner.init, cfg.ppo_fixed.cost_coefficient = "student.pt", -1.0
     assert PPOFixed.config_problems(cfg) == ["ppo_fixed.cost_coefficient must be >= 0, got -1.0"]
+    cfg.ppo_fixed.cost_coefficient, cfg.np3o.term_limits = 1.0, {"power_near_ball": 60.0}
+    assert PPOFixed.config_problems(cfg) == ["np3o.term_limits {'power_near_ball': 60.0} are N-P3O's constraints; PPO "
+                                             "with a fixed coefficient has none: drop them, or train --algorithm np3o"]
     chase = default_config("chase", "cpu", smoke=True)
     chase.algorithm = "ppo_fixed"
     with pytest.raises(ValueError, match="stage 'chase' trains with ppo, not --algorithm ppo_fixed"):

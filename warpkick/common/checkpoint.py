@@ -316,4 +316,5 @@ def check_compatible(ckpt: dict, path: str | Path, *, stages: tuple[str, ...], p
         got, expected = ckpt["networks"].get(name), networks.get(name)
         if got != expected:
             raise CheckpointError(f"{path} has the {name} network {got}, but {purpose} needs {expected}: give a "
-                                  "checkpoint trained with the same network sizes (--ppo.actor-hidden, ...)")
+                                  "checkpoint trained with the same network sizes (--ppo.actor-hidden, ...) and, "
+                                  "for an adapted student's cost critic, the same cost channels (--np3o.term-limits)")

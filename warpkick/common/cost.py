@@ -32,6 +32,14 @@ def survival_per_step(cfg: StageConfig) -> float:
 
 def cost_settings(cfg: StageConfig) -> dict:
     """What a per-step cost depends on beyond the policy: the control period, the robot's body (which of its
-    parts collide) and the penalties' weights."""
-    return {"sim.dt": cfg.sim.dt, "sim.substeps": cfg.sim.substeps, "sim.self_collisions": cfg.sim.self_collisions,
-            "cost_step_weights": {k: w for k, w in _step_weights(cfg).items() if k != SURVIVAL}}
+    parts collide) and the weights of the penalties that weigh (a term at 0 costs nothing)."""
+    return comparable({"sim.dt": cfg.sim.dt, "sim.substeps": cfg.sim.substeps,
+                       "sim.self_collisions": cfg.sim.self_collisions,
+                       "cost_step_weights": {k: w for k, w in _step_weights(cfg).items() if k != SURVIVAL}})
+
+
+def comparable(settings: dict) -> dict:
+    """Cost settings (`cost_settings`, or a record's written before it left out zero weights) without the
+    penalties weighted 0, so that a term added to the table at 0 leaves every measured limit valid."""
+    weights = {k: w for k, w in settings["cost_step_weights"].items() if w != 0}
+    return {**settings, "cost_step_weights": weights}

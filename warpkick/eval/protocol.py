@@ -37,7 +37,7 @@ from warpkick.common.real_world import KID_SIZE_FIELD, REAL_WORLD_BALLS, REAL_WO
 from warpkick.config import PerceptionConfig, SelfCollisions, StageConfig
 from warpkick.eval import metrics
 from warpkick.eval.report import option_value
-from warpkick.kernels import evaluation
+from warpkick.kernels import evaluation, rewards
 from warpkick.render.record import Recorder
 from warpkick.sim.core import resolve_device
 from warpkick.sim.env import StrikerEnv
@@ -92,7 +92,7 @@ class EvalConfig:
     kick_speed: float = evaluation.KICK_SPEED
     """Ball speed [m/s] that marks a kick when reached within `touch_window` steps of a touch."""
     touch_window: int = evaluation.TOUCH_WINDOW
-    near_distance: float = 0.5
+    near_distance: float = rewards.NEAR_BALL_DISTANCE
     """Energy is counted while the robot is within this distance [m] of the ball (paper: 0.5 m)."""
     perception: PerceptionOverrides = dataclasses.field(default_factory=PerceptionOverrides)
     """A student's perception in the trials, field by field (`warpkick.config.PerceptionConfig`), e.g.

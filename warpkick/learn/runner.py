@@ -356,7 +356,7 @@ class Runner:
             for _ in range(self.cfg.runner.steps_per_env):
                 _, reward, done, time_out = env.step(algorithm.act(env.observations))
                 algorithm.process_env_step(EnvStep(env.observations, reward, done, time_out, env.task_reward,
-                                                   env.regularization_reward))
+                                                   env.regularization_reward, env.reward_terms))
                 if self.recorder and self.recorder.steps < self.clip_steps:
                     self.recorder.capture()
             algorithm.compute_returns(env.observations)

@@ -64,6 +64,7 @@ class StrikerEnv:
         self.reward = torch_view(scores.reward)
         self.task_reward = torch_view(scores.task_reward)
         self.regularization_reward = torch_view(scores.regularization_reward)
+        self.reward_terms = torch_view(scores.terms)
         self.done = torch_view(ep.done)
         self.time_out = torch_view(ep.time_out)
         view = self.core.view

@@ -39,10 +39,12 @@ class EnvStep:
     task_reward: torch.Tensor | None = None
     regularization_reward: torch.Tensor | None = None
     """The regularization terms' weighted sum (<= 0 for the default weights): N-P3O's cost is its negation."""
+    reward_terms: torch.Tensor | None = None
+    """Every reward term's raw value r_i, (N, terms) in `REWARD_TABLE` order: N-P3O's `np3o.term_limits`."""
 
     def tensors(self) -> dict[str, torch.Tensor]:
         """Its tensors but the observations, by field name (a captured rollout step reads them where they are)."""
-        names = ("reward", "done", "time_out", "task_reward", "regularization_reward")
+        names = ("reward", "done", "time_out", "task_reward", "regularization_reward", "reward_terms")
         return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
 
 

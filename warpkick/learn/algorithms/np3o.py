@@ -30,10 +30,11 @@ from torch import nn
 from warpkick import stages
 from warpkick.common import distributed
 from warpkick.common.checkpoint import student_networks
-from warpkick.common.cost import cost_settings, objective_and_cost, survival_per_step
+from warpkick.common.cost import comparable, cost_settings, objective_and_cost, survival_per_step
 from warpkick.common.modules import EmpiricalNormalization, StudentActorCritic, build_student, mlp
 from warpkick.common.policy import start_std
 from warpkick.config import NP3OConfig, PPOConfig, StageConfig, WarmStartConfig
+from warpkick.kernels import rewards
 from warpkick.learn.algorithms.interface import EnvStep
 from warpkick.learn.algorithms.ppo import (
     CriticWarmup,
@@ -50,8 +51,42 @@ from warpkick.learn.graphs import GraphedSteps
 from warpkick.learn.storage import RolloutStorage, set_zero_frames
 from warpkick.stages import Stage
 
-NUM_COSTS = 1
-"""Cost channels of the `adapt` stage: the aggregated regularization penalty."""
+def cost_channels(cfg: NP3OConfig) -> tuple[str, ...]:
+    """The cost channels N-P3O constrains: the regularization cost ('regularization', limit h), then each
+    term of `term_limits` (its raw value, limit its own)."""
+    return ("regularization", *cfg.term_limits)
+
+
+def term_limit_problems(cfg: NP3OConfig) -> list[str]:
+    """Terms of `np3o.term_limits` that are not reward-table terms, or limits that are not > 0."""
+    unknown = sorted(set(cfg.term_limits) - set(rewards.TERM_NAMES))
+    problems = [f"np3o.term_limits names {unknown}, not reward-table terms; the table has: "
+                f"{', '.join(rewards.TERM_NAMES)}"] if unknown else []
+    bad = {name: limit for name, limit in cfg.term_limits.items() if not limit > 0}
+    if bad:
+        problems.append(f"np3o.term_limits must be per-step values > 0, got {bad}")
+    return problems
+
+
+@dataclasses.dataclass(frozen=True)
+class TermCost:
+    """One `np3o.term_limits` channel's rollout, in its term's units (r per step)."""
+
+    name: str
+    per_step: float
+    estimate: float
+    """(1 - gamma) J of the channel, the value its constraint compares with the limit."""
+    limit: float
+    active: bool
+
+    def logged(self) -> dict[str, float]:
+        key = f"cost/{self.name}"
+        return {f"{key}/per_step": self.per_step, f"{key}/estimate": self.estimate, f"{key}/limit": self.limit,
+                f"{key}/active": float(self.active)}
+
+    def summary(self) -> str:
+        return f"{self.name} {self.per_step:.4g} est {self.estimate:.4g} h {self.limit:.4g} " \
+               f"{'active' if self.active else 'inactive'}"
 def _describe(settings: dict, keys: list[str]) -> str:
     return ", ".join(f"{k} {settings[k]}" for k in keys)
 
@@ -87,11 +122,11 @@ def refinement_problems(cfg: StageConfig) -> list[str]:
     return problems
 
 
-def new_cost_critic(critic_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
-    """The cost critic, (B, critic_dim) -> (1 - gamma) V_C (B, K): a per-step cost, whose level the
-    constraint reads (J_C, mu) and which a new critic reaches in a few updates. Its output layer starts
+def new_cost_critic(critic_dim: int, hidden: tuple[int, ...], channels: int = 1) -> nn.Sequential:
+    """The cost critic, (B, critic_dim) -> (1 - gamma) V_C (B, K): a per-step cost per channel, whose level
+    the constraint reads (J_C, mu) and which a new critic reaches in a few updates. Its output layer starts
     at zero: no cost, where a random layer's output would be read as 1 / (1 - gamma) steps of it."""
-    critic = mlp(critic_dim, hidden, NUM_COSTS)
+    critic = mlp(critic_dim, hidden, channels)
     nn.init.zeros_(critic[-1].weight)
     nn.init.zeros_(critic[-1].bias)
     return critic
@@ -163,6 +198,8 @@ class UpdateStats:
     critic_warmup: bool
     """This update trained the critics alone (`warm_start.critic_warmup_iterations`)."""
     finite: bool
+    term_costs: tuple[TermCost, ...] = ()
+    """The `np3o.term_limits` channels."""
 
     def logged(self) -> dict[str, float]:
         out = {"loss/surrogate": self.surrogate, "loss/value": self.value, "loss/cost_value": self.cost_value,
@@ -172,6 +209,8 @@ class UpdateStats:
                "cost/critic": self.cost_critic, "cost/advantage_mean": self.cost_advantage_mean,
                "train/critic_warmup": float(self.critic_warmup), "cost/limit": self.limit,
                "cost/violation": self.cost_estimate - self.limit, "cost/active": float(self.active)}
+        for term in self.term_costs:
+            out.update(term.logged())
         return out
 
     def summary(self) -> str:
@@ -182,6 +221,7 @@ class UpdateStats:
                f"{self.cost_estimate:.4f}"
         line += f" h {self.limit:.4f} {'active' if self.active else 'inactive'}"
         line += f" mu {self.cost_advantage_mean:+.3f}"
+        line += "".join(f" | {term.summary()}" for term in self.term_costs)
         return line + (" | critic warm-up" if self.critic_warmup else "")
 
 
@@ -279,7 +319,17 @@ class NP3O(StudentRefinement):
         self.normalizers = (nn.Identity(), nn.Identity()) if normalizers is None else normalizers
         self.normalizers[0].eval()
         device = storage.device
-        self.limits = torch.full((NUM_COSTS,), cfg.cost_limit, device=device)
+        problems = term_limit_problems(cfg)
+        if problems:
+            raise ValueError("; ".join(problems))
+        self.channels = cost_channels(cfg)
+        channels = len(self.channels)
+        # a term's channel is r * h / its limit: at its limit it costs h, the level the critic and clip work at
+        self._term_index = torch.tensor([rewards.TERM_NAMES.index(n) for n in cfg.term_limits], device=device,
+                                        dtype=torch.long)
+        self._term_scale = torch.tensor([cfg.cost_limit / limit for limit in cfg.term_limits.values()],
+                                        device=device)
+        self.limits = torch.full((channels,), cfg.cost_limit, device=device)
         self.updates = 0
         """Policy updates so far (the kappa warm-up's position); the critic warm-up's are not counted."""
         self.warm_start = warm_start or WarmStartConfig()
@@ -291,9 +341,9 @@ class NP3O(StudentRefinement):
                                  self.graphs.enabled)
         self._kappa = torch.zeros((), device=device)
         self.optimizer = self.learners.optimizer
-        self._violation = torch.zeros(NUM_COSTS, device=device)
-        self._cost_advantage_mean = torch.zeros(NUM_COSTS, device=device)
-        self._cost_sum = torch.zeros(NUM_COSTS, device=device)
+        self._violation = torch.zeros(channels, device=device)
+        self._cost_advantage_mean = torch.zeros(channels, device=device)
+        self._cost_sum = torch.zeros(channels, device=device)
         self._pending = None
 
     # --- built for a stage ---------------------------------------------------------------------------
@@ -307,12 +357,13 @@ class NP3O(StudentRefinement):
         return stage.observations["actor"], stage.observations["critic"]
 
     @staticmethod
-    def fields(groups: tuple[str, str], shapes: Mapping[str, tuple[int, ...]],
-               num_actions: int) -> dict[str, tuple[int, ...]]:
-        """What the storage keeps per step: the normalized observations under their groups' names."""
+    def fields(groups: tuple[str, str], shapes: Mapping[str, tuple[int, ...]], num_actions: int,
+               channels: int = 1) -> dict[str, tuple[int, ...]]:
+        """What the storage keeps per step: the normalized observations under their groups' names, and a
+        cost and cost value per channel."""
         return {**{g: tuple(shapes[g]) for g in dict.fromkeys(groups)}, "actions": (num_actions,), "log_prob": (),
                 "mean": (num_actions,), "std": (num_actions,), "values": (), "rewards": (), "dones": (),
-                "costs": (NUM_COSTS,), "cost_values": (NUM_COSTS,)}
+                "costs": (channels,), "cost_values": (channels,)}
 
     @classmethod
     def networks_for(cls, cfg: StageConfig, stage: Stage, dims: Mapping[str, tuple[int, ...]],
@@ -325,7 +376,7 @@ class NP3O(StudentRefinement):
                              f"its actor group {actor!r} is {tuple(dims[actor])}")
         out = {**student_networks(cfg, actor, dims[actor], num_actions),
                "critic": network(critic, dims[critic], cfg.ppo.critic_hidden, 1),
-               "cost_critic": network(critic, dims[critic], cfg.np3o.cost_critic_hidden, NUM_COSTS)}
+               "cost_critic": network(critic, dims[critic], cfg.np3o.cost_critic_hidden, len(cost_channels(cfg.np3o)))}
         if cfg.ppo.normalize_observations:
             out["critic_normalizer"] = {"input": critic, "input_shape": list(dims[critic])}
         return out
@@ -346,13 +397,14 @@ class NP3O(StudentRefinement):
                             f"stage's for the {cfg.dagger.task or 'kick'} task with `python -m warpkick.eval."
                             f"cost_limit --task {cfg.dagger.task or 'kick'} --action-std-of <student>`, or give "
                             "--np3o.cost-limit")
+        problems += term_limit_problems(n)
         if not 0 <= n.kappa_initial <= n.kappa or n.kappa_warmup_iterations < 0:
             problems.append(f"np3o needs 0 <= kappa_initial <= kappa and kappa_warmup_iterations >= 0, got "
                             f"{n.kappa_initial}, {n.kappa}, {n.kappa_warmup_iterations}")
         measured_record = _measured_record(cfg)
         if measured_record is not None:
             path, record = measured_record
-            measured, here = record["settings"], cost_settings(cfg)
+            measured, here = comparable(record["settings"]), cost_settings(cfg)
             differ = [k for k in here if here[k] != measured[k]]
             if differ:
                 problems.append(f"np3o.cost_limit {n.cost_limit:.4g} was measured with {_describe(measured, differ)}, "
@@ -392,8 +444,9 @@ class NP3O(StudentRefinement):
         groups = cls.observation_groups(stage)
         cls.networks_for(cfg, stage, dims, num_actions)  # refuses an actor that is not a student
         policy, frame_normalizer, critic_normalizer = student_and_critic(cfg, groups, dims, num_actions, device)
-        cost_critic = new_cost_critic(dims[groups[1]][0], cfg.np3o.cost_critic_hidden).to(device)
-        storage = refinement_storage(cfg, groups, cls.fields(groups, dims, num_actions), num_envs, device)
+        channels = len(cost_channels(cfg.np3o))
+        cost_critic = new_cost_critic(dims[groups[1]][0], cfg.np3o.cost_critic_hidden, channels).to(device)
+        storage = refinement_storage(cfg, groups, cls.fields(groups, dims, num_actions, channels), num_envs, device)
         return cls(policy, cost_critic, cfg.np3o, cfg.ppo, storage, groups, (frame_normalizer, critic_normalizer),
                    survival_per_step(cfg), cfg.warm_start, GraphedSteps(device, cfg.runner.update_graphs),
                    GraphedSteps(device, cfg.runner.rollout_graphs))
@@ -412,10 +465,14 @@ class NP3O(StudentRefinement):
         objective, cost = objective_and_cost(inputs["task_reward"], inputs["regularization_reward"],
                                              self.survival_reward)
         time_out, values, cost_values = inputs["time_out"].float(), inputs["values"], inputs["cost_values"]
-        self._cost_sum += cost.sum()
+        costs = cost[:, None]
+        if len(self.channels) > 1:
+            terms = inputs["reward_terms"].index_select(1, self._term_index) * self._term_scale
+            costs = torch.cat([costs, terms], dim=1)
+        self._cost_sum += costs.sum(0)
         set_zero_frames(self.storage, self.normalizers[0], inputs[self.actor_group])
         self.storage.write(**self._acted(inputs, "cost_values"), rewards=objective + self.ppo.gamma * values * time_out,
-                           costs=cost[:, None] + self.ppo.gamma * cost_values * time_out[:, None],
+                           costs=costs + self.ppo.gamma * cost_values * time_out[:, None],
                            dones=inputs["done"].float())
 
     @torch.no_grad()
@@ -479,7 +536,9 @@ class NP3O(StudentRefinement):
         storage = self.storage
         per_step = torch.stack([self._cost_sum / (storage.num_steps * storage.num_envs),
                                 (1.0 - ppo.gamma) * storage["cost_returns"].flatten(0, 1).mean(0),
-                                (1.0 - ppo.gamma) * storage["cost_values"].flatten(0, 1).mean(0)])[:, 0]
+                                (1.0 - ppo.gamma) * storage["cost_values"].flatten(0, 1).mean(0)])  # (3, K)
+        terms = torch.cat([per_step[:2, 1:] / self._term_scale, (self._violation[1:] > 0).float()[None]]).flatten()
+        per_step = per_step[:, 0]
         self._cost_sum.zero_()
         storage.clear()
         if not warmup:
@@ -488,10 +547,14 @@ class NP3O(StudentRefinement):
         logged = distributed.mean(torch.cat([means, self.rate.tensor.reshape(1),
                                              self.policy.action_std.detach().mean().reshape(1), per_step,
                                              self._cost_advantage_mean[:1], (self._violation[:1] > 0).float(),
-                                             finite.reshape(1).float()]))
-        s, v, c, p, e, k, lr, std, cost, estimate, critic, mu, active, ok = logged.tolist()  # the update's one host read
+                                             finite.reshape(1).float(), terms]))
+        values = logged.tolist()  # the update's one host read
+        s, v, c, p, e, k, lr, std, cost, estimate, critic, mu, active, ok = values[:14]
+        term_costs = tuple(TermCost(name, term_cost, term_estimate, limit, term_active == 1.0)
+                           for (name, limit), term_cost, term_estimate, term_active in
+                           zip(self.cfg.term_limits.items(), *torch.tensor(values[14:]).reshape(3, -1).tolist()))
         return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, estimate, critic, mu, active == 1.0,
-                           self.cfg.cost_limit, warmup, finite=ok == 1.0)
+                           self.cfg.cost_limit, warmup, finite=ok == 1.0, term_costs=term_costs)
 
     def closing_note(self, cfg: StageConfig, checkpoint: Path) -> str:
         """Where an adapted student goes next: the paper's ablation tables, beside the student it started from."""

@@ -126,6 +126,9 @@ class PPOFixed(StudentRefinement):
         problems = refinement_problems(cfg)
         if cfg.ppo_fixed.cost_coefficient < 0:
             problems.append(f"ppo_fixed.cost_coefficient must be >= 0, got {cfg.ppo_fixed.cost_coefficient}")
+        if cfg.np3o.term_limits:
+            problems.append(f"np3o.term_limits {dict(cfg.np3o.term_limits)} are N-P3O's constraints; PPO with a fixed "
+                            "coefficient has none: drop them, or train --algorithm np3o")
         return problems
 
     fresh_on_warm_start = ("critic", "critic_normalizer")

@@ -156,6 +156,7 @@ def reward_terms(s: dict, p: dict) -> dict[str, np.ndarray]:
                                     s["power_abs"], 0.0),
         "lin_vel_z": s["base_lin_vel_base"][:, 2] ** 2,
         "ang_vel_xy": np.sum(s["base_ang_vel_base"][:, :2] ** 2, 1),
+        "ang_speed": np.sum(s["base_ang_vel_base"] ** 2, 1),
         "joint_velocity": np.sum(jv ** 2, 1),
         "joint_acceleration": np.sum(((jv - s["joint_vel_prev"]) / dt) ** 2, 1),
         "base_acceleration": np.sum(((v - s["base_lin_vel_world_prev"]) / dt) ** 2, 1)

@@ -214,6 +214,14 @@ def ang_vel_xy(s: RewardInputs, w: int, p: RewardParams) -> float:
 
 
 @wp.func
+def ang_speed(s: RewardInputs, w: int, p: RewardParams) -> float:
+    """The trunk's angular speed squared, yaw included: the quantity of the evaluation's max angular
+    velocity. No stage weighs it; N-P3O can constrain it (`np3o.term_limits`)."""
+    omega = s.robot.base_ang_vel_base[w]
+    return wp.dot(omega, omega)
+
+
+@wp.func
 def joint_velocity(s: RewardInputs, w: int, p: RewardParams) -> float:
     qd = s.robot.joint_vel[w]
     return wp.dot(qd, qd)
@@ -314,6 +322,7 @@ REWARD_TABLE: tuple[RewardTerm, ...] = (
     RewardTerm("power_near_ball", power_near_ball, R, "1[|ball - base|_xy < 0.5 m] sum_j |tau_j qdot_j| (substep mean)"),
     RewardTerm("lin_vel_z", lin_vel_z, R, "v_z^2"),
     RewardTerm("ang_vel_xy", ang_vel_xy, R, "|w_xy|^2"),
+    RewardTerm("ang_speed", ang_speed, R, "|w|^2"),
     RewardTerm("joint_velocity", joint_velocity, R, "|qdot|^2"),
     RewardTerm("joint_acceleration", joint_acceleration, R, "|(qdot - qdot_prev) / dt|^2"),
     RewardTerm("base_acceleration", base_acceleration, R, "|dv/dt|^2 + |dw/dt|^2 (world)"),

@@ -8,8 +8,9 @@ per-step limit h instead of weighted; the `adapt` stage's algorithm. Per minibat
 
 with Â the cost advantages normalized over the rollout (mean mu, std sigma), J the mean cost return and
 kappa warmed up linearly. The objective is the task reward plus the survival bonus, the cost (channel 0,
-limit h) the other regularization terms; `np3o.term_limits` adds a channel per reward term it names. The actor is the distilled student, the value and cost critics read the privileged
-state and are fitted alone first (`warm_start.critic_warmup_iterations`); the cost critic predicts a
+limit h) the other regularization terms; `np3o.term_limits` adds a channel per reward term it names. The
+actor is the distilled student, the value and cost critics read the privileged state and are fitted alone
+first (`warm_start.critic_warmup_iterations`); the cost critic predicts a
 per-step cost, (1 - gamma) V_C. It shares PPO's minibatch loop, surrogate and KL rate (`ppo.py`). The
 derivation, the differences from the rsl_rl-based port it follows and why survival is in the objective:
 docs/adaptation.md.
@@ -87,6 +88,8 @@ class TermCost:
     def summary(self) -> str:
         return f"{self.name} {self.per_step:.4g} est {self.estimate:.4g} h {self.limit:.4g} " \
                f"{'active' if self.active else 'inactive'}"
+
+
 def _describe(settings: dict, keys: list[str]) -> str:
     return ", ".join(f"{k} {settings[k]}" for k in keys)
 
@@ -550,9 +553,9 @@ class NP3O(StudentRefinement):
                                              finite.reshape(1).float(), terms]))
         values = logged.tolist()  # the update's one host read
         s, v, c, p, e, k, lr, std, cost, estimate, critic, mu, active, ok = values[:14]
-        term_costs = tuple(TermCost(name, term_cost, term_estimate, limit, term_active == 1.0)
-                           for (name, limit), term_cost, term_estimate, term_active in
-                           zip(self.cfg.term_limits.items(), *torch.tensor(values[14:]).reshape(3, -1).tolist()))
+        n = len(self.cfg.term_limits)
+        term_costs = tuple(TermCost(name, values[14 + i], values[14 + n + i], limit, values[14 + 2 * n + i] == 1.0)
+                           for i, (name, limit) in enumerate(self.cfg.term_limits.items()))
         return UpdateStats(s, v, c, p, e, k, lr, std, kappa, cost, estimate, critic, mu, active == 1.0,
                            self.cfg.cost_limit, warmup, finite=ok == 1.0, term_costs=term_costs)
 

@@ -9,7 +9,9 @@ the stage's runner and runs its own iterations (`steps_per_env` env steps of eve
 algorithm acting, then its update) after warm-up ones (those in which CUDA graphs are captured: a rollout
 step's in the third, `--runner.rollout-graphs`); the env alone is the same env stepped with zero actions,
 in the same call. `--profile` adds, per variant, the torch profiler's table of one update
-(the kernels by GPU time) to `--out`'s folder.
+(the kernels by GPU time) to `--out`'s folder. The timed updates are the stage's own: a warm start's
+critic-only updates (`warm_start.critic_warmup_iterations`, the kick and adapt stages' defaults) are
+cheaper, and a configuration that would time them is refused.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pathlib import Path
 import torch
 
 from warpkick import quiet_warp
+from warpkick.config import StageConfig
 from warpkick.learn.__main__ import parse_config
 from warpkick.learn.graphs import EAGER_STEPS
 from warpkick.learn.precision import update_precision
@@ -61,9 +64,21 @@ def profile_update(runner: Runner, path: Path) -> None:
     path.write_text(prof.key_averages().table(sort_by=key, row_limit=25, max_name_column_width=60))
 
 
+def timed_update_problems(cfg: StageConfig) -> list[str]:
+    """Why the benchmark would not time the stage's update: its first updates train the critic alone."""
+    n = cfg.warm_start.critic_warmup_iterations
+    if n:
+        return [f"the first {n} updates of this configuration train the critic alone (warm_start.critic_warmup_iterations), "
+                "cheaper than the stage's own: add --warm-start.critic-warmup-iterations 0 to --args"]
+    return []
+
+
 def bench(argv: list[str], iterations: int, profile: Path | None) -> tuple[dict, Runner]:
     with tempfile.TemporaryDirectory() as tmp:
         cfg = parse_config([*argv, "--runner.log-dir", tmp])
+        problems = timed_update_problems(cfg)
+        if problems:
+            raise SystemExit("error: " + "; ".join(problems))
         runner = Runner(cfg)
     runner.env.reset()
     rollout_s = update_s = 0.0

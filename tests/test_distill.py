@@ -98,10 +98,13 @@ def test_the_gru_students_frame_by_frame_states_equal_its_whole_history_outputs(
         assert (student(history.flip(1)) - actions).abs().max() > 1e-3
 
 
-def test_the_conv_layers_as_matrix_products_give_cudnns_numbers_and_gradients_and_deploy_builds_conv1d():
+@pytest.mark.parametrize("layers", [{}, {"conv_kernels": (5, 4), "conv_strides": (3, 2), "conv_channels": (16, 8)},
+                                    {"conv_kernels": (5, 2, 2), "conv_strides": (5, 2, 1), "conv_channels": (8, 8, 8)}],
+                         ids=["default", "overlapping", "stride-sized"])
+def test_the_conv_layers_as_matrix_products_give_cudnns_numbers_and_gradients_and_deploy_builds_conv1d(layers):
     torch.manual_seed(0)
-    conv = Student(F, H, 23, StudentConfig())
-    matmul = Student(F, H, 23, StudentConfig(conv_matmul=True))
+    conv = Student(F, H, 23, StudentConfig(**layers))
+    matmul = Student(F, H, 23, StudentConfig(conv_matmul=True, **layers))
     matmul.load_state_dict(conv.state_dict())  # the same parameters: checkpoints move between the two
     history = torch.randn(64, H, F)
     torch.testing.assert_close(matmul.encode_time(history), conv.encode_time(history), rtol=1e-5, atol=1e-6)
@@ -114,7 +117,7 @@ def test_the_conv_layers_as_matrix_products_give_cudnns_numbers_and_gradients_an
     for name in grads[0]:
         torch.testing.assert_close(grads[1][name], grads[0][name], rtol=1e-4, atol=1e-5)
     cfg = StageConfig()
-    cfg.student.conv_matmul = True
+    cfg.student = StudentConfig(conv_matmul=True, **layers)
     ckpt = {"config": cfg.to_dict(), "policy": conv.state_dict(),
             "networks": {"actor": {"input_shape": [H, F], "output_shape": [23]}}}
     deployed = policies.actor_network(ckpt, policies.PolicyKind("history"))

@@ -237,3 +237,11 @@ def test_the_shipped_checkpoints_load_with_their_fields_renamed(path):
         assert cfg.student.encoder == "conv"  # saved before `student.encoder`
     assert ckpt["networks"]["actor"].get("encoder", {"kind": "conv"})["kind"] == "conv"
     assert load_policy(path).metadata.stage == ckpt["stage"]
+
+
+def test_the_training_benchmark_refuses_to_time_the_critic_only_updates_of_a_warm_start():
+    from benchmarks.train_throughput import timed_update_problems
+    kick = stages.default_config("kick", "cpu")
+    assert "--warm-start.critic-warmup-iterations 0" in timed_update_problems(kick)[0]
+    kick.warm_start.critic_warmup_iterations = 0
+    assert timed_update_problems(kick) == []

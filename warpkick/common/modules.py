@@ -113,6 +113,22 @@ def conv_encoder(history_length: int, cfg: StudentConfig) -> tuple[nn.Sequential
     return nn.Sequential(*layers), channels[-1] * len(fields)
 
 
+def conv_as_matmul(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """`conv` over x (batch, T, C_in) -> (batch, positions, C_out), one matrix product: the frames are
+    grouped into blocks of `stride` (a reshape), and a position's window is its `ceil(k / stride)` blocks
+    side by side, the weight's taps past k zero. No unfold, whose backward is a slow scatter on a GPU, and
+    no layout transpose."""
+    (k,), (s,) = conv.kernel_size, conv.stride
+    batch, frames, channels = x.shape
+    positions, blocks = (frames - k) // s + 1, -(-k // s)
+    used = (positions - 1 + blocks) * s  # frames the blocks cover: past the last window's, they meet zero taps
+    x = nn.functional.pad(x[:, :used], (0, 0, 0, max(0, used - frames)))
+    grouped = x.reshape(batch, used // s, s * channels)  # block j: frames j*s .. j*s + s - 1, tap-major
+    windows = torch.cat([grouped[:, j:j + positions] for j in range(blocks)], dim=-1)
+    weight = nn.functional.pad(conv.weight, (0, blocks * s - k)).transpose(1, 2).flatten(1)  # (out, tap * in)
+    return nn.functional.linear(windows, weight, conv.bias)
+
+
 @dataclasses.dataclass
 class IndexedHistories:
     """A batch of histories as rows of a frame store: history b is `frames[rows[b]]` (H frames, oldest
@@ -166,17 +182,17 @@ class Student(nn.Module):
 
     def convolve(self, embedded: torch.Tensor) -> torch.Tensor:
         """The Conv1d layers over embedded histories (batch, H, E) -> (batch, channels, positions), by cuDNN
-        on (batch, E, H), or (`conv_matmul`) as one matrix product per layer over its unfolded windows in
-        (batch, time, channels): a window's (channel, tap) order is the weight's (out, in, tap) one."""
+        on (batch, E, H), or (`conv_matmul`) as one matrix product per layer in (batch, time, channels)
+        (`conv_as_matmul`)."""
         if not self.conv_matmul:
             return self.conv(embedded.transpose(1, 2))
+        return self.convolve_as_matmul(embedded)
+
+    @torch.jit.unused  # training's form: an exported student is built with the Conv1d one (unannotated:
+    def convolve_as_matmul(self, embedded):  # TorchScript reads an unused method's string annotations as unknown)
         x = embedded
         for layer in self.conv:
-            if isinstance(layer, nn.Conv1d):
-                windows = x.unfold(1, layer.kernel_size[0], layer.stride[0])  # (batch, positions, C_in, k)
-                x = nn.functional.linear(windows.flatten(2), layer.weight.flatten(1), layer.bias)
-            else:
-                x = layer(x)
+            x = conv_as_matmul(x, layer) if isinstance(layer, nn.Conv1d) else layer(x)
         return x.transpose(1, 2)
 
     def encode(self, embedded: torch.Tensor) -> torch.Tensor:

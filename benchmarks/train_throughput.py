@@ -68,8 +68,9 @@ def timed_update_problems(cfg: StageConfig) -> list[str]:
     """Why the benchmark would not time the stage's update: its first updates train the critic alone."""
     n = cfg.warm_start.critic_warmup_iterations
     if n:
-        return [f"the first {n} updates of this configuration train the critic alone (warm_start.critic_warmup_iterations), "
-                "cheaper than the stage's own: add --warm-start.critic-warmup-iterations 0 to --args"]
+        return [(f"the first {n} updates of this configuration train the critic alone "
+                 "(warm_start.critic_warmup_iterations), cheaper than the stage's own: add "
+                 "--warm-start.critic-warmup-iterations 0 to --args")]
     return []
 
 

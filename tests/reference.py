@@ -152,6 +152,7 @@ def reward_terms(s: dict, p: dict) -> dict[str, np.ndarray]:
         "torque": np.sum(tau ** 2, 1),
         "torque_tiredness": np.sum(np.minimum(np.abs(tau / p["effort_limit"]), 1.0) ** 2, 1),
         "power": np.sum(np.maximum(tau * jv, 0.0), 1),
+        "near_ball": (np.linalg.norm((s["ball_pos"] - s["base_pos"])[:, :2], axis=1) < 0.5).astype(float),
         "power_near_ball": np.where(np.linalg.norm((s["ball_pos"] - s["base_pos"])[:, :2], axis=1) < 0.5,
                                     s["power_abs"], 0.0),
         "lin_vel_z": s["base_lin_vel_base"][:, 2] ** 2,

@@ -5,6 +5,7 @@ command's tables and refusals."""
 from __future__ import annotations
 
 import json
+import math
 import shlex
 from pathlib import Path
 
@@ -334,14 +335,17 @@ def test_a_short_adapt_run_of_each_method_writes_and_resumes(student, method, tm
 
 def test_a_run_with_term_limits_constrains_the_envs_own_terms_each_in_a_cost_channel(student, tmp_path):
     assert cli_main(["--stage", "adapt", "--init", str(student), "--iterations", "1", "--runner.run-name", "t", *SMALL,
-                     "--np3o.term-limits", "power_near_ball", "60", "ang_speed", "4", "--runner.log-dir",
-                     str(tmp_path)]) == 0
+                     "--np3o.term-limits", "power_near_ball", "60", "power_near_ball/near_ball", "400", "ang_speed",
+                     "4", "--runner.log-dir", str(tmp_path)]) == 0
     ckpt = load_checkpoint(tmp_path / "t" / "checkpoint.pt")
-    assert ckpt["networks"]["cost_critic"]["output_shape"] == [3]
-    assert ckpt["config"]["np3o"]["term_limits"] == {"power_near_ball": 60.0, "ang_speed": 4.0}
+    assert ckpt["networks"]["cost_critic"]["output_shape"] == [4]
+    assert ckpt["config"]["np3o"]["term_limits"] == {"power_near_ball": 60.0, "power_near_ball/near_ball": 400.0,
+                                                     "ang_speed": 4.0}
     row = json.loads((tmp_path / "t" / "metrics.jsonl").read_text().splitlines()[-1])
     assert (row["cost/power_near_ball/limit"], row["cost/ang_speed/limit"]) == (60.0, 4.0)
     assert row["cost/power_near_ball/per_step"] >= 0.0 and row["cost/ang_speed/per_step"] > 0.0  # the env's terms
+    ratio = row["cost/power_near_ball/near_ball/per_step"]  # W over the steps near the ball, NaN if there were none
+    assert math.isnan(ratio) or ratio >= row["cost/power_near_ball/per_step"]
 
 
 def test_adapt_starts_a_student_at_its_teachers_std_unless_told_to_keep_its_own(student, tmp_path):

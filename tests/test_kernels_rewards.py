@@ -137,7 +137,7 @@ def test_weights_are_the_papers_scaled_by_dt_and_overridable():
         rewards.step_weights(KICK, DT, {"ball_speed": 1.0})
     with pytest.raises(ValueError, match="stage 'distill' scores with its teacher's reward weights"):
         stages.stage("distill").scoring_stage()
-    assert len(rewards.REWARD_TABLE) == 27 and "| `ball_velocity` | task | 0 | 4 |" in stages.reward_table_markdown()
+    assert len(rewards.REWARD_TABLE) == 28 and "| `ball_velocity` | task | 0 | 4 |" in stages.reward_table_markdown()
 
 
 SMOOTH = {"chase_lin_vel": ["base_lin_vel_world"], "chase_ang_vel": ["base_ang_vel_base"],

@@ -295,8 +295,51 @@ def test_a_term_limit_is_a_cost_channel_of_its_own_that_lowers_its_term_where_it
     assert drops[0] > 0.2 and drops[0] > drops[1] + 0.2 and history[-1].term_costs == ()
 
 
+def test_a_ratio_limit_holds_a_terms_mean_over_the_steps_another_marks():
+    """Power near the ball of 10 (1 + a_0) W on the steps near it (a_1 > 0.5, about a third of them), 0 elsewhere:
+    `power_near_ball/near_ball` limited to 3 W is their ratio, logged as sum A / sum B of the rollout, held by a
+    channel whose own limit is 0 (A - 3 B <= 0); it lowers the power there (a_0) within five updates, where
+    without a limit nothing pushes it."""
+    steps, envs = 16, 64
+    power, near = rewards.TERM_NAMES.index("power_near_ball"), rewards.TERM_NAMES.index("near_ball")
+    probe = torch.randn(256, 4, generator=torch.Generator().manual_seed(5))
+    drops, ratios = [], []
+    for limits in ({"power_near_ball/near_ball": 3.0}, {}):
+        learner = term_limited_learner(limits, steps, envs)
+        before = learner.policy.actor(probe)[:, 0].mean().item()
+        observations, no, zero = torch.Generator().manual_seed(7), torch.zeros(envs, dtype=torch.bool), torch.zeros(envs)
+        torch.manual_seed(11)
+        measured = []
+        for _ in range(5):
+            sums = torch.zeros(2)
+            for _ in range(steps):
+                actions = learner.act({"teacher": torch.randn(envs, 4, generator=observations)})
+                terms = torch.zeros(envs, rewards.NUM_TERMS)
+                terms[:, near] = (actions[:, 1] > 0.5).float()
+                terms[:, power] = terms[:, near] * 10.0 * (1.0 + actions[:, 0])
+                sums += terms[:, [power, near]].sum(0)
+                learner.process_env_step(EnvStep({}, zero, no, no, zero, zero, terms))
+            learner.compute_returns({"teacher": torch.randn(envs, 4, generator=observations)})
+            update = learner.update()
+            measured.append((sums[0] / sums[1]).item())
+            if limits:
+                (term,) = update.term_costs
+                assert term.name == "power_near_ball/near_ball" and term.limit == 3.0
+                assert term.per_step == pytest.approx(measured[-1], rel=1e-5)  # in W over the steps near the ball
+        if limits:
+            assert learner.limits.tolist() == pytest.approx([0.1, 0.0]) and "cost/power_near_ball/near_ball/per_step" in update.logged()
+        drops.append(before - learner.policy.actor(probe)[:, 0].mean().item())
+        ratios.append((measured[0], measured[-1]))
+    print(f"power over the steps near the ball {ratios}; action 0's mean fell by {drops}")
+    (limited_first, limited_last), (free_first, free_last) = ratios
+    assert limited_last < limited_first - 1.5 and free_last > free_first
+    assert drops[0] > 0.15 and drops[1] < 0.1
+
+
 def test_a_term_limit_on_no_reward_term_or_not_positive_is_refused():
     with pytest.raises(ValueError, match=r"np3o.term_limits names \['power_near'\], not reward-table terms"):
         term_limited_learner({"power_near": 1.0}, 4, 4)
+    with pytest.raises(ValueError, match=r"np3o.term_limits names \['near'\], not reward-table terms"):
+        term_limited_learner({"power_near_ball/near": 1.0}, 4, 4)
     with pytest.raises(ValueError, match="np3o.term_limits must be per-step values > 0"):
         term_limited_learner({"power_near_ball": 0.0}, 4, 4)

@@ -460,11 +460,12 @@ class NP3OConfig:
     """Where `cost_limit` comes from: the measurement's policy and settings (give one with a limit of
     your own)."""
     term_limits: NamedWeights = dataclasses.field(default_factory=dict)
-    """Further constraints beside h, one per reward-table term named: that term's raw value r (unweighted)
-    per step, held at or under the limit given, each its own cost channel (e.g. `--np3o.term-limits
-    power_near_ball 60`: the joints' power while the ball is within 0.5 m, averaged over every step,
-    <= 60 W). A channel is scaled by h / its limit, so that every channel's critic and value clip work at
-    the regularization cost's scale. Default: none, the paper's one constraint."""
+    """Further constraints beside h, each its own cost channel, on reward-table terms' raw (unweighted)
+    values: `A LIMIT` holds A per step at or under LIMIT (`ang_speed 3.5`), `A/B LIMIT` A's mean over the
+    steps B marks, sum A / sum B (`power_near_ball/near_ball 400`: the joints' power over the steps with the
+    ball within 0.5 m, the evaluation's energy metric, <= 400 W). A channel is scaled by h / its limit, so
+    that every channel's critic and value clip work at the regularization cost's scale
+    (docs/adaptation.md). Default: none, the paper's one constraint."""
     kappa: float = 1.0
     """Coefficient of the penalty after the warm-up (the cap of the rsl_rl port's schedule)."""
     kappa_initial: float = 0.1

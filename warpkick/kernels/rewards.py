@@ -192,13 +192,21 @@ NEAR_BALL_DISTANCE = 0.5
 
 
 @wp.func
-def power_near_ball(s: RewardInputs, w: int, p: RewardParams) -> float:
-    """The evaluation's energy metric per step: the joints' mechanical power while the ball is within
-    0.5 m of the base (xy). No stage weighs it; N-P3O can constrain it (`np3o.term_limits`)."""
+def near_ball(s: RewardInputs, w: int, p: RewardParams) -> float:
+    """1 while the ball is within 0.5 m of the base (xy): the steps the evaluation's energy metric averages
+    over. No stage weighs it; N-P3O's `power_near_ball/near_ball` limit divides by it (`np3o.term_limits`)."""
     d = s.ball.ball_pos[w] - s.robot.base_pos[w]
     if wp.length(wp.vec2(d[0], d[1])) < wp.static(NEAR_BALL_DISTANCE):
-        return s.actuation.power_abs[w]
+        return 1.0
     return 0.0
+
+
+@wp.func
+def power_near_ball(s: RewardInputs, w: int, p: RewardParams) -> float:
+    """The joints' mechanical power while the ball is within 0.5 m of the base (xy), 0 elsewhere: over
+    `near_ball`, the evaluation's energy metric. No stage weighs it; N-P3O can constrain it
+    (`np3o.term_limits`)."""
+    return near_ball(s, w, p) * s.actuation.power_abs[w]
 
 
 @wp.func
@@ -319,6 +327,7 @@ REWARD_TABLE: tuple[RewardTerm, ...] = (
     RewardTerm("torque", torque, R, "|tau|^2"),
     RewardTerm("torque_tiredness", torque_tiredness, R, "|tau / tau_max|^2"),
     RewardTerm("power", power, R, "sum_j max(tau_j qdot_j, 0)"),
+    RewardTerm("near_ball", near_ball, R, "1[|ball - base|_xy < 0.5 m]"),
     RewardTerm("power_near_ball", power_near_ball, R, "1[|ball - base|_xy < 0.5 m] sum_j |tau_j qdot_j| (substep mean)"),
     RewardTerm("lin_vel_z", lin_vel_z, R, "v_z^2"),
     RewardTerm("ang_vel_xy", ang_vel_xy, R, "|w_xy|^2"),

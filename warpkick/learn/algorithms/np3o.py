@@ -8,7 +8,7 @@ per-step limit h instead of weighted; the `adapt` stage's algorithm. Per minibat
 
 with Â the cost advantages normalized over the rollout (mean mu, std sigma), J the mean cost return and
 kappa warmed up linearly. The objective is the task reward plus the survival bonus, the cost (channel 0,
-limit h) the other regularization terms; `np3o.term_limits` adds a channel per reward term it names. The
+limit h) the other regularization terms; `np3o.term_limits` adds a channel per term (or ratio of terms) it names. The
 actor is the distilled student, the value and cost critics read the privileged state and are fitted alone
 first (`warm_start.critic_warmup_iterations`); the cost critic predicts a
 per-step cost, (1 - gamma) V_C. It shares PPO's minibatch loop, surrogate and KL rate (`ppo.py`). The
@@ -58,15 +58,64 @@ def cost_channels(cfg: NP3OConfig) -> tuple[str, ...]:
     return ("regularization", *cfg.term_limits)
 
 
+def term_limit_terms(name: str) -> tuple[str, str | None]:
+    """A `np3o.term_limits` name's terms: 'A' (A per step) -> (A, None); 'A/B' (A's mean over the steps, each
+    weighted by B: sum A / sum B) -> (A, B)."""
+    term, _, over = name.partition("/")
+    return term, over or None
+
+
 def term_limit_problems(cfg: NP3OConfig) -> list[str]:
     """Terms of `np3o.term_limits` that are not reward-table terms, or limits that are not > 0."""
-    unknown = sorted(set(cfg.term_limits) - set(rewards.TERM_NAMES))
-    problems = [f"np3o.term_limits names {unknown}, not reward-table terms; the table has: "
-                f"{', '.join(rewards.TERM_NAMES)}"] if unknown else []
+    named = {term for name in cfg.term_limits for term in term_limit_terms(name) if term is not None}
+    unknown = sorted(named - set(rewards.TERM_NAMES))
+    problems = [(f"np3o.term_limits names {unknown}, not reward-table terms (give NAME or NAME/OVER); the table "
+                 f"has: {', '.join(rewards.TERM_NAMES)}")] if unknown else []
     bad = {name: limit for name, limit in cfg.term_limits.items() if not limit > 0}
     if bad:
         problems.append(f"np3o.term_limits must be per-step values > 0, got {bad}")
     return problems
+
+
+class TermChannels:
+    """The `np3o.term_limits` channels' costs from the env's raw reward terms. 'A' limit L: cost A, held at
+    or under L per step. 'A/B' limit L: cost A - L B, held at or under 0, which is sum A / sum B <= L (the
+    mean of A over the steps B marks, e.g. the power over the steps near the ball, however many those are).
+    Each is scaled by h / L: a channel at its limit costs h (a plain one) or 0 (a ratio), and moves at h's
+    scale, where the critic and the value clip work."""
+
+    def __init__(self, cfg: NP3OConfig, device: torch.device):
+        terms = [term_limit_terms(name) for name in cfg.term_limits]
+        limits = torch.tensor(list(cfg.term_limits.values()), device=device, dtype=torch.float32)
+        ratio = torch.tensor([over is not None for _, over in terms], device=device, dtype=torch.bool)
+        self.numerators = torch.tensor([rewards.TERM_NAMES.index(a) for a, _ in terms], device=device, dtype=torch.long)
+        self.denominators = torch.tensor([rewards.TERM_NAMES.index(b) if b else 0 for _, b in terms], device=device,
+                                         dtype=torch.long)
+        self.ratio, self.term_limits = ratio, limits
+        self.scale = cfg.cost_limit / limits
+        self.denominator_weight = torch.where(ratio, limits, 0.0)
+        self.channel_limits = torch.where(ratio, 0.0, cfg.cost_limit)
+        """The constraint's h of each channel: h for a plain term, 0 for a ratio."""
+        self.denominator_sum = torch.zeros(len(terms), device=device)
+
+    def costs(self, reward_terms: torch.Tensor) -> torch.Tensor:
+        """(N, K') scaled costs of a step's raw terms (N, terms); adds the ratios' denominators to their sums."""
+        denominators = reward_terms.index_select(1, self.denominators)
+        self.denominator_sum += denominators.sum(0)
+        numerators = reward_terms.index_select(1, self.numerators)
+        return (numerators - self.denominator_weight * denominators) * self.scale
+
+    def in_units(self, per_step_costs: torch.Tensor, steps: int) -> torch.Tensor:
+        """Scaled per-step costs (..., K') in the terms' units: A per step, or for a ratio the mean of A over
+        B (sum A / sum B) of the rollout's steps, its value where the cost is 0 the limit; NaN where no step of
+        the rollout had B (no mean to give)."""
+        raw = per_step_costs / self.scale
+        denominator = self.denominator_sum / steps
+        over = torch.where(denominator > 0, raw / denominator.clamp_min(1e-30) + self.term_limits, torch.nan)
+        return torch.where(self.ratio, over, raw)
+
+    def cleared(self) -> None:
+        self.denominator_sum.zero_()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -327,12 +376,8 @@ class NP3O(StudentRefinement):
             raise ValueError("; ".join(problems))
         self.channels = cost_channels(cfg)
         channels = len(self.channels)
-        # a term's channel is r * h / its limit: at its limit it costs h, the level the critic and clip work at
-        self._term_index = torch.tensor([rewards.TERM_NAMES.index(n) for n in cfg.term_limits], device=device,
-                                        dtype=torch.long)
-        self._term_scale = torch.tensor([cfg.cost_limit / limit for limit in cfg.term_limits.values()],
-                                        device=device)
-        self.limits = torch.full((channels,), cfg.cost_limit, device=device)
+        self._terms = TermChannels(cfg, device)
+        self.limits = torch.cat([torch.full((1,), cfg.cost_limit, device=device), self._terms.channel_limits])
         self.updates = 0
         """Policy updates so far (the kappa warm-up's position); the critic warm-up's are not counted."""
         self.warm_start = warm_start or WarmStartConfig()
@@ -470,8 +515,7 @@ class NP3O(StudentRefinement):
         time_out, values, cost_values = inputs["time_out"].float(), inputs["values"], inputs["cost_values"]
         costs = cost[:, None]
         if len(self.channels) > 1:
-            terms = inputs["reward_terms"].index_select(1, self._term_index) * self._term_scale
-            costs = torch.cat([costs, terms], dim=1)
+            costs = torch.cat([costs, self._terms.costs(inputs["reward_terms"])], dim=1)
         self._cost_sum += costs.sum(0)
         set_zero_frames(self.storage, self.normalizers[0], inputs[self.actor_group])
         self.storage.write(**self._acted(inputs, "cost_values"), rewards=objective + self.ppo.gamma * values * time_out,
@@ -540,9 +584,11 @@ class NP3O(StudentRefinement):
         per_step = torch.stack([self._cost_sum / (storage.num_steps * storage.num_envs),
                                 (1.0 - ppo.gamma) * storage["cost_returns"].flatten(0, 1).mean(0),
                                 (1.0 - ppo.gamma) * storage["cost_values"].flatten(0, 1).mean(0)])  # (3, K)
-        terms = torch.cat([per_step[:2, 1:] / self._term_scale, (self._violation[1:] > 0).float()[None]]).flatten()
+        steps = storage.num_steps * storage.num_envs
+        terms = torch.cat([self._terms.in_units(per_step[:2, 1:], steps), (self._violation[1:] > 0).float()[None]]).flatten()
         per_step = per_step[:, 0]
         self._cost_sum.zero_()
+        self._terms.cleared()
         storage.clear()
         if not warmup:
             self.updates += 1

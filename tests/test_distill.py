@@ -121,7 +121,8 @@ def test_the_conv_layers_as_matrix_products_give_cudnns_numbers_and_gradients_an
     ckpt = {"config": cfg.to_dict(), "policy": conv.state_dict(),
             "networks": {"actor": {"input_shape": [H, F], "output_shape": [23]}}}
     deployed = policies.actor_network(ckpt, policies.PolicyKind("history"))
-    assert not deployed.conv_matmul
+    assert not deployed.conv_matmul and type(deployed.conv[0]) is nn.Conv1d
+    assert type(matmul.conv[0]).__name__ == "TimeMajorConv1d"
     torch.testing.assert_close(deployed(history), conv(history))
 
 

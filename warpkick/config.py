@@ -524,6 +524,9 @@ class RunnerConfig:
     rollout_graphs: bool = False
     """On a GPU, each rollout step's acting (normalizer, networks, sampling) and storing of the env's answer
     as replays of CUDA graphs captured per step index (`learn.graphs`), between the env's own replays."""
+    compile_networks: bool = False
+    """torch.compile the trained networks' blocks (`learn.compiled`): the elementwise kernels between their
+    matrix products fused; the same parameters and checkpoints. The first calls compile (tens of seconds)."""
     update_precision: Literal["fp32", "tf32", "bf16"] = "fp32"
     """The update's arithmetic on a GPU: fp32; tf32 (matrix products on the tensor cores with a 10-bit
     mantissa); bf16 (the forward passes under bf16 autocast, losses and optimizer state in fp32). The

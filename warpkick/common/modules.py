@@ -97,20 +97,12 @@ def conv_receptive_fields(length: int, kernels: tuple[int, ...], strides: tuple[
     return fields
 
 
-def conv_encoder(history_length: int, cfg: StudentConfig) -> tuple[nn.Sequential, int]:
-    """The student's Conv1d layers over time (ELU after each) and the features they give a history
-    (channels x positions), refused where they leave frames of the history out."""
-    fields = conv_receptive_fields(history_length, cfg.conv_kernels, cfg.conv_strides)
-    seen = set().union(*fields)
-    if len(seen) != history_length:
-        missing = sorted(set(range(history_length)) - seen)
-        raise ValueError(f"the student's Conv1d layers (kernels {cfg.conv_kernels}, strides {cfg.conv_strides}) "
-                         f"never see frames {missing} of the {history_length}: choose layers that cover them")
-    layers: list[nn.Module] = []
-    channels = (cfg.frame_embedding, *cfg.conv_channels)
-    for (c_in, c_out), k, s in zip(itertools.pairwise(channels), cfg.conv_kernels, cfg.conv_strides):
-        layers += [nn.Conv1d(c_in, c_out, k, stride=s), nn.ELU()]
-    return nn.Sequential(*layers), channels[-1] * len(fields)
+class TimeMajorConv1d(nn.Conv1d):
+    """A Conv1d over (batch, time, channels) -> (batch, positions, out channels) as one matrix product
+    (`conv_as_matmul`): its parameters, initialization and state-dict keys are nn.Conv1d's."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return conv_as_matmul(x, self)
 
 
 def conv_as_matmul(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
@@ -127,6 +119,23 @@ def conv_as_matmul(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
     windows = torch.cat([grouped[:, j:j + positions] for j in range(blocks)], dim=-1)
     weight = nn.functional.pad(conv.weight, (0, blocks * s - k)).transpose(1, 2).flatten(1)  # (out, tap * in)
     return nn.functional.linear(windows, weight, conv.bias)
+
+
+def conv_encoder(history_length: int, cfg: StudentConfig) -> tuple[nn.Sequential, int]:
+    """The student's Conv1d layers over time (ELU after each) and the features they give a history
+    (channels x positions), refused where they leave frames of the history out."""
+    fields = conv_receptive_fields(history_length, cfg.conv_kernels, cfg.conv_strides)
+    seen = set().union(*fields)
+    if len(seen) != history_length:
+        missing = sorted(set(range(history_length)) - seen)
+        raise ValueError(f"the student's Conv1d layers (kernels {cfg.conv_kernels}, strides {cfg.conv_strides}) "
+                         f"never see frames {missing} of the {history_length}: choose layers that cover them")
+    layers: list[nn.Module] = []
+    channels = (cfg.frame_embedding, *cfg.conv_channels)
+    conv = TimeMajorConv1d if cfg.conv_matmul else nn.Conv1d
+    for (c_in, c_out), k, s in zip(itertools.pairwise(channels), cfg.conv_kernels, cfg.conv_strides):
+        layers += [conv(c_in, c_out, k, stride=s), nn.ELU()]
+    return nn.Sequential(*layers), channels[-1] * len(fields)
 
 
 @dataclasses.dataclass
@@ -183,17 +192,10 @@ class Student(nn.Module):
     def convolve(self, embedded: torch.Tensor) -> torch.Tensor:
         """The Conv1d layers over embedded histories (batch, H, E) -> (batch, channels, positions), by cuDNN
         on (batch, E, H), or (`conv_matmul`) as one matrix product per layer in (batch, time, channels)
-        (`conv_as_matmul`)."""
-        if not self.conv_matmul:
-            return self.conv(embedded.transpose(1, 2))
-        return self.convolve_as_matmul(embedded)
-
-    @torch.jit.unused  # training's form: an exported student is built with the Conv1d one (unannotated:
-    def convolve_as_matmul(self, embedded):  # TorchScript reads an unused method's string annotations as unknown)
-        x = embedded
-        for layer in self.conv:
-            x = conv_as_matmul(x, layer) if isinstance(layer, nn.Conv1d) else layer(x)
-        return x.transpose(1, 2)
+        (`TimeMajorConv1d`)."""
+        if self.conv_matmul:
+            return self.conv(embedded).transpose(1, 2)
+        return self.conv(embedded.transpose(1, 2))
 
     def encode(self, embedded: torch.Tensor) -> torch.Tensor:
         """The latent (batch, latent_dim) of embedded histories (batch, H, E)."""

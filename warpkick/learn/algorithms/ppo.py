@@ -82,6 +82,7 @@ class Learners:
                  critic_learning_rate: float, capturable: bool = False):
         """`capturable`: the steps are captured in CUDA graphs (`learn.graphs`)."""
         params = [p for module in modules for p in module.parameters()]
+        self.modules = modules
         self.rate = rate
         self.critic_rate = None if critic_learning_rate == 0 else torch.tensor(critic_learning_rate,
                                                                               device=rate.tensor.device)
@@ -260,6 +261,9 @@ class KLRateLearning:
         """Set the policy's rate (critics with a rate of their own, `ppo.critic_learning_rate`, keep it)."""
         self.rate.tensor.fill_(value)
         self.learners.reset_rates()
+
+    def trained_networks(self) -> tuple[nn.Module, ...]:
+        return self.learners.modules
 
 
 class PPO(KLRateLearning):

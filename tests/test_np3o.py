@@ -327,7 +327,8 @@ def test_a_ratio_limit_holds_a_terms_mean_over_the_steps_another_marks():
                 assert term.name == "power_near_ball/near_ball" and term.limit == 3.0
                 assert term.per_step == pytest.approx(measured[-1], rel=1e-5)  # in W over the steps near the ball
         if limits:
-            assert learner.limits.tolist() == pytest.approx([0.1, 0.0]) and "cost/power_near_ball/near_ball/per_step" in update.logged()
+            assert learner.limits.tolist() == pytest.approx([0.1, 0.0])
+            assert "cost/power_near_ball/near_ball/per_step" in update.logged()
         drops.append(before - learner.policy.actor(probe)[:, 0].mean().item())
         ratios.append((measured[0], measured[-1]))
     print(f"power over the steps near the ball {ratios}; action 0's mean fell by {drops}")

@@ -585,7 +585,8 @@ class NP3O(StudentRefinement):
                                 (1.0 - ppo.gamma) * storage["cost_returns"].flatten(0, 1).mean(0),
                                 (1.0 - ppo.gamma) * storage["cost_values"].flatten(0, 1).mean(0)])  # (3, K)
         steps = storage.num_steps * storage.num_envs
-        terms = torch.cat([self._terms.in_units(per_step[:2, 1:], steps), (self._violation[1:] > 0).float()[None]]).flatten()
+        terms = torch.cat([self._terms.in_units(per_step[:2, 1:], steps),
+                           (self._violation[1:] > 0).float()[None]]).flatten()
         per_step = per_step[:, 0]
         self._cost_sum.zero_()
         self._terms.cleared()

@@ -344,3 +344,39 @@ def test_a_term_limit_on_no_reward_term_or_not_positive_is_refused():
         term_limited_learner({"power_near_ball/near": 1.0}, 4, 4)
     with pytest.raises(ValueError, match="np3o.term_limits must be per-step values > 0"):
         term_limited_learner({"power_near_ball": 0.0}, 4, 4)
+
+
+def test_under_bf16_the_students_histories_are_stored_in_bf16_and_the_update_is_the_same():
+    """The adapt update under bf16 autocast keeps the student's histories in bf16 (its first layer rounds them
+    to bf16 anyway): the same weights after two updates as with fp32 histories, in half their memory."""
+    from warpkick import stages
+    from warpkick.learn.precision import update_precision
+
+    stage = stages.stage("adapt")
+    actor, critic = NP3O.observation_groups(stage)
+    dims, envs = {actor: (50, 12), critic: (10,)}, 16
+    learners = []
+    for precision in ("bf16", "fp32"):
+        cfg = default_config("adapt", "cpu")
+        cfg.runner.update_precision, cfg.runner.steps_per_env = precision, 8
+        cfg.np3o.cost_limit, cfg.warm_start.critic_warmup_iterations = 0.05, 0
+        cfg.student.hidden, cfg.ppo.critic_hidden, cfg.np3o.cost_critic_hidden = (16,), (16,), (16,)
+        cfg.ppo.num_mini_batches, cfg.ppo.num_learning_epochs = 2, 2
+        torch.manual_seed(0)
+        learners.append(NP3O.build(cfg, stage, dims, 4, envs, torch.device("cpu")))
+    assert learners[0].storage[actor].dtype == torch.bfloat16 and learners[1].storage[actor].dtype == torch.float32
+    assert learners[0].storage[critic].dtype == torch.float32
+    start = learners[0].policy.student.embed[0].weight.detach().clone()
+    for learner in learners:
+        g, no, zero = torch.Generator().manual_seed(3), torch.zeros(envs, dtype=torch.bool), torch.zeros(envs)
+        torch.manual_seed(4)
+        for _ in range(2):
+            for _ in range(8):
+                learner.act({actor: torch.randn(envs, 50, 12, generator=g), critic: torch.randn(envs, 10, generator=g)})
+                learner.process_env_step(EnvStep({}, torch.randn(envs, generator=g), no, no, zero, zero))
+            learner.compute_returns({actor: torch.randn(envs, 50, 12, generator=g), critic: torch.randn(envs, 10, generator=g)})
+            with update_precision("bf16", torch.device("cpu")):
+                assert learner.update().finite
+    for (name, p), q in zip(learners[0].policy.named_parameters(), learners[1].policy.parameters()):
+        torch.testing.assert_close(p, q, rtol=0, atol=1e-6, msg=name)
+    assert not torch.equal(learners[0].policy.student.embed[0].weight, start)  # the student learned

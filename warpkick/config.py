@@ -529,7 +529,8 @@ class RunnerConfig:
     matrix products fused; the same parameters and checkpoints. The first calls compile (tens of seconds)."""
     update_precision: Literal["fp32", "tf32", "bf16"] = "fp32"
     """The update's arithmetic on a GPU: fp32; tf32 (matrix products on the tensor cores with a 10-bit
-    mantissa); bf16 (the forward passes under bf16 autocast, losses and optimizer state in fp32). The
+    mantissa); bf16 (the forward passes under bf16 autocast, losses and optimizer state in fp32; the adapt
+    stage's rollout keeps the student's histories in bf16, which its first layer rounds them to anyway). The
     rollouts always act in fp32."""
     overwrite: Annotated[bool, short("--overwrite")] = False
     """Replace the run in an existing run folder (every file of that run is removed first)."""

@@ -8,7 +8,7 @@ field is a (num_steps, num_envs, *shape) tensor, filled one step at a time.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 
 import torch
 
@@ -34,16 +34,18 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_v
 
 class RolloutStorage:
     def __init__(self, num_steps: int, num_envs: int, fields: dict[str, tuple[int, ...]], device: torch.device,
-                 histories: tuple[str, ...] = ()):
+                 histories: tuple[str, ...] = (), dtypes: Mapping[str, torch.dtype] | None = None):
         """`histories`: fields of (H, F) histories kept in a `FrameStore` (they need a `dones` field) and
-        given to minibatches as `IndexedHistories`."""
+        given to minibatches as `IndexedHistories`; `dtypes`: fields kept in another dtype than fp32 (what
+        is written is cast to it)."""
         self.num_steps, self.num_envs, self.device = num_steps, num_envs, device
         self.fields = dict(fields)
         if histories and "dones" not in fields:
             raise ValueError("a rollout storage of histories as frames needs the `dones` field")
         self.frame_stores = {name: FrameStore(num_steps, num_envs, *fields[name], device) for name in histories}
-        self.data = {name: torch.zeros(num_steps, num_envs, *shape, device=device) for name, shape in fields.items()
-                     if name not in self.frame_stores}
+        dtypes = dtypes or {}
+        self.data = {name: torch.zeros(num_steps, num_envs, *shape, device=device, dtype=dtypes.get(name))
+                     for name, shape in fields.items() if name not in self.frame_stores}
         self.step = 0
 
     def __getitem__(self, name: str) -> torch.Tensor:

@@ -341,9 +341,11 @@ class StudentConfig:
     conv_matmul: bool = True
     """Compute the Conv1d layers in training as one matrix product per layer, the history kept (batch,
     time, channels) throughout (`modules.conv_as_matmul`): the same weights and numbers as cuDNN's
-    convolution (a test), without its layout transposes; on an H100 it cuts the adapt update by a quarter
-    and the distill update by a third at the same results (benchmarks/RESULTS.md), and on a CPU it is as
-    fast. `--student.no-conv-matmul` gives torch's Conv1d. Export and deploy always build the Conv1d form."""
+    convolution (a test), without its layout transposes. In its first form (over unfolded windows) it cut
+    an H100's adapt update by a quarter and its distill update by a third at the same results
+    (benchmarks/RESULTS.md); the strided-block form it has now is not yet timed on a GPU, and on a CPU it is
+    as fast as Conv1d. `--student.no-conv-matmul` gives torch's Conv1d. Export and deploy always build the
+    Conv1d form."""
     frame_store: bool = False
     """Keep a rollout's histories (adapt) as frames: each frame stored once instead of in each of the H
     histories that hold it, and embedded once per gradient step; the same numbers in 1 / H of the memory, but

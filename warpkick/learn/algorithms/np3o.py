@@ -8,10 +8,10 @@ per-step limit h instead of weighted; the `adapt` stage's algorithm. Per minibat
 
 with Â the cost advantages normalized over the rollout (mean mu, std sigma), J the mean cost return and
 kappa warmed up linearly. The objective is the task reward plus the survival bonus, the cost (channel 0,
-limit h) the other regularization terms; `np3o.term_limits` adds a channel per term (or ratio of terms) it names. The
-actor is the distilled student, the value and cost critics read the privileged state and are fitted alone
-first (`warm_start.critic_warmup_iterations`); the cost critic predicts a
-per-step cost, (1 - gamma) V_C. It shares PPO's minibatch loop, surrogate and KL rate (`ppo.py`). The
+limit h) the other regularization terms; `np3o.term_limits` adds a channel per term (or ratio of terms) it
+names. The actor is the distilled student, the value and cost critics read the privileged state and are
+fitted alone first (`warm_start.critic_warmup_iterations`); the cost critic predicts a per-step cost,
+(1 - gamma) V_C. It shares PPO's minibatch loop, surrogate and KL rate (`ppo.py`). The
 derivation, the differences from the rsl_rl-based port it follows and why survival is in the objective:
 docs/adaptation.md.
 """

@@ -19,6 +19,7 @@ import dataclasses
 import json
 import shlex
 import sys
+import textwrap
 from pathlib import Path
 
 import tyro
@@ -61,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
                         for name, rows in runs.items()]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     limits = sorted({h for h in limit_of.values() if h is not None})
-    named = [(h, "h" if len(limits) == 1 else f"h {h:.4f} ({', '.join(n for n, v in limit_of.items() if v == h)})")
+    named = [(h, "h" if len(limits) == 1 else
+              textwrap.fill(f"h {h:.4f} ({', '.join(n for n, v in limit_of.items() if v == h)})", 48))
              for h in limits]
     write_curves(out, runs, PANELS, args.window, args.title,
                  lines={"cost / step": named, "cost estimate (1 - gamma) J_C": named})

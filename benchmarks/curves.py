@@ -84,24 +84,28 @@ def plot(runs: dict[str, list[dict]], panels: dict[str, str], window: float, tit
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows_of_panels = -(-len(panels) // columns)
+    rows_of_panels = len(panels) // columns + 1  # at least one slot left for the runs' legend
     fig, axes = plt.subplots(rows_of_panels, columns, figsize=(5 * columns, 3.7 * rows_of_panels), squeeze=False)
+    run_handles = []
     for ax, (panel, key) in zip(axes.flat, panels.items()):
+        run_handles = []
         for name, rows in runs.items():
             x, y = windowed(rows, key, window)
-            ax.plot(x / 1e6, y, label=name)
-        for i, (value, label) in enumerate((lines or {}).get(panel, [])):
-            ax.axhline(value, color=f"{0.6 * i / max(len(lines[panel]) - 1, 1):.2f}", linestyle="--", linewidth=1,
-                       label=label)
-            ax.legend(fontsize=8)
+            run_handles += ax.plot(x / 1e6, y, label=name)
+        limits = [ax.axhline(value, color=f"{0.6 * i / max(len(lines[panel]) - 1, 1):.2f}", linestyle="--",
+                             linewidth=1, label=label)
+                  for i, (value, label) in enumerate((lines or {}).get(panel, []))]
+        if limits:
+            ax.legend(handles=limits, fontsize=7, loc="upper right")
         ax.set_title(panel)
         ax.set_xlabel("env steps [M]")
         if key in LOG_SCALE:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(panels):]:
-        ax.set_visible(False)
-    axes.flat[0].legend()
+        ax.set_axis_off()
+    # one legend of the runs, in the first free slot: per-panel legends of many runs hide the curves
+    list(axes.flat)[len(panels)].legend(handles=run_handles, loc="upper left", fontsize=9, title="runs")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

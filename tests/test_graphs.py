@@ -16,7 +16,6 @@ from warpkick.common.checkpoint import load_checkpoint
 from warpkick.common.inherit import inherit
 from warpkick.learn import algorithms
 from warpkick.learn.algorithms import EnvStep
-from warpkick.learn.compiled import compile_networks
 from warpkick.learn.runner import Runner
 from warpkick.sim.env import StrikerEnv
 from warpkick.stages import default_config, stage
@@ -58,8 +57,6 @@ def train(cfg, updates: int) -> list[torch.Tensor]:
     torch.manual_seed(0)
     algorithm = algorithms.build(cfg, stage(cfg.stage), StrikerEnv.observation_shapes, StrikerEnv.num_actions,
                                  ENVS, device)
-    if cfg.runner.compile_networks:
-        compile_networks(algorithm.trained_networks())
     shapes = StrikerEnv.observation_shapes
     data = torch.Generator(device=device).manual_seed(1)
     for _ in range(updates):
@@ -82,16 +79,6 @@ def test_captured_update_steps_train_as_eager_ones(name):
     start = train(config(name, update_graphs=False), 0)
     assert any(not torch.equal(a, b) for a, b in zip(eager, start))  # the updates moved the weights
     for a, b in zip(eager, graphed):
-        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5)
-
-
-@pytest.mark.parametrize("name", ["chase", "adapt", "distill"])
-def test_compiled_networks_in_captured_steps_train_as_eager_ones(name):
-    """`runner.compile_networks` inside the captured update steps (its kernels compiled in the eager steps
-    before the capture); fp32, so that only the compiled kernels' order of operations differs."""
-    eager = train(config(name, update_graphs=False, update_precision="fp32"), 3)
-    compiled = train(config(name, update_graphs=True, update_precision="fp32", compile_networks=True), 3)
-    for a, b in zip(eager, compiled):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5)
 
 

@@ -93,8 +93,6 @@ def test_rsl_rls_runner_trains_a_stage_and_warpkick_reads_its_checkpoint_as_the_
     assert rsl_main(args) == 2 and "exists; give another --runner.run-name" in capsys.readouterr().err
     assert rsl_main([*args[:-1], "s", "--resume", str(run / "checkpoint.pt")]) == 2
     assert "leave out --resume" in capsys.readouterr().err
-    assert rsl_main([*args[:-1], "c", "--runner.compile-networks"]) == 2
-    assert "leave out --runner.compile-networks" in capsys.readouterr().err
 
 
 CHASE = "checkpoints/chase/checkpoint.pt"

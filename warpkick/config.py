@@ -343,8 +343,8 @@ class StudentConfig:
     time, channels) throughout (`modules.conv_as_matmul`): the same weights and numbers as cuDNN's
     convolution (a test), without its layout transposes. In its first form (over unfolded windows) it cut
     an H100's adapt update by a quarter and its distill update by a third at the same results
-    (benchmarks/RESULTS.md); the strided-block form it has now is not yet timed on a GPU, and on a CPU it is
-    as fast as Conv1d. `--student.no-conv-matmul` gives torch's Conv1d. Export and deploy always build the
+    (benchmarks/RESULTS.md); the strided-block form it has now trains as fast on the H100, and on a CPU it
+    is as fast as Conv1d. `--student.no-conv-matmul` gives torch's Conv1d. Export and deploy always build the
     Conv1d form."""
     frame_store: bool = False
     """Keep a rollout's histories (adapt) as frames: each frame stored once instead of in each of the H
@@ -526,9 +526,6 @@ class RunnerConfig:
     rollout_graphs: bool = False
     """On a GPU, each rollout step's acting (normalizer, networks, sampling) and storing of the env's answer
     as replays of CUDA graphs captured per step index (`learn.graphs`), between the env's own replays."""
-    compile_networks: bool = False
-    """torch.compile the trained networks' blocks (`learn.compiled`): the elementwise kernels between their
-    matrix products fused; the same parameters and checkpoints. The first calls compile (tens of seconds)."""
     update_precision: Literal["fp32", "tf32", "bf16"] = "fp32"
     """The update's arithmetic on a GPU: fp32; tf32 (matrix products on the tensor cores with a 10-bit
     mantissa); bf16 (the forward passes under bf16 autocast, losses and optimizer state in fp32; the adapt

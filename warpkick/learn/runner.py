@@ -55,7 +55,6 @@ from warpkick.config import CPU_MINUTES, CPU_WORLDS, StageConfig
 from warpkick.kernels.rewards import TERM_NAMES
 from warpkick.learn import algorithms, loggers, teacher
 from warpkick.learn.algorithms import EnvStep
-from warpkick.learn.compiled import compile_networks
 from warpkick.learn.precision import update_precision
 from warpkick.learn.resume import config_changes, continue_metrics, describe, lineage, resumed_run_name
 from warpkick.render import backend, clip, video
@@ -282,10 +281,6 @@ class Runner:
         self.device = self.env.torch_device
         self.algorithm = algorithms.build(cfg, self.stage, StrikerEnv.observation_shapes, self.env.num_actions,
                                           self.env.nworld, self.device)
-        if r.compile_networks:
-            blocks = compile_networks(self.algorithm.trained_networks())
-            say(f"[{cfg.stage}] torch.compile: {blocks} blocks of the trained networks (the first calls compile)",
-                flush=True)
         self.iteration = 0
         self.env_steps = 0
         self.wall_time_s = 0.0

@@ -259,9 +259,6 @@ class DAgger:
             self.anneal_updates += 1
         return stats
 
-    def trained_networks(self) -> tuple[nn.Module, ...]:
-        return (self.student,)
-
     def closing_note(self, cfg: StageConfig, checkpoint: Path) -> str:
         """How to evaluate the student beside its teacher, on the same trials of its task's evaluation."""
         task = stages.stage(cfg.stage).scoring_stage(cfg.dagger.task)

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import torch
-from torch import nn
 
 from warpkick.config import StageConfig
 
@@ -89,10 +88,6 @@ class Algorithm(Protocol):
         ...
 
     def update(self) -> Stats: ...
-
-    def trained_networks(self) -> tuple[nn.Module, ...]:
-        """The networks its update trains (`runner.compile_networks` compiles them)."""
-        ...
 
     def closing_note(self, cfg: StageConfig, checkpoint: Path) -> str:
         """What to do next with the `checkpoint` a run of `cfg` trained ('' where the runner's note says it)."""

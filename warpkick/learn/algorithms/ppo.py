@@ -262,9 +262,6 @@ class KLRateLearning:
         self.rate.tensor.fill_(value)
         self.learners.reset_rates()
 
-    def trained_networks(self) -> tuple[nn.Module, ...]:
-        return self.learners.modules
-
 
 class PPO(KLRateLearning):
     def __init__(self, policy: ActorCritic, cfg: PPOConfig, storage: RolloutStorage,

@@ -11,7 +11,7 @@ converted (`convert.to_warpkick`), which `python -m warpkick.eval --checkpoint` 
 starts from a warpkick checkpoint as the stage's warm start does (`convert.warm_start`: the weights, the
 std as `warm_start.std_scale` / `std_min` set it, the checkpoint's rate), except a critic warm-up, which
 rsl_rl's runner has not (refused: give `--warm-start.critic-warmup-iterations 0`). A stage of another
-algorithm than PPO, a resume and `--runner.compile-networks` are refused.
+algorithm than PPO and a resume are refused.
 """
 
 from __future__ import annotations
@@ -38,8 +38,6 @@ def main(argv: list[str] | None = None) -> int:
         r = cfg.runner
         if r.resume:
             raise ValueError("rsl_rl's runner starts fresh or from --init here: leave out --resume")
-        if r.compile_networks:
-            raise ValueError("rsl_rl's runner trains its own networks uncompiled: leave out --runner.compile-networks")
         if r.init and cfg.warm_start.critic_warmup_iterations:
             raise ValueError("rsl_rl's runner has no critic warm-up: give --warm-start.critic-warmup-iterations 0 "
                              "(and --ppo.critic-learning-rate 0), the kick stage's `inherited` warm start")

@@ -16,12 +16,13 @@ import torch
 from warpkick import stages
 from warpkick.common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from warpkick.common.inherit import inherit as inherit_student
+from warpkick.common.modules import Student
 from warpkick.common.policy import action_std, example_input, load_policy
 from warpkick.eval import ablation, credit
 from warpkick.learn import algorithms
 from warpkick.eval.cost_limit import main as cost_limit_main
 from warpkick.eval.metrics import PAPER_TABLES
-from warpkick.kernels import rewards
+from warpkick.kernels import observations, rewards
 from warpkick.learn.__main__ import main as cli_main
 from warpkick.learn.algorithms.np3o import NP3O
 from warpkick.stages import default_config
@@ -331,6 +332,26 @@ def test_a_short_adapt_run_of_each_method_writes_and_resumes(student, method, tm
     policy = load_policy(tmp_path / "b" / "checkpoint.pt")
     assert policy.metadata.stage == "adapt" and policy.metadata.input_shape == (50, policy.metadata.observation_dim)
     assert policy.module(example_input(policy.metadata, 2)).shape == (2, 23)
+
+
+def test_a_run_with_world_batches_trains_the_student_over_whole_worlds(student, tmp_path, monkeypatch, capsys):
+    calls = []
+    forward_worlds = Student.forward_worlds
+    monkeypatch.setattr(Student, "forward_worlds", lambda self, h: calls.append(h.frames.shape) or forward_worlds(self, h))
+    args = ["--stage", "adapt", "--init", str(student), "--iterations", "1", *SMALL, "--student.world-batches",
+            "--warm-start.critic-warmup-iterations", "0", "--runner.log-dir", str(tmp_path)]
+    assert cli_main([*args, "--runner.run-name", "w"]) == 0
+    ckpt = load_checkpoint(tmp_path / "w" / "checkpoint.pt")
+    assert ckpt["config"]["student"]["world_batches"]
+    assert not torch.equal(ckpt["policy"]["student.mlp.0.weight"], load_checkpoint(student)["policy"]["mlp.0.weight"])
+    nworld, steps = ckpt["config"]["sim"]["nworld"], ckpt["config"]["runner"]["steps_per_env"]
+    per_batch = nworld // ckpt["config"]["ppo"]["num_mini_batches"]
+    columns = observations.HISTORY_LENGTH - 1 + steps
+    assert calls and all(shape[:2] == (per_batch, columns) for shape in calls)
+    assert cli_main([*args, "--runner.run-name", "m", "--ppo.num-mini-batches", "8"]) == 2  # 32 samples, 4 worlds
+    assert "give a count that divides them" in capsys.readouterr().err
+    assert cli_main([*args, "--runner.run-name", "g", "--student.encoder", "gru"]) == 2
+    assert "GRU encoder has no such form" in capsys.readouterr().err
 
 
 def test_a_run_with_term_limits_constrains_the_envs_own_terms_each_in_a_cost_channel(student, tmp_path):

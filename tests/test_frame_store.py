@@ -6,11 +6,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from warpkick.common.modules import Student
+from warpkick.common.modules import Student, WorldHistories
 from warpkick.config import StudentConfig
 from warpkick.kernels import observations
 from warpkick.learn.precision import update_precision
-from warpkick.learn.storage import HistoryBuffer, IndexedHistories, RolloutStorage
+from warpkick.learn.storage import HistoryBuffer, IndexedHistories, RolloutStorage, episode_first_columns
 from warpkick.sim.env import StrikerEnv
 from warpkick.stages import default_config
 
@@ -126,6 +126,66 @@ def test_a_student_reads_histories_as_frames_as_it_reads_them_whole():
         grads.append([p.grad.clone() for p in student.parameters() if p.grad is not None])
     for a, b in zip(*grads):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def world_rollout(steps: int, worlds: int, dones_at: dict[int, list[int]]) -> RolloutStorage:
+    """A rollout of random normalized histories, consistent as an env's (each step's history the last one
+    shifted by its newest frame, cleared to the zero frame at an episode's start), stored for minibatches
+    of whole worlds; `dones_at`: world -> the steps whose done ends its episode."""
+    zero = torch.randn(F)
+    storage = RolloutStorage(steps, worlds, {"history": (H, F), "dones": ()}, torch.device("cpu"),
+                             histories=("history",), world_batches=True)
+    storage.frame_stores["history"].set_zero_frame(zero)
+    history = torch.randn(worlds, H, F)
+    history[0, :10] = zero  # world 0 began its episode 40 steps before the rollout
+    for t in range(steps):
+        dones = torch.tensor([float(t in dones_at.get(w, [])) for w in range(worlds)])
+        storage.add(history=history.clone(), dones=dones)
+        history = torch.cat([history[:, 1:], torch.randn(worlds, 1, F)], dim=1)
+        history[dones > 0, :-1] = zero
+    return storage
+
+
+def test_minibatches_of_whole_worlds_hold_every_steps_history_as_the_frame_store_gives_it():
+    # world 1 begins three episodes in the rollout (two dones 2 steps apart), world 3 one
+    storage = world_rollout(8, 5, {1: [1, 3], 3: [5]})
+    torch.manual_seed(0)
+    batches = list(storage.index_batches(("history", "dones"), 1, 1))
+    (inputs,) = batches
+    assert inputs["cuts:history"].shape == (3, 5)  # a world's third episode: three per world
+    worlds = storage.gather(("history", "dones"), inputs)["history"]
+    assert isinstance(worlds, WorldHistories)
+    first = episode_first_columns(storage["dones"], H)
+    rows = storage.frame_stores["history"].rows(inputs["samples"], first)
+    reference = IndexedHistories(storage.frame_stores["history"].frames, rows).materialize()
+    torch.testing.assert_close(worlds.materialize(), reference, rtol=0, atol=0)
+    assert (rows == 0).any() and (first > 0).sum() == 8  # cleared frames; the post-reset steps of worlds 1 (6), 3 (2)
+    two = list(storage.index_batches(("history",), 5, 2))
+    assert len(two) == 10 and all(b["worlds"].shape == (1,) for b in two)
+    assert sorted(torch.cat([b["worlds"] for b in two[:5]]).tolist()) == list(range(5))  # an epoch: every world
+    with pytest.raises(ValueError, match="divides them"):
+        next(storage.index_batches(("history",), 3, 1))
+
+
+@pytest.mark.parametrize("conv_matmul", [True, False])
+def test_a_student_reads_whole_worlds_as_it_reads_their_histories_whole(conv_matmul):
+    torch.manual_seed(0)
+    student = Student(F, H, 23, StudentConfig(conv_matmul=conv_matmul))
+    storage = world_rollout(6, 4, {0: [0, 2], 2: [4]})
+    inputs = next(storage.index_batches(("history",), 2, 1))  # two of the four worlds
+    worlds = storage.gather(("history",), inputs)["history"]
+    whole = student(worlds.materialize())
+    torch.testing.assert_close(student.forward_worlds(worlds), whole, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(student.distribution(worlds).mean, whole, rtol=1e-5, atol=1e-5)
+    grads = []
+    for batch in (worlds, worlds.materialize()):
+        student.zero_grad()
+        student.distribution(batch).mean.square().sum().backward()
+        grads.append([p.grad.clone() for p in student.parameters() if p.grad is not None])
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="GRU"):
+        Student(F, H, 23, StudentConfig(encoder="gru")).forward_worlds(worlds)
 
 
 def test_a_bf16_update_moves_the_weights_as_the_fp32_one():

@@ -350,6 +350,13 @@ class StudentConfig:
     """Keep a rollout's histories (adapt) as frames: each frame stored once instead of in each of the H
     histories that hold it, and embedded once per gradient step; the same numbers in 1 / H of the memory, but
     slower at 4096 worlds on an H100 (benchmarks/RESULTS.md), so only for more worlds than memory allows."""
+    world_batches: bool = False
+    """The adapt stage's minibatches of whole worlds (every step of num_envs / num_mini_batches worlds, the
+    rollout's histories kept as frames), the Conv1d encoder run once per world over its frames
+    (`Student.forward_worlds`) instead of once per history: each frame embedded once per minibatch where a
+    minibatch of random steps embeds it in each of up to T histories. The same networks and numbers per
+    sample; the minibatches group a world's steps, as rsl_rl's recurrent policies do. Not yet timed on a GPU,
+    nor its training results checked (benchmarks/RESULTS.md); the Conv1d encoder only."""
     init_noise_std: float = 0.135
     """Std of the student's Gaussian around its mean where distillation does not start it at its teacher's
     (`dagger.copy_teacher_std`): DAgger's student acts with the mean and, with the MSE loss, never changes
@@ -791,6 +798,12 @@ def field_problems(cfg: StageConfig) -> list[str]:
     batch = sim.nworld * cfg.runner.steps_per_env
     if ppo.num_mini_batches < 1 or batch % ppo.num_mini_batches:
         problems.append(f"nworld * steps_per_env = {batch} must divide into ppo.num_mini_batches = {ppo.num_mini_batches}")
+    if cfg.student.world_batches and ppo.num_mini_batches >= 1 and sim.nworld % ppo.num_mini_batches:
+        problems.append(f"student.world_batches splits the nworld = {sim.nworld} worlds evenly into "
+                        f"ppo.num_mini_batches = {ppo.num_mini_batches}: give a count that divides them")
+    if cfg.student.world_batches and cfg.student.encoder != "conv":
+        problems.append("student.world_batches runs the Conv1d encoder over whole worlds; the GRU encoder has no "
+                        "such form: leave it off for student.encoder 'gru'")
     for value, name in ((ppo.learning_rate, "learning_rate"), (ppo.init_noise_std, "init_noise_std")):
         if not math.isfinite(value) or value <= 0:
             problems.append(f"ppo.{name} must be a positive number, got {value}")

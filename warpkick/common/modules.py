@@ -153,6 +153,36 @@ class IndexedHistories:
         return self.frames[self.rows]
 
 
+@dataclasses.dataclass
+class WorldHistories:
+    """Every step's history of some worlds of a rollout, as those worlds' frame-store columns: the history
+    of step t of world w is columns t .. t + H - 1 of `frames[w]`, those before the first column of its
+    episode the zero frame. `storage.RolloutStorage` builds them for minibatches of whole worlds
+    (`student.world_batches`); samples are step-major (t * W + w)."""
+
+    frames: torch.Tensor
+    """(W, H - 1 + T, F) normalized frames of each world: the rollout's first history, then each later
+    step's newest frame."""
+    zero: torch.Tensor
+    """(F,) the cleared frame as stored."""
+    episodes: torch.Tensor
+    """(T, W) int64: each step's episode within the rollout (0: the one it began in)."""
+    cuts: torch.Tensor
+    """(K, W) int64: the column of episode k's first frame (0 for the rollout's first episode, whose
+    history the store holds as it came)."""
+    history_length: int
+
+    def materialize(self) -> torch.Tensor:
+        """The (T * W, H, F) histories themselves."""
+        steps, worlds = self.episodes.shape
+        column = (torch.arange(steps, device=self.frames.device)[:, None, None]
+                  + torch.arange(self.history_length, device=self.frames.device))  # (T, 1, H)
+        cut = self.cuts.gather(0, self.episodes)[:, :, None]  # (T, W, 1)
+        world = torch.arange(worlds, device=self.frames.device)[None, :, None]
+        frames = self.frames[world, column.expand(steps, worlds, -1)]  # (T, W, H, F)
+        return torch.where((column >= cut)[..., None], frames, self.zero).flatten(0, 1)
+
+
 class Student(nn.Module):
     """The student policy: a history of normalized frames (batch, H, F), oldest first, -> the actions'
     mean (batch, A). Each frame is embedded, an encoder over time (`StudentConfig.encoder`) gives a latent,
@@ -170,6 +200,7 @@ class Student(nn.Module):
         if cfg.encoder == "conv":
             self.gru = None
             self.conv, features = conv_encoder(history_length, cfg)
+            self.conv_positions = features // cfg.conv_channels[-1]
         elif cfg.encoder == "gru":
             self.conv = None
             self.gru = nn.GRU(cfg.frame_embedding, cfg.gru_hidden, cfg.gru_layers, batch_first=True)
@@ -217,8 +248,44 @@ class Student(nn.Module):
         embedded = self.embed(histories.frames)[histories.rows]  # (batch, H, E)
         return self.head(self.encode(embedded), histories.frames[histories.rows[:, -1]])
 
-    def distribution(self, history: torch.Tensor | IndexedHistories) -> Normal:
-        mean = (self.forward_indexed(history) if isinstance(history, IndexedHistories) else self(history)).float()
+    def forward_worlds(self, histories: WorldHistories) -> torch.Tensor:
+        """`forward` of every step's history of whole worlds, (T * W, A) step-major, the Conv1d encoder run
+        once per world and episode over its columns instead of once per history: each layer at stride 1,
+        dilated by the strides of the layers before it, so that a history's features are the last layer's
+        at its first column plus multiples of all strides (the same numbers, a test). Of a rollout of
+        T = 24 steps a history's 50 frames are in up to 24 histories; this embeds each once per epoch's
+        minibatch and convolves each column once per layer."""
+        if self.gru is not None:
+            raise ValueError("forward_worlds runs the Conv1d encoder over whole worlds: the GRU encoder has no such form")
+        columns = histories.frames.shape[1]
+        embedded = self.embed(histories.frames)  # (W, columns, E)
+        before_cut = torch.arange(columns, device=embedded.device) < histories.cuts[:, :, None]  # (K, W, columns)
+        x = torch.where(before_cut[..., None], self.embed(histories.zero), embedded)  # (K, W, columns, E)
+        x = x.flatten(0, 1).transpose(1, 2)
+        dilation = 1
+        for layer in self.conv:
+            if isinstance(layer, nn.Conv1d):
+                x = nn.functional.conv1d(x, layer.weight, layer.bias, dilation=dilation)
+                dilation *= layer.stride[0]
+            else:
+                x = layer(x)
+        steps, worlds = histories.episodes.shape
+        positions = (torch.arange(steps, device=x.device)[:, None]
+                     + dilation * torch.arange(self.conv_positions, device=x.device))  # (T, P)
+        sequence = histories.episodes * worlds + torch.arange(worlds, device=x.device)  # (T, W): row of (K * W)
+        features = x.transpose(1, 2)[sequence[:, :, None], positions[:, None, :]]  # (T, W, P, channels)
+        latent = self.project(features.transpose(2, 3).flatten(2).flatten(0, 1))  # Conv1d's (channels, P) order
+        newest = histories.frames[:, histories.history_length - 1:].transpose(0, 1).flatten(0, 1)
+        return self.head(latent, newest)
+
+    def distribution(self, history: torch.Tensor | IndexedHistories | WorldHistories) -> Normal:
+        if isinstance(history, WorldHistories):
+            mean = self.forward_worlds(history)
+        elif isinstance(history, IndexedHistories):
+            mean = self.forward_indexed(history)
+        else:
+            mean = self(history)
+        mean = mean.float()
         return Normal(mean, self.log_std.exp().expand_as(mean), validate_args=False)
 
     @property

@@ -3,7 +3,7 @@
 A minibatch's step (its gather, forward, backward, clip and Adam step) is a few hundred small kernels,
 and dispatching them from Python takes several times their GPU time; so is a rollout step's acting
 (normalizer, networks, sampling) and storing. Each distinct step (`key`: a critic warm-up's or a full
-one, a rollout's step index) runs eagerly twice (the optimizer's state and the libraries' workspaces
+one, a rollout's step index; and its inputs' shapes) runs eagerly twice (the optimizer's state and the libraries' workspaces
 are made), is then captured, and every later step of that key copies its `inputs` (a minibatch's
 indices) into the graph's own and replays it; its `fixed` inputs (the env's views, another step's
 outputs) it reads where they are, so a replay refuses ones at another address. Whatever else a step
@@ -86,6 +86,7 @@ class GraphedSteps:
         inputs, fixed = inputs or {}, fixed or {}
         if not self.enabled:
             return step({**inputs, **fixed})
+        key = (key, tuple((name, tuple(value.shape)) for name, value in inputs.items()))  # a shape: another graph
         entry = self._steps.get(key)
         if entry is None:
             entry = self._steps[key] = _Step({name: value.clone() for name, value in inputs.items()})

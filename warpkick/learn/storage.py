@@ -12,7 +12,7 @@ from collections.abc import Iterator, Mapping
 
 import torch
 
-from warpkick.common.modules import IndexedHistories
+from warpkick.common.modules import IndexedHistories, WorldHistories
 
 
 def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_values: torch.Tensor,
@@ -34,11 +34,16 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_v
 
 class RolloutStorage:
     def __init__(self, num_steps: int, num_envs: int, fields: dict[str, tuple[int, ...]], device: torch.device,
-                 histories: tuple[str, ...] = (), dtypes: Mapping[str, torch.dtype] | None = None):
+                 histories: tuple[str, ...] = (), dtypes: Mapping[str, torch.dtype] | None = None,
+                 world_batches: bool = False):
         """`histories`: fields of (H, F) histories kept in a `FrameStore` (they need a `dones` field) and
         given to minibatches as `IndexedHistories`; `dtypes`: fields kept in another dtype than fp32 (what
-        is written is cast to it)."""
+        is written is cast to it); `world_batches`: minibatches of whole worlds (every step of
+        num_envs / num_mini_batches worlds), the histories given as `WorldHistories`."""
         self.num_steps, self.num_envs, self.device = num_steps, num_envs, device
+        self.world_batches = world_batches
+        if world_batches and not histories:
+            raise ValueError("minibatches of whole worlds read their histories from a frame store: give `histories`")
         self.fields = dict(fields)
         if histories and "dones" not in fields:
             raise ValueError("a rollout storage of histories as frames needs the `dones` field")
@@ -99,14 +104,46 @@ class RolloutStorage:
         size = batch // num_mini_batches
         stores = {k: (self.frame_stores[k], episode_first_columns(self.data["dones"], self.frame_stores[k].history_length))
                   for k in names if k in self.frame_stores}
+        if self.world_batches:
+            yield from self.world_index_batches(stores, num_mini_batches, num_epochs)
+            return
         for _ in range(num_epochs):
             perm = torch.randperm(batch, device=self.device)
             for i in range(num_mini_batches):
                 idx = perm[i * size:(i + 1) * size]
                 yield {"samples": idx, **{f"rows:{k}": store.rows(idx, first) for k, (store, first) in stores.items()}}
 
+    def world_index_batches(self, stores: dict[str, tuple[FrameStore, torch.Tensor]], num_mini_batches: int,
+                            num_epochs: int) -> Iterator[dict[str, torch.Tensor]]:
+        """`index_batches` of whole worlds: `num_epochs` random permutations of the worlds, each cut into
+        `num_mini_batches` batches of every step of its worlds (`worlds`, the samples step-major), and per
+        history field each step's episode within the rollout and the episodes' first columns
+        (`WorldHistories`). Reads the most episodes a world began in this rollout (one host read per
+        update): a batch's shapes, so that a captured step (`learn.graphs`) is captured once per count."""
+        if self.num_envs % num_mini_batches:
+            raise ValueError(f"minibatches of whole worlds split the {self.num_envs} worlds evenly: give a "
+                             f"num_mini_batches that divides them (not {num_mini_batches})")
+        size = self.num_envs // num_mini_batches
+        started = torch.zeros_like(self.data["dones"], dtype=torch.long)
+        started[1:] = self.data["dones"][:-1] > 0
+        episodes = started.cumsum(0)  # (T, N)
+        count = int(episodes[-1].max()) + 1
+        cuts = {k: torch.zeros(count, self.num_envs, dtype=torch.long, device=self.device).scatter_(0, episodes, first)
+                for k, (_, first) in stores.items()}
+        steps = torch.arange(self.num_steps, device=self.device)[:, None] * self.num_envs
+        for _ in range(num_epochs):
+            perm = torch.randperm(self.num_envs, device=self.device)
+            for i in range(num_mini_batches):
+                worlds = perm[i * size:(i + 1) * size]
+                yield {"samples": (steps + worlds).flatten(), "worlds": worlds, "episodes": episodes[:, worlds],
+                       **{f"cuts:{k}": c[:, worlds] for k, c in cuts.items()}}
+
     def gather(self, names: tuple[str, ...], inputs: dict[str, torch.Tensor]) -> dict:
         idx = inputs["samples"]
+        if "worlds" in inputs:
+            return {k: WorldHistories(self.frame_stores[k].by_world[inputs["worlds"]], self.frame_stores[k].frames[0],
+                                      inputs["episodes"], inputs[f"cuts:{k}"], self.frame_stores[k].history_length)
+                    if k in self.frame_stores else self.data[k].flatten(0, 1)[idx] for k in names}
         return {k: IndexedHistories(self.frame_stores[k].frames, inputs[f"rows:{k}"]) if k in self.frame_stores
                 else self.data[k].flatten(0, 1)[idx] for k in names}
 
@@ -155,7 +192,8 @@ class FrameStore:
         self.num_steps, self.num_envs, self.history_length = num_steps, num_envs, history_length
         self.columns = history_length - 1 + num_steps
         self.frames = torch.zeros(1 + num_envs * self.columns, frame_dim, device=device)
-        self._by_world = self.frames[1:].view(num_envs, self.columns, frame_dim)
+        self.by_world = self.frames[1:].view(num_envs, self.columns, frame_dim)
+        """(N, H - 1 + T, F): each world's columns."""
 
     def set_zero_frame(self, frame: torch.Tensor) -> None:
         """What a cleared frame of the history is as stored (a normalized zero frame, where the stored
@@ -164,9 +202,9 @@ class FrameStore:
 
     def add(self, step: int, history: torch.Tensor) -> None:
         if step == 0:
-            self._by_world[:, :self.history_length].copy_(history)
+            self.by_world[:, :self.history_length].copy_(history)
         else:
-            self._by_world[:, self.history_length - 1 + step].copy_(history[:, -1])
+            self.by_world[:, self.history_length - 1 + step].copy_(history[:, -1])
 
     def rows(self, samples: torch.Tensor, first_columns: torch.Tensor) -> torch.Tensor:
         """The (B, H) rows of the histories of flat (step * num_envs + world) samples."""

@@ -344,11 +344,13 @@ def student_and_critic(cfg: StageConfig, groups: tuple[str, str], dims: Mapping[
 
 def refinement_storage(cfg: StageConfig, groups: tuple[str, str], fields: dict[str, tuple[int, ...]], num_envs: int,
                        device: torch.device) -> RolloutStorage:
-    """An adapt learner's rollout storage, the student's histories as frames where `student.frame_store`, else
+    """An adapt learner's rollout storage, the student's histories as frames where `student.frame_store` or
+    `student.world_batches` (then its minibatches are of whole worlds), else
     in bf16 where the update runs under bf16 autocast: its first layer would round them to bf16 there anyway
     (the same numbers in half the memory and half the minibatches' gather)."""
-    if cfg.student.frame_store:
-        return RolloutStorage(cfg.runner.steps_per_env, num_envs, fields, device, histories=(groups[0],))
+    if cfg.student.frame_store or cfg.student.world_batches:
+        return RolloutStorage(cfg.runner.steps_per_env, num_envs, fields, device, histories=(groups[0],),
+                              world_batches=cfg.student.world_batches)
     bf16 = cfg.runner.update_precision == "bf16" and groups[0] != groups[1]
     return RolloutStorage(cfg.runner.steps_per_env, num_envs, fields, device,
                           dtypes={groups[0]: torch.bfloat16} if bf16 else None)

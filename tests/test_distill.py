@@ -407,6 +407,21 @@ def gru_distill_run(tmp_path_factory):
     return tmp, tmp / "student" / "checkpoint.pt"
 
 
+def test_a_distill_run_with_world_batches_learns_from_windows_of_whole_worlds(tmp_path, monkeypatch, capsys):
+    shapes = []
+    forward_worlds = Student.forward_worlds
+    monkeypatch.setattr(Student, "forward_worlds", lambda self, h: shapes.append(h.frames.shape) or forward_worlds(self, h))
+    args = ["--stage", "distill", "--teacher", str(CHASE), *SMALL, "--student.world-batches", "--runner.log-dir",
+            str(tmp_path)]
+    assert cli_main([*args, "--runner.run-name", "w"]) == 0
+    ckpt = load_checkpoint(tmp_path / "w" / "checkpoint.pt")
+    assert ckpt["config"]["student"]["world_batches"] and ckpt["iteration"] == 2
+    # 2 updates x 2 minibatches of 32 // 8 = 4 windows of 8 steps, each its 49 + 8 columns
+    assert shapes == [(4, observations.HISTORY_LENGTH - 1 + 8, observations.STUDENT_DIM)] * 4
+    assert cli_main([*args, "--runner.run-name", "b", "--dagger.buffer-size", "100"]) == 2
+    assert "a multiple of nworld x 8 = 32" in capsys.readouterr().err
+
+
 def test_a_short_distill_run_writes_a_checkpoint_and_logs(distill_run):
     tmp, path = distill_run
     ckpt = load_checkpoint(path)

@@ -71,6 +71,28 @@ def test_dagger_buffer_of_frames_gives_back_the_newest_histories_across_iteratio
         assert held["labels"][:, 0].tolist() == [float(s) for s in range(t + 1 - kept, t + 1) for _ in range(3)]
 
 
+def test_dagger_buffer_windows_hold_every_steps_history_the_env_gave(rollout):
+    histories, dones = rollout
+    buffer = HistoryBuffer(3 * 40, 3, H, F, {"labels": (2,)}, torch.device("cpu"), window=10)
+    started = torch.zeros(3, dtype=torch.bool)
+    for t in range(150):
+        buffer.add(histories[t], started, labels=torch.full((3, 2), float(t)))
+        started = dones[t]
+        if (t + 1) % 10 or t < 39:
+            continue
+        (inputs,) = buffer.index_batches(4 * 3 * 10, 1)  # every held window of every world
+        batch = buffer.gather(("labels",), inputs)
+        times = batch["labels"][:, 0].long()  # the samples' own steps, step-major within each window
+        worlds = inputs["frame_rows"][:, 0] % 3
+        assert isinstance(batch["history"], WorldHistories)
+        expected = histories[times, worlds.repeat(10)]
+        torch.testing.assert_close(batch["history"].materialize(), expected, rtol=0, atol=0)
+        assert sorted(times.tolist()) == sorted([s for s in range(t - 39, t + 1) for _ in range(3)])
+    assert inputs["cuts"].shape[0] >= 2  # windows in which an episode begins
+    with pytest.raises(ValueError, match="multiple of 30"):
+        HistoryBuffer(3 * 35, 3, H, F, {}, torch.device("cpu"), window=10)
+
+
 class SlicedBuffer:
     """The aggregation buffer's writes as they were, at host slices of a Python step count: the reference
     of `HistoryBuffer.write`'s, at the slot of a device count (which a captured rollout step replays)."""

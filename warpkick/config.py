@@ -351,12 +351,14 @@ class StudentConfig:
     histories that hold it, and embedded once per gradient step; the same numbers in 1 / H of the memory, but
     slower at 4096 worlds on an H100 (benchmarks/RESULTS.md), so only for more worlds than memory allows."""
     world_batches: bool = False
-    """The adapt stage's minibatches of whole worlds (every step of num_envs / num_mini_batches worlds, the
-    rollout's histories kept as frames), the Conv1d encoder run once per world over its frames
-    (`Student.forward_worlds`) instead of once per history: each frame embedded once per minibatch where a
-    minibatch of random steps embeds it in each of up to T histories. The same networks and numbers per
-    sample; the minibatches group a world's steps, as rsl_rl's recurrent policies do. Not yet timed on a GPU,
-    nor its training results checked (benchmarks/RESULTS.md); the Conv1d encoder only."""
+    """The students' minibatches of whole worlds' steps, the Conv1d encoder run once per world over its
+    frames (`Student.forward_worlds`) instead of once per history: each frame embedded once per minibatch
+    where a minibatch of random samples embeds it in each of up to T histories. adapt: every step of the
+    rollout of num_envs / num_mini_batches worlds (the histories kept as frames); distill: dagger.
+    mini_batch_size // runner.steps_per_env windows of steps_per_env steps of a world, drawn from the
+    buffer's. The same networks and numbers per sample; the minibatches group a world's steps, as rsl_rl's
+    recurrent policies do. Not yet timed on a GPU, nor its training results checked
+    (benchmarks/RESULTS.md); the Conv1d encoder only."""
     init_noise_std: float = 0.135
     """Std of the student's Gaussian around its mean where distillation does not start it at its teacher's
     (`dagger.copy_teacher_std`): DAgger's student acts with the mean and, with the MSE loss, never changes
@@ -798,9 +800,16 @@ def field_problems(cfg: StageConfig) -> list[str]:
     batch = sim.nworld * cfg.runner.steps_per_env
     if ppo.num_mini_batches < 1 or batch % ppo.num_mini_batches:
         problems.append(f"nworld * steps_per_env = {batch} must divide into ppo.num_mini_batches = {ppo.num_mini_batches}")
-    if cfg.student.world_batches and ppo.num_mini_batches >= 1 and sim.nworld % ppo.num_mini_batches:
+    if (cfg.student.world_batches and cfg.stage == "adapt" and ppo.num_mini_batches >= 1
+            and sim.nworld % ppo.num_mini_batches):
         problems.append(f"student.world_batches splits the nworld = {sim.nworld} worlds evenly into "
                         f"ppo.num_mini_batches = {ppo.num_mini_batches}: give a count that divides them")
+    window = cfg.runner.steps_per_env
+    if cfg.student.world_batches and cfg.stage == "distill" and (
+            (cfg.dagger.buffer_size // max(sim.nworld, 1)) % window or cfg.dagger.mini_batch_size < window):
+        problems.append(f"student.world_batches draws DAgger's minibatches as windows of runner.steps_per_env = {window} "
+                        f"steps of a world: give a dagger.buffer_size of a multiple of nworld x {window} "
+                        f"= {sim.nworld * window} and a dagger.mini_batch_size of at least {window}")
     if cfg.student.world_batches and cfg.student.encoder != "conv":
         problems.append("student.world_batches runs the Conv1d encoder over whole worlds; the GRU encoder has no "
                         "such form: leave it off for student.encoder 'gru'")

@@ -155,10 +155,11 @@ class IndexedHistories:
 
 @dataclasses.dataclass
 class WorldHistories:
-    """Every step's history of some worlds of a rollout, as those worlds' frame-store columns: the history
-    of step t of world w is columns t .. t + H - 1 of `frames[w]`, those before the first column of its
-    episode the zero frame. `storage.RolloutStorage` builds them for minibatches of whole worlds
-    (`student.world_batches`); samples are step-major (t * W + w)."""
+    """Every step's history of some worlds over T steps (a rollout, or a window of DAgger's buffer), as
+    those worlds' columns of frames: the history of step t of world w is columns t .. t + H - 1 of
+    `frames[w]`, those before the first column of its episode the zero frame. `storage.RolloutStorage` and
+    `storage.HistoryBuffer` build them for minibatches of whole worlds (`student.world_batches`); samples
+    are step-major (t * W + w)."""
 
     frames: torch.Tensor
     """(W, H - 1 + T, F) normalized frames of each world: the rollout's first history, then each later
@@ -168,9 +169,13 @@ class WorldHistories:
     episodes: torch.Tensor
     """(T, W) int64: each step's episode within the rollout (0: the one it began in)."""
     cuts: torch.Tensor
-    """(K, W) int64: the column of episode k's first frame (0 for the rollout's first episode, whose
-    history the store holds as it came)."""
+    """(K, W) int64: the column of episode k's first frame (0 where the columns hold it as the env gave it:
+    a rollout's first episode, whose history the store keeps as it came)."""
     history_length: int
+
+    def map_frames(self, f) -> WorldHistories:
+        """The same histories with `f` applied to every frame (a normalizer)."""
+        return dataclasses.replace(self, frames=f(self.frames), zero=f(self.zero))
 
     def materialize(self) -> torch.Tensor:
         """The (T * W, H, F) histories themselves."""

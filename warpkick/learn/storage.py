@@ -221,11 +221,17 @@ class HistoryBuffer:
     before any is drawn again."""
 
     def __init__(self, capacity: int, num_envs: int, history_length: int, frame_dim: int,
-                 fields: dict[str, tuple[int, ...]], device: torch.device):
+                 fields: dict[str, tuple[int, ...]], device: torch.device, window: int = 0):
+        """`window`: > 0 for minibatches of whole windows of that many consecutive steps of a world
+        (`window_index_batches`), 0 for minibatches of single samples."""
         if capacity < num_envs:
             raise ValueError(f"a buffer of {capacity} samples does not hold one step of {num_envs} worlds")
         self.num_envs, self.history_length, self.device = num_envs, history_length, device
         self.sample_steps = capacity // num_envs
+        if window and self.sample_steps % window:
+            raise ValueError(f"a buffer of whole windows holds a multiple of {window} steps of each world: give a "
+                             f"capacity of a multiple of {window * num_envs} samples, not {capacity}")
+        self.window = window
         self.steps = self.sample_steps + history_length - 1
         """Ring length in steps: the held samples' and the H - 1 frames before the oldest one."""
         self.frames = torch.zeros(self.steps * num_envs + 1, frame_dim, device=device)
@@ -292,22 +298,61 @@ class HistoryBuffer:
         rows, flat = self.rows(torch.arange(self.size, device=self.device))
         return self.gather(names, {"rows": rows, "flat": flat})
 
-    def gather(self, names: tuple[str, ...], inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """A batch from `index_batches`' indices: `history` (B, H, F) and the fields in `names`."""
-        return {"history": self.frames[inputs["rows"]],
-                **{k: self.data[k].flatten(0, 1)[inputs["flat"]] for k in names if k != "history"}}
+    def gather(self, names: tuple[str, ...], inputs: dict[str, torch.Tensor]) -> dict:
+        """A batch from `index_batches`' indices: `history` (B, H, F), or `WorldHistories` of whole windows,
+        and the fields in `names`."""
+        if "frame_rows" in inputs:
+            history = WorldHistories(self.frames[inputs["frame_rows"]], self.frames[self.zero_row], inputs["episodes"],
+                                     inputs["cuts"], self.history_length)
+        else:
+            history = self.frames[inputs["rows"]]
+        return {"history": history, **{k: self.data[k].flatten(0, 1)[inputs["flat"]] for k in names if k != "history"}}
 
     def index_batches(self, batch_size: int, count: int) -> Iterator[dict[str, torch.Tensor]]:
         """`count` minibatches' indices (`rows` of the histories' frames, `flat` of the fields) of
-        `batch_size` held samples each."""
+        `batch_size` held samples each (with a `window`: `window_index_batches`)."""
         if self.size == 0:
             raise RuntimeError("the aggregation buffer is empty: add samples before drawing minibatches")
+        if self.window:
+            yield from self.window_index_batches(batch_size // self.window, count)
+            return
         needed = batch_size * count
         passes = -(-needed // self.size)
         order = torch.cat([torch.randperm(self.size, device=self.device) for _ in range(passes)])[:needed]
         for i in range(count):
             rows, flat = self.rows(order[i * batch_size:(i + 1) * batch_size])
             yield {"rows": rows, "flat": flat}
+
+    def window_index_batches(self, windows_per_batch: int, count: int) -> Iterator[dict[str, torch.Tensor]]:
+        """`count` minibatches of `windows_per_batch` (world, window) pairs, the held steps cut into windows
+        of `window` steps from the oldest, drawn as `index_batches` draws samples: each batch's frame rows
+        of its worlds' columns (the window's H - 1 + window steps), its samples' `flat` indices step-major,
+        each step's episode within its window and the episodes' first columns (`WorldHistories`). Reads the
+        most episodes a held window holds (one host read per update): a batch's shapes."""
+        n, h, held = self.num_envs, self.history_length, self.size // self.num_envs
+        if held % self.window or windows_per_batch < 1:
+            raise ValueError(f"minibatches of whole windows of {self.window} steps need a buffer of whole windows "
+                             f"(it holds {held} steps) and batches of at least one window")
+        windows = held // self.window
+        oldest = self.time - held
+        first = self.first[(oldest + torch.arange(held, device=self.device)) % self.steps].view(windows, self.window, n)
+        changed = torch.zeros_like(first)
+        changed[:, 1:] = first[:, 1:] != first[:, :-1]
+        episodes = changed.cumsum(1)  # (windows, window, N)
+        most = int(episodes[:, -1].max()) + 1
+        start = oldest - (h - 1) + self.window * torch.arange(windows, device=self.device)  # time of column 0
+        cuts = torch.zeros(windows, most, n, dtype=torch.long, device=self.device).scatter_(
+            1, episodes, (first - start[:, None, None]).clamp(min=0))
+        pairs = windows * n
+        needed = windows_per_batch * count
+        order = torch.cat([torch.randperm(pairs, device=self.device) for _ in range(-(-needed // pairs))])[:needed]
+        columns = torch.arange(h - 1 + self.window, device=self.device)
+        for i in range(count):
+            pair = order[i * windows_per_batch:(i + 1) * windows_per_batch]
+            window, worlds = pair // n, pair % n
+            rows = ((start[window, None] + columns) % self.steps) * n + worlds[:, None]  # (B, columns)
+            yield {"frame_rows": rows, "flat": rows[:, h - 1:].T.flatten(), "episodes": episodes[window, :, worlds].T,
+                   "cuts": cuts[window, :, worlds].T}
 
     def minibatches(self, names: tuple[str, ...], batch_size: int, count: int) -> Iterator[dict[str, torch.Tensor]]:
         """`count` minibatches of `batch_size` samples: `history` (B, H, F) and the fields in `names`."""

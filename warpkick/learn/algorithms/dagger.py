@@ -21,7 +21,7 @@ from torch import nn
 from warpkick import stages
 from warpkick.common import distributed
 from warpkick.common.checkpoint import load_checkpoint, student_networks
-from warpkick.common.modules import EmpiricalNormalization, Student, build_student
+from warpkick.common.modules import EmpiricalNormalization, Student, WorldHistories, build_student
 from warpkick.common.policy import action_std
 from warpkick.config import DAggerConfig, StageConfig
 from warpkick.learn import teacher as teachers
@@ -171,7 +171,7 @@ class DAgger:
             with torch.no_grad():
                 student.log_std.copy_(action_std(load_checkpoint(cfg.dagger.teacher)).log())
         buffer = HistoryBuffer(cfg.dagger.buffer_size, num_envs, history_length, frame_dim, {"labels": (num_actions,)},
-                               device)
+                               device, window=cfg.runner.steps_per_env if cfg.student.world_batches else 0)
         storage = RolloutStorage(cfg.runner.steps_per_env, num_envs, {
             "student_actions": (num_actions,), "labels": (num_actions,), "teacher_acted": (), "rewards": ()}, device)
         return cls(student.to(device), normalizer.to(device), teacher.module.to(device), teachers.identity(teacher),
@@ -237,8 +237,9 @@ class DAgger:
 
         def step(inputs: dict[str, torch.Tensor]) -> None:
             batch = self.buffer.gather(("labels",), inputs)
-            loss = imitation_loss(cfg.loss, self.student.distribution(self.normalizer(batch["history"])),
-                                  batch["labels"], self.joint_weights)
+            history = batch["history"]
+            history = history.map_frames(self.normalizer) if isinstance(history, WorldHistories) else self.normalizer(history)
+            loss = imitation_loss(cfg.loss, self.student.distribution(history), batch["labels"], self.joint_weights)
             finite.logical_and_(gradient_step(self.optimizer, loss, (self.student,), cfg.max_grad_norm))
             total.add_(loss.detach())
 

@@ -39,6 +39,7 @@ def config(name: str, **runner):
                       load_checkpoint(CHECKPOINTS / "kick" / "checkpoint.pt"))
         cfg.dagger.buffer_size, cfg.dagger.mini_batch_size, cfg.dagger.num_mini_batches = 4 * ENVS * STEPS, 128, 6
         cfg.student.encoder = "gru" if name == "distill-gru" else "conv"
+        cfg.student.world_batches = name == "distill-worlds"
     else:
         cfg = default_config(kind, "cuda")
     cfg.runner.steps_per_env, cfg.sim.nworld = STEPS, ENVS
@@ -46,6 +47,7 @@ def config(name: str, **runner):
         cfg.np3o.cost_limit = 0.05
         cfg.warm_start.critic_warmup_iterations = 1  # a critic-only update, then full ones: two captured steps
         cfg.student.frame_store = name == "adapt-frames"
+        cfg.student.world_batches = name == "adapt-worlds"
         cfg.algorithm = "ppo_fixed" if name == "adapt-fixed" else ""
     for k, v in runner.items():
         setattr(cfg.runner, k, v)
@@ -72,7 +74,8 @@ def train(cfg, updates: int) -> list[torch.Tensor]:
     return [p.detach().clone() for m in modules for p in m.parameters()]
 
 
-@pytest.mark.parametrize("name", ["chase", "adapt", "distill", "distill-gru"])  # cuDNN's GRU captured too
+@pytest.mark.parametrize("name", ["chase", "adapt", "distill", "distill-gru",  # cuDNN's GRU captured too
+                                  "adapt-worlds", "distill-worlds"])
 def test_captured_update_steps_train_as_eager_ones(name):
     eager = train(config(name, update_graphs=False), 3)
     graphed = train(config(name, update_graphs=True), 3)

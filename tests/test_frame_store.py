@@ -132,6 +132,18 @@ def test_the_buffers_writes_at_its_device_count_land_where_host_slices_put_them(
         assert torch.equal(buffer.data["labels"], sliced.labels)
 
 
+def assert_same_gradients(student: Student, batch, whole: torch.Tensor, atol: float) -> None:
+    """The student's gradients of a loss on its actions' mean are the same from `batch` (histories as
+    frames) as from the `whole` histories."""
+    grads = []
+    for histories in (batch, whole):
+        student.zero_grad()
+        student.distribution(histories).mean.square().sum().backward()
+        grads.append([p.grad.clone() for p in student.parameters() if p.grad is not None])
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=atol)
+
+
 def test_a_student_reads_histories_as_frames_as_it_reads_them_whole():
     torch.manual_seed(0)
     student = Student(F, H, 23, StudentConfig())
@@ -141,13 +153,7 @@ def test_a_student_reads_histories_as_frames_as_it_reads_them_whole():
     whole = student(indexed.materialize())
     torch.testing.assert_close(student.forward_indexed(indexed), whole, rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(student.distribution(indexed).mean, whole, rtol=1e-5, atol=1e-6)
-    grads = []
-    for batch in (indexed, indexed.materialize()):
-        student.zero_grad()
-        student.distribution(batch).mean.square().sum().backward()
-        grads.append([p.grad.clone() for p in student.parameters() if p.grad is not None])
-    for a, b in zip(*grads):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    assert_same_gradients(student, indexed, indexed.materialize(), atol=1e-6)
 
 
 def world_rollout(steps: int, worlds: int, dones_at: dict[int, list[int]]) -> RolloutStorage:
@@ -185,6 +191,8 @@ def test_minibatches_of_whole_worlds_hold_every_steps_history_as_the_frame_store
     two = list(storage.index_batches(("history",), 5, 2))
     assert len(two) == 10 and all(b["worlds"].shape == (1,) for b in two)
     assert sorted(torch.cat([b["worlds"] for b in two[:5]]).tolist()) == list(range(5))  # an epoch: every world
+    critic_only = storage.gather(("dones",), next(storage.index_batches(("dones",), 1, 1)))  # a critic warm-up's
+    assert critic_only.keys() == {"dones"} and critic_only["dones"].shape == (8 * 5,)
     with pytest.raises(ValueError, match="divides them"):
         next(storage.index_batches(("history",), 3, 1))
 
@@ -199,13 +207,7 @@ def test_a_student_reads_whole_worlds_as_it_reads_their_histories_whole(conv_mat
     whole = student(worlds.materialize())
     torch.testing.assert_close(student.forward_worlds(worlds), whole, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(student.distribution(worlds).mean, whole, rtol=1e-5, atol=1e-5)
-    grads = []
-    for batch in (worlds, worlds.materialize()):
-        student.zero_grad()
-        student.distribution(batch).mean.square().sum().backward()
-        grads.append([p.grad.clone() for p in student.parameters() if p.grad is not None])
-    for a, b in zip(*grads):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    assert_same_gradients(student, worlds, worlds.materialize(), atol=1e-5)
     with pytest.raises(ValueError, match="GRU"):
         Student(F, H, 23, StudentConfig(encoder="gru")).forward_worlds(worlds)
 

@@ -100,21 +100,20 @@ class RolloutStorage:
         """`num_epochs` random permutations of the steps, each cut into `num_mini_batches` batches: each
         batch's flat sample indices (`samples`) and its histories' frame-store rows (`rows:<name>`), which
         `gather` turns into the batch."""
+        if self.world_batches:
+            yield from self.world_index_batches(num_mini_batches, num_epochs)
+            return
         batch = self.num_steps * self.num_envs
         size = batch // num_mini_batches
         stores = {k: (self.frame_stores[k], episode_first_columns(self.data["dones"], self.frame_stores[k].history_length))
                   for k in names if k in self.frame_stores}
-        if self.world_batches:
-            yield from self.world_index_batches(stores, num_mini_batches, num_epochs)
-            return
         for _ in range(num_epochs):
             perm = torch.randperm(batch, device=self.device)
             for i in range(num_mini_batches):
                 idx = perm[i * size:(i + 1) * size]
                 yield {"samples": idx, **{f"rows:{k}": store.rows(idx, first) for k, (store, first) in stores.items()}}
 
-    def world_index_batches(self, stores: dict[str, tuple[FrameStore, torch.Tensor]], num_mini_batches: int,
-                            num_epochs: int) -> Iterator[dict[str, torch.Tensor]]:
+    def world_index_batches(self, num_mini_batches: int, num_epochs: int) -> Iterator[dict[str, torch.Tensor]]:
         """`index_batches` of whole worlds: `num_epochs` random permutations of the worlds, each cut into
         `num_mini_batches` batches of every step of its worlds (`worlds`, the samples step-major), and per
         history field each step's episode within the rollout and the episodes' first columns
@@ -124,12 +123,9 @@ class RolloutStorage:
             raise ValueError(f"minibatches of whole worlds split the {self.num_envs} worlds evenly: give a "
                              f"num_mini_batches that divides them (not {num_mini_batches})")
         size = self.num_envs // num_mini_batches
-        started = torch.zeros_like(self.data["dones"], dtype=torch.long)
-        started[1:] = self.data["dones"][:-1] > 0
-        episodes = started.cumsum(0)  # (T, N)
-        count = int(episodes[-1].max()) + 1
-        cuts = {k: torch.zeros(count, self.num_envs, dtype=torch.long, device=self.device).scatter_(0, episodes, first)
-                for k, (_, first) in stores.items()}
+        cuts = {}
+        for k, store in self.frame_stores.items():  # the same episodes for every field, cut at its own columns
+            episodes, cuts[k] = episodes_and_cuts(episode_first_columns(self.data["dones"], store.history_length))
         steps = torch.arange(self.num_steps, device=self.device)[:, None] * self.num_envs
         for _ in range(num_epochs):
             perm = torch.randperm(self.num_envs, device=self.device)
@@ -162,6 +158,18 @@ def episode_first_columns(dones: torch.Tensor, history_length: int) -> torch.Ten
     started = torch.zeros_like(dones, dtype=torch.bool)
     started[1:] = dones[:-1] > 0
     return torch.where(started, steps + history_length - 1, 0).cummax(0).values
+
+
+def episodes_and_cuts(first_columns: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """From (..., T, N) columns of the first frame of each step's episode: each step's episode within its
+    T steps, (..., T, N) (0 the one the steps begin in), and each episode's first column, (..., K, N), K the
+    most episodes any world's T steps hold (one host read; a `WorldHistories` batch's shapes)."""
+    changed = torch.zeros_like(first_columns)
+    changed[..., 1:, :] = first_columns[..., 1:, :] != first_columns[..., :-1, :]
+    episodes = changed.cumsum(-2)
+    most = int(episodes[..., -1, :].max()) + 1
+    cuts = first_columns.new_zeros((*first_columns.shape[:-2], most, first_columns.shape[-1]))
+    return episodes, cuts.scatter_(-2, episodes, first_columns)
 
 
 def history_rows(first_columns: torch.Tensor, steps: torch.Tensor, worlds: torch.Tensor, history_length: int,
@@ -336,13 +344,9 @@ class HistoryBuffer:
         windows = held // self.window
         oldest = self.time - held
         first = self.first[(oldest + torch.arange(held, device=self.device)) % self.steps].view(windows, self.window, n)
-        changed = torch.zeros_like(first)
-        changed[:, 1:] = first[:, 1:] != first[:, :-1]
-        episodes = changed.cumsum(1)  # (windows, window, N)
-        most = int(episodes[:, -1].max()) + 1
         start = oldest - (h - 1) + self.window * torch.arange(windows, device=self.device)  # time of column 0
-        cuts = torch.zeros(windows, most, n, dtype=torch.long, device=self.device).scatter_(
-            1, episodes, (first - start[:, None, None]).clamp(min=0))
+        # an episode begun before a window's first column holds all its columns: its cut is 0
+        episodes, cuts = episodes_and_cuts((first - start[:, None, None]).clamp(min=0))  # (windows, window | K, N)
         pairs = windows * n
         needed = windows_per_batch * count
         order = torch.cat([torch.randperm(pairs, device=self.device) for _ in range(-(-needed // pairs))])[:needed]
